@@ -1,0 +1,77 @@
+"""Small shared helpers: paths, seeding, checkpoints, git revision, JSON floats."""
+from __future__ import annotations
+
+import hashlib
+import platform
+import random
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import torch
+
+MODELS_DIR = Path(__file__).resolve().parent.parent  # <repo>/models
+REPO_DIR = MODELS_DIR.parent
+
+
+def set_threads(n: int = 2):
+    torch.set_num_threads(n)
+    try:
+        torch.set_num_interop_threads(1)
+    except RuntimeError:
+        pass
+
+
+def seed_all(seed: int):
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
+def git_revision() -> str:
+    try:
+        r = subprocess.run(["git", "-C", str(REPO_DIR), "rev-parse", "HEAD"], capture_output=True, text=True,
+                           timeout=10)
+        if r.returncode == 0 and r.stdout.strip():
+            rev = r.stdout.strip()
+            d = subprocess.run(["git", "-C", str(REPO_DIR), "status", "--porcelain", "--", "models"],
+                               capture_output=True, text=True, timeout=10)
+            return rev + ("-dirty" if d.stdout.strip() else "")
+    except Exception:
+        pass
+    return "unknown"
+
+
+def machine_description() -> str:
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except Exception:
+        pass
+    import os
+    s = f"{cpu}, {os.cpu_count()} cores, torch {torch.__version__}"
+    if torch.cuda.is_available():
+        s += f", cuda {torch.cuda.get_device_name(0)}"
+    return s
+
+
+def sha256_file(p) -> str:
+    h = hashlib.sha256()
+    with open(p, "rb") as f:
+        for b in iter(lambda: f.read(1 << 20), b""):
+            h.update(b)
+    return h.hexdigest()
+
+
+def f32list(a) -> list:
+    """float32 array -> nested list of Python floats (exact float32 values, shortest repr)."""
+    return np.asarray(a, dtype=np.float32).astype(np.float64).tolist()
+
+
+def pick_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)

@@ -1,0 +1,176 @@
+"""Dataset loading (the simulator's .npy format) and CNN-LSTM chunk/window construction."""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .preprocess import RANGE_MAX, RANGE_MIN, compute_stats, normalize_cmd, preprocess_goal, preprocess_lidar
+
+SPLITS = ("train", "eval1", "eval2")
+FLAG_HARD_TURN = 1
+FLAG_STARTUP = 2
+FLAG_NEAR_OBSTACLE = 4
+
+
+@dataclass
+class Split:
+    name: str
+    meta: dict
+    lidar_raw: np.ndarray  # [N,360] float32 (raw, may contain inf/nan)
+    goal: np.ndarray  # [N,3]
+    cmd: np.ndarray  # [N,2]
+    episode: np.ndarray
+    step: np.ndarray
+    world: np.ndarray
+    flags: np.ndarray
+    sim_time: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return int(self.cmd.shape[0])
+
+    @property
+    def range_min(self) -> float:
+        return float(self.meta.get("lidar", {}).get("range_min", RANGE_MIN))
+
+    @property
+    def range_max(self) -> float:
+        return float(self.meta.get("lidar", {}).get("range_max", RANGE_MAX))
+
+    def episode_bounds(self) -> np.ndarray:
+        """[E,2] (start, end) half-open frame ranges of contiguous episodes."""
+        return episode_bounds(self.episode)
+
+
+def episode_bounds(episode: np.ndarray) -> np.ndarray:
+    n = len(episode)
+    if n == 0:
+        return np.zeros((0, 2), np.int64)
+    cut = np.flatnonzero(np.diff(episode) != 0) + 1
+    starts = np.concatenate([[0], cut])
+    ends = np.concatenate([cut, [n]])
+    return np.stack([starts, ends], 1).astype(np.int64)
+
+
+def load_split(root, split: str, max_frames: int | None = None, mmap: bool = True) -> Split:
+    d = Path(root) / split
+    meta = json.loads((d / "meta.json").read_text()) if (d / "meta.json").exists() else {}
+
+    def ld(name, default=None):
+        p = d / f"{name}.npy"
+        if not p.exists():
+            if default is None:
+                raise FileNotFoundError(p)
+            return default
+        return np.load(p, mmap_mode="r" if mmap else None)
+
+    cmd = ld("cmd")
+    n = cmd.shape[0]
+    if max_frames is not None and max_frames < n:
+        # cut at an episode boundary where possible so episodes stay whole
+        ep = np.asarray(ld("episode")[: max_frames + 1])
+        cut = max_frames
+        b = np.flatnonzero(np.diff(ep) != 0) + 1
+        b = b[b <= max_frames]
+        if len(b):
+            cut = int(b[-1])
+        n = cut
+    sl = slice(0, n)
+    zeros_u8 = np.zeros(cmd.shape[0], np.uint8)
+    return Split(
+        name=split, meta=meta,
+        lidar_raw=np.asarray(ld("lidar")[sl], dtype=np.float32),
+        goal=np.asarray(ld("goal")[sl], dtype=np.float32),
+        cmd=np.asarray(cmd[sl], dtype=np.float32),
+        episode=np.asarray(ld("episode")[sl]).astype(np.int64),
+        step=np.asarray(ld("step")[sl]).astype(np.int64),
+        world=np.asarray(ld("world", zeros_u8)[sl]),
+        flags=np.asarray(ld("flags", zeros_u8)[sl]),
+        sim_time=np.asarray(ld("sim_time", np.zeros(cmd.shape[0], np.float32))[sl]),
+    )
+
+
+def split_stats(s: Split) -> dict:
+    return compute_stats(s.lidar_raw, s.goal, s.cmd, s.range_min, s.range_max)
+
+
+def dataset_stats(root, max_frames=None) -> dict:
+    return split_stats(load_split(root, "train", max_frames))
+
+
+@dataclass
+class Prepared:
+    """Normalised float32 arrays ready for the networks."""
+    split: Split
+    lidar: np.ndarray  # [N,360]
+    goal: np.ndarray  # [N,3]
+    target: np.ndarray  # [N,2]
+
+
+def prepare(s: Split, stats: dict) -> Prepared:
+    return Prepared(
+        split=s,
+        lidar=preprocess_lidar(s.lidar_raw, stats["lidar_mean"], stats["lidar_std"], s.range_min, s.range_max),
+        goal=preprocess_goal(s.goal, stats["goal_mean"], stats["goal_std"]),
+        target=normalize_cmd(s.cmd, stats["cmd_mean"], stats["cmd_std"]),
+    )
+
+
+# ----------------------------------------------------------------------------- CNN-LSTM windows
+
+def window_index(frame: int, ep_start: int, seq_len: int = 8) -> np.ndarray:
+    """Frame indices of the window ending at `frame` (oldest first); before the episode's first
+    frame, the first frame is repeated (thesis: start-up windows padded by repetition)."""
+    return np.maximum(np.arange(frame - seq_len + 1, frame + 1), ep_start)
+
+
+def make_chunks(bounds: np.ndarray, chunk: int) -> np.ndarray:
+    """Tile every episode into target chunks of up to `chunk` frames: [C,3] (target_start,
+    target_end, ep_start). Every frame is a target in exactly one chunk."""
+    out = []
+    for s, e in bounds:
+        for t in range(int(s), int(e), chunk):
+            out.append((t, min(t + chunk, int(e)), int(s)))
+    return np.asarray(out, dtype=np.int64).reshape(-1, 3)
+
+
+def chunk_batch(chunks: np.ndarray, seq_len: int = 8):
+    """For a list of chunks build:
+      frames  [F]      unique dataset frames to run the extractor on (context + targets, per chunk)
+      win     [T,8]    indices into `frames` (i.e. rows of the extractor output) per target window
+      targets [T]      dataset frame index of each window's last frame
+      win_frames [T,8] dataset frame index at each window position (for per-step targets)
+    Context = the up to seq_len-1 frames before the chunk inside the episode; positions before the
+    episode start repeat the first frame."""
+    frames, win, targets, win_frames = [], [], [], []
+    off = 0
+    for t0, t1, es in chunks:
+        c0 = max(int(es), int(t0) - seq_len + 1)
+        fr = np.arange(c0, int(t1))
+        frames.append(fr)
+        tg = np.arange(int(t0), int(t1))
+        wf = np.maximum(tg[:, None] + np.arange(-seq_len + 1, 1)[None, :], es)  # [T,8] dataset idx
+        win.append(wf - c0 + off)
+        win_frames.append(wf)
+        targets.append(tg)
+        off += len(fr)
+    return (np.concatenate(frames), np.concatenate(win), np.concatenate(targets), np.concatenate(win_frames))
+
+
+# ----------------------------------------------------------------------------- class balance
+
+def omega_weights(cmd: np.ndarray, bin_width: float = 0.2, power: float = 0.5, w_max: float = 2.84,
+                  cap: float = 10.0) -> np.ndarray:
+    """Per-frame loss weights against the straight-driving imbalance: |omega| binned (bin_width
+    rad/s), weight = (bin count)^-power, clipped to `cap` x the smallest, normalised to mean 1."""
+    w = np.abs(np.asarray(cmd, np.float64)[:, 1])
+    nb = int(np.ceil(w_max / bin_width)) + 1
+    b = np.clip((w / bin_width).astype(np.int64), 0, nb - 1)
+    counts = np.bincount(b, minlength=nb).astype(np.float64)
+    wb = np.where(counts > 0, counts, 1.0) ** (-power)
+    wb = np.minimum(wb, wb[counts > 0].min() * cap)
+    out = wb[b]
+    return (out / out.mean()).astype(np.float32)

@@ -1,0 +1,166 @@
+"""Network definitions (thesis ch. 2.5 CNN, ch. 3.3 CNN-LSTM) and the export-only deployment head.
+
+Shapes: lidar [B,360] (normalised), goal [B,3] (normalised), cmd [B,2] (normalised v, omega).
+
+Lidar trunk (both models): nine 'same' Conv1d layers, kernels 7,7,7,5,5,3,3,3,3, channels
+32,32,32,64,64,128,128,256,256, MaxPool1d(2) after conv 3, 5, 7 and 9: 360->180->90->45->22 (floor),
+flatten 22*256 = 5632.
+"""
+from __future__ import annotations
+
+import torch
+import torch.nn as nn
+
+KERNELS = (7, 7, 7, 5, 5, 3, 3, 3, 3)
+CHANNELS = (32, 32, 32, 64, 64, 128, 128, 256, 256)
+POOL_AFTER = (2, 4, 6, 8)  # 0-based conv index followed by MaxPool1d(2)
+LIDAR_FLAT = 22 * 256
+SEQ_LEN = 8
+FEATURE_SIZE = 512
+
+
+def _act(name: str) -> nn.Module:
+    if name == "leaky_relu":
+        return nn.LeakyReLU(0.01)
+    if name == "tanh":
+        return nn.Tanh()
+    raise ValueError(name)
+
+
+class LidarTrunk(nn.Module):
+    def __init__(self, act: str, conv_dropout: float = 0.0):
+        super().__init__()
+        layers = []
+        cin = 1
+        for i, (k, c) in enumerate(zip(KERNELS, CHANNELS)):
+            layers += [nn.Conv1d(cin, c, k, padding=k // 2), _act(act)]
+            if i in POOL_AFTER:
+                layers.append(nn.MaxPool1d(2))
+                if conv_dropout > 0:
+                    layers.append(nn.Dropout(conv_dropout))
+            cin = c
+        self.net = nn.Sequential(*layers)
+
+    def forward(self, lidar: torch.Tensor) -> torch.Tensor:  # [B,360] -> [B,5632]
+        return self.net(lidar.unsqueeze(1)).flatten(1)
+
+
+class CNN(nn.Module):
+    """Thesis ch. 2.5: lidar CNN + goal up-sampling dense layers (3->64->256->512), concat (6144),
+    dense 6144->512->128->2. Leaky ReLU, dropout on conv blocks and dense layers."""
+
+    kind = "cnn"
+
+    def __init__(self, conv_dropout: float = 0.1, dense_dropout: float = 0.3):
+        super().__init__()
+        self.trunk = LidarTrunk("leaky_relu", conv_dropout)
+        self.goal = nn.Sequential(nn.Linear(3, 64), _act("leaky_relu"), nn.Linear(64, 256), _act("leaky_relu"),
+                                  nn.Linear(256, 512), _act("leaky_relu"))
+        self.head = nn.Sequential(nn.Dropout(dense_dropout), nn.Linear(LIDAR_FLAT + 512, 512), _act("leaky_relu"),
+                                  nn.Dropout(dense_dropout), nn.Linear(512, 128), _act("leaky_relu"),
+                                  nn.Linear(128, 2))
+
+    def forward(self, lidar: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        return self.head(torch.cat([self.trunk(lidar), self.goal(goal)], dim=1))
+
+
+class FeatureExtractor(nn.Module):
+    """Thesis ch. 3.3.1: same convolutions with tanh, no conv dropout; lidar 5632->256 and goal
+    3->64->256 dense (tanh); concat -> 512 per-frame features."""
+
+    def __init__(self, dropout: float = 0.2):
+        super().__init__()
+        self.trunk = LidarTrunk("tanh", 0.0)
+        self.lidar_fc = nn.Sequential(nn.Dropout(dropout), nn.Linear(LIDAR_FLAT, 256), nn.Tanh())
+        self.goal = nn.Sequential(nn.Linear(3, 64), nn.Tanh(), nn.Linear(64, 256), nn.Tanh())
+
+    def forward(self, lidar: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        return torch.cat([self.lidar_fc(self.trunk(lidar)), self.goal(goal)], dim=1)
+
+
+class SteeringHead(nn.Module):
+    """Thesis ch. 3.3.2: one bidirectional LSTM layer over the 8-frame feature sequence, dense layers
+    to (v, omega) at every time step. Output [B,T,2]; deployment uses step T-1."""
+
+    def __init__(self, hidden: int = 256, dropout: float = 0.3):
+        super().__init__()
+        self.hidden = hidden
+        self.lstm = nn.LSTM(FEATURE_SIZE, hidden, num_layers=1, batch_first=True, bidirectional=True)
+        self.out = nn.Sequential(nn.Dropout(dropout), nn.Linear(2 * hidden, 128), _act("leaky_relu"),
+                                 nn.Linear(128, 2))
+
+    def forward(self, feats: torch.Tensor) -> torch.Tensor:  # [B,T,512] -> [B,T,2]
+        y, _ = self.lstm(feats)
+        return self.out(y)
+
+
+class CNNLSTM(nn.Module):
+    kind = "cnn_lstm"
+
+    def __init__(self, hidden: int = 256, extractor_dropout: float = 0.2, head_dropout: float = 0.3):
+        super().__init__()
+        self.extractor = FeatureExtractor(extractor_dropout)
+        self.head = SteeringHead(hidden, head_dropout)
+
+    def forward(self, lidar_seq: torch.Tensor, goal_seq: torch.Tensor) -> torch.Tensor:
+        """Convenience full forward: lidar_seq [B,T,360], goal_seq [B,T,3] -> [B,T,2]."""
+        b, t = lidar_seq.shape[:2]
+        f = self.extractor(lidar_seq.reshape(b * t, -1), goal_seq.reshape(b * t, -1)).reshape(b, t, -1)
+        return self.head(f)
+
+
+class DeployHead(nn.Module):
+    """Export-only equivalent of ``SteeringHead(x)[:, -1]``.
+
+    At the last time step the backward direction has only seen the last frame (from a zero state),
+    so the output equals: forward LSTM over all T steps -> h_fw[T-1]; ONE backward LSTM cell step on
+    x[T-1] from h=c=0 (the recurrent matmul vanishes) -> h_bw; dense layers on [h_fw, h_bw].
+    Input features [B,T,512] (oldest first) -> cmd [B,2]."""
+
+    def __init__(self, head: SteeringHead):
+        super().__init__()
+        h = head.hidden
+        self.hidden = h
+        src = head.lstm
+        self.fw = nn.LSTM(FEATURE_SIZE, h, num_layers=1, batch_first=True, bidirectional=False)
+        with torch.no_grad():
+            self.fw.weight_ih_l0.copy_(src.weight_ih_l0)
+            self.fw.weight_hh_l0.copy_(src.weight_hh_l0)
+            self.fw.bias_ih_l0.copy_(src.bias_ih_l0)
+            self.fw.bias_hh_l0.copy_(src.bias_hh_l0)
+        self.bw_cell = nn.Linear(FEATURE_SIZE, 4 * h)  # gates i,f,g,o (PyTorch order)
+        with torch.no_grad():
+            self.bw_cell.weight.copy_(src.weight_ih_l0_reverse)
+            self.bw_cell.bias.copy_(src.bias_ih_l0_reverse + src.bias_hh_l0_reverse)
+        # only the Linear/activation part of the output MLP (dropout is identity in eval)
+        self.out = nn.Sequential(*[m for m in head.out if not isinstance(m, nn.Dropout)])
+
+    def forward(self, feats: torch.Tensor) -> torch.Tensor:
+        y, _ = self.fw(feats)
+        h_fw = y[:, -1]
+        g = self.bw_cell(feats[:, -1])
+        h = self.hidden
+        i = torch.sigmoid(g[:, 0:h])
+        gg = torch.tanh(g[:, 2 * h:3 * h])
+        o = torch.sigmoid(g[:, 3 * h:4 * h])
+        h_bw = o * torch.tanh(i * gg)  # c = f*0 + i*g
+        return self.out(torch.cat([h_fw, h_bw], dim=1))
+
+
+def build_model(config: dict) -> nn.Module:
+    kind = config["kind"]
+    if kind == "cnn":
+        return CNN(config.get("conv_dropout", 0.1), config.get("dense_dropout", 0.3))
+    if kind == "cnn_lstm":
+        return CNNLSTM(config.get("hidden", 256), config.get("extractor_dropout", 0.2),
+                       config.get("head_dropout", 0.3))
+    raise ValueError(f"unknown model kind {kind!r}")
+
+
+def default_config(kind: str) -> dict:
+    if kind == "cnn":
+        return {"kind": "cnn", "conv_dropout": 0.1, "dense_dropout": 0.3}
+    if kind == "cnn_lstm":
+        return {"kind": "cnn_lstm", "hidden": 256, "extractor_dropout": 0.2, "head_dropout": 0.3,
+                "sequence_length": SEQ_LEN}
+    raise ValueError(kind)

@@ -1,0 +1,330 @@
+"""Train the CNN (thesis ch. 2) or the CNN-LSTM (ch. 3) on the simulator dataset.
+
+    python -m e2enav_train.train --model cnn      --data ../data/default --out runs/cnn      --bf16
+    python -m e2enav_train.train --model cnn_lstm --data ../data/default --out runs/cnn_lstm --bf16
+    python -m e2enav_train.train ... --resume        # continue a stopped run from <out>/last.pt
+
+Writes to --out: last.pt (full state, every epoch and every --checkpoint-minutes), best.pt (best eval1
+loss; what export.py reads), log.csv / log.json (per-epoch losses, lr, wall time), summary.json.
+Loss: MSE on normalised (v, omega). CNN-LSTM: loss on every step of every 8-frame window; the
+validation loss (early stopping, ReduceLROnPlateau) is the last step's MSE = deployment output.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .common import git_revision, machine_description, pick_device, seed_all, set_threads
+from .data import chunk_batch, load_split, make_chunks, omega_weights, prepare, split_stats
+from .nets import SEQ_LEN, build_model, default_config
+from .predict import predict_torch
+
+DEFAULT_LR = {"cnn": 1e-3, "cnn_lstm": 1e-4}  # thesis: 0.001 (CNN), 0.0001 (CNN-LSTM)
+
+
+def parse_args(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--model", choices=["cnn", "cnn_lstm"], required=True)
+    ap.add_argument("--data", required=True, help="dataset root with train/ eval1/ (eval2/)")
+    ap.add_argument("--out", required=True, help="run directory")
+    ap.add_argument("--epochs", type=int, default=60)
+    ap.add_argument("--batch", type=int, default=128, help="frames (CNN) / target windows (CNN-LSTM) per step")
+    ap.add_argument("--lr", type=float, default=None, help="default 1e-3 (cnn), 1e-4 (cnn_lstm)")
+    ap.add_argument("--weight-decay", type=float, default=1e-5, help="Adam L2 penalty")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--max-frames", type=int, default=None, help="cap frames per split (smoke runs)")
+    ap.add_argument("--max-batches", type=int, default=None, help="cap batches per epoch (smoke / timing)")
+    ap.add_argument("--balance", choices=["none", "omega"], default="none",
+                    help="omega: per-frame loss weights ~ (count of its |omega| bin)^-power, mean 1")
+    ap.add_argument("--balance-power", type=float, default=0.5)
+    ap.add_argument("--balance-bin", type=float, default=0.2, help="|omega| bin width, rad/s")
+    ap.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto")
+    ap.add_argument("--bf16", action="store_true", help="autocast bfloat16 for the training forward pass")
+    ap.add_argument("--patience", type=int, default=8, help="early stopping: epochs without eval1 improvement")
+    ap.add_argument("--lr-patience", type=int, default=2, help="ReduceLROnPlateau patience")
+    ap.add_argument("--lr-factor", type=float, default=0.5)
+    ap.add_argument("--chunk", type=int, default=64, help="CNN-LSTM: target frames per episode chunk")
+    ap.add_argument("--hidden", type=int, default=256, help="CNN-LSTM: LSTM hidden size per direction")
+    ap.add_argument("--checkpoint-minutes", type=float, default=10.0)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--resume", action="store_true")
+    ap.add_argument("--no-progress", action="store_true", help="no tqdm bar (log files)")
+    ap.add_argument("--stop-after-batches", type=int, default=None, help=argparse.SUPPRESS)  # tests: simulated kill
+    return ap.parse_args(argv)
+
+
+def _rng_state():
+    s = {"torch": torch.get_rng_state()}
+    if torch.cuda.is_available():
+        s["cuda"] = torch.cuda.get_rng_state_all()
+    return s
+
+
+def _set_rng_state(s):
+    torch.set_rng_state(s["torch"])
+    if "cuda" in s and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(s["cuda"])
+
+
+def epoch_order(n: int, seed: int, epoch: int) -> np.ndarray:
+    return np.random.default_rng([seed, epoch]).permutation(n)
+
+
+class Trainer:
+    def __init__(self, a):
+        self.a = a
+        self.out = Path(a.out)
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.dev = pick_device(a.device)
+        if self.dev.type == "cpu":
+            set_threads(a.threads)
+        seed_all(a.seed)
+        t0 = time.time()
+        self.train = load_split(a.data, "train", a.max_frames, mmap=True)
+        self.val = load_split(a.data, "eval1", a.max_frames, mmap=True)
+        self.stats = split_stats(self.train)
+        self.ptrain, self.pval = prepare(self.train, self.stats), prepare(self.val, self.stats)
+        print(f"data: train {self.train.n} frames, eval1 {self.val.n} frames ({time.time() - t0:.1f}s)", flush=True)
+        self.lid = torch.from_numpy(self.ptrain.lidar).to(self.dev)
+        self.goal = torch.from_numpy(self.ptrain.goal).to(self.dev)
+        self.tgt = torch.from_numpy(self.ptrain.target).to(self.dev)
+        w = (omega_weights(self.train.cmd, a.balance_bin, a.balance_power) if a.balance == "omega"
+             else np.ones(self.train.n, np.float32))
+        self.w = torch.from_numpy(w).to(self.dev)
+        self.config = default_config(a.model)
+        if a.model == "cnn_lstm":
+            self.config["hidden"] = a.hidden
+            self.chunks = make_chunks(self.train.episode_bounds(), a.chunk)
+        self.model = build_model(self.config).to(self.dev)
+        self.lr = a.lr if a.lr is not None else DEFAULT_LR[a.model]
+        self.opt = torch.optim.Adam(self.model.parameters(), lr=self.lr, weight_decay=a.weight_decay)
+        self.sched = torch.optim.lr_scheduler.ReduceLROnPlateau(self.opt, mode="min", factor=a.lr_factor,
+                                                                patience=a.lr_patience)
+        self.state = {"epoch": 0, "batch": 0, "sum_loss": 0.0, "n_batches": 0, "best_val": math.inf,
+                      "best_epoch": -1, "bad_epochs": 0, "history": [], "wall_time_s": 0.0,
+                      "epoch_wall_s": 0.0, "done": False}
+
+    # ------------------------------------------------------------------ checkpoints
+    def _ckpt(self, full: bool) -> dict:
+        d = {"config": self.config, "model": self.model.state_dict(), "stats": self.stats,
+             "data_root": str(Path(self.a.data).resolve()), "args": vars(self.a), "summary": self.summary()}
+        if full:
+            d.update(opt=self.opt.state_dict(), sched=self.sched.state_dict(), state=self.state, rng=_rng_state())
+        return d
+
+    def _save(self, name: str, full: bool):
+        tmp = self.out / (name + ".tmp")
+        torch.save(self._ckpt(full), tmp)
+        os.replace(tmp, self.out / name)
+
+    def resume(self):
+        p = self.out / "last.pt"
+        if not p.exists():
+            print(f"--resume: no {p}, starting fresh", flush=True)
+            return
+        ck = torch.load(p, map_location="cpu", weights_only=False)
+        old = ck.get("args", {})
+        for k in ("model", "batch", "chunk", "seed", "max_frames", "balance", "lr", "weight_decay", "hidden"):
+            if k in old and old[k] != getattr(self.a, k):
+                print(f"warning: --resume with {k}={getattr(self.a, k)!r}, the run used {old[k]!r}", flush=True)
+        self.config = ck["config"]
+        self.model = build_model(self.config).to(self.dev)
+        self.model.load_state_dict(ck["model"])
+        self.opt = torch.optim.Adam(self.model.parameters(), lr=self.lr, weight_decay=self.a.weight_decay)
+        self.opt.load_state_dict(ck["opt"])
+        self.sched.optimizer = self.opt
+        self.sched.load_state_dict(ck["sched"])
+        self.state = ck["state"]
+        _set_rng_state(ck["rng"])
+        print(f"resumed from {p}: epoch {self.state['epoch']} batch {self.state['batch']}", flush=True)
+
+    def summary(self) -> dict:
+        h = self.state["history"]
+        return {"worlds": self.train.meta.get("worlds", []), "train_frames": self.train.n, "val_frames": self.val.n,
+                "epochs": len(h), "final_train_loss": h[-1]["train_loss"] if h else None,
+                "final_val_loss": h[-1]["val_loss"] if h else None,
+                "best_val_loss": self.state["best_val"] if h else None, "best_epoch": self.state["best_epoch"],
+                "wall_time_s": self.state["wall_time_s"], "machine": machine_description(),
+                "balance": self.a.balance if self.a.balance == "none" else
+                f"omega(bin={self.a.balance_bin},power={self.a.balance_power})",
+                "git_revision": git_revision(), "seed": self.a.seed, "batch": self.a.batch,
+                "lr": self.lr, "weight_decay": self.a.weight_decay, "bf16": self.a.bf16,
+                "device": str(self.dev), "model_config": self.config}
+
+    # ------------------------------------------------------------------ steps
+    def _autocast(self):
+        return torch.autocast(self.dev.type, dtype=torch.bfloat16, enabled=self.a.bf16)
+
+    def n_batches(self) -> int:
+        if self.a.model == "cnn":
+            n = math.ceil(self.train.n / self.a.batch)
+        else:
+            n = math.ceil(len(self.chunks) / self.chunks_per_batch())
+        return min(n, self.a.max_batches) if self.a.max_batches else n
+
+    def chunks_per_batch(self) -> int:
+        return max(1, round(self.a.batch / self.a.chunk))
+
+    def step(self, order: np.ndarray, b: int) -> float:
+        self.model.train()
+        if self.a.model == "cnn":
+            idx = torch.from_numpy(order[b * self.a.batch:(b + 1) * self.a.batch]).to(self.dev)
+            with self._autocast():
+                pred = self.model(self.lid[idx], self.goal[idx])
+            se = (pred.float() - self.tgt[idx]) ** 2
+            loss = (se * self.w[idx, None]).mean()
+        else:
+            k = self.chunks_per_batch()
+            frames, win, _, win_frames = chunk_batch(self.chunks[order[b * k:(b + 1) * k]], SEQ_LEN)
+            # pad to fixed shapes (k full chunks) so oneDNN/cuDNN reuse their kernels; padded windows
+            # get zero weight, padded frames only feed padded windows
+            nf, nt = k * (self.a.chunk + SEQ_LEN - 1), k * self.a.chunk
+            mask = np.ones(nt, np.float32)
+            if len(frames) < nf:
+                frames = np.concatenate([frames, np.full(nf - len(frames), frames[-1])])
+            if len(win) < nt:
+                mask[len(win):] = 0.0
+                win = np.concatenate([win, np.repeat(win[-1:], nt - len(win), 0)])
+                win_frames = np.concatenate([win_frames, np.repeat(win_frames[-1:], nt - len(win_frames), 0)])
+            fr = torch.from_numpy(frames).to(self.dev)
+            wf = torch.from_numpy(win_frames).to(self.dev)
+            m = torch.from_numpy(mask).to(self.dev)
+            with self._autocast():
+                f = self.model.extractor(self.lid[fr], self.goal[fr])
+                pred = self.model.head(f[torch.from_numpy(win).to(self.dev)])  # [T,8,2]
+            se = (pred.float() - self.tgt[wf]) ** 2
+            loss = (se * (self.w[wf] * m[:, None])[..., None]).sum() / (m.sum() * SEQ_LEN * 2)
+        self.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.opt.step()
+        return float(loss.item())
+
+    def validate(self) -> dict:
+        if self.a.model == "cnn":
+            pred = predict_torch(self.model, self.pval, 1024, self.dev)
+            extra = {}
+        else:
+            pred, steps = predict_torch(self.model, self.pval, 1024, self.dev, all_steps=True)
+            bounds = self.val.episode_bounds()
+            wf = np.concatenate([np.maximum(np.arange(s, e)[:, None] + np.arange(-SEQ_LEN + 1, 1), s)
+                                 for s, e in bounds])
+            extra = {"val_loss_all_steps": float(((steps - self.pval.target[wf]) ** 2).mean())}
+        se = (pred - self.pval.target) ** 2
+        return {"val_loss": float(se.mean()), "val_mse_v": float(se[:, 0].mean()),
+                "val_mse_w": float(se[:, 1].mean()), **extra}
+
+    # ------------------------------------------------------------------ loop
+    def run(self):
+        a, st = self.a, self.state
+        try:
+            from tqdm import tqdm
+        except ImportError:  # pragma: no cover
+            tqdm = None
+        last_ck = time.time()
+        self._run_batches = 0
+        n_items = self.train.n if a.model == "cnn" else len(self.chunks)
+        while st["epoch"] < a.epochs and not st["done"]:
+            ep = st["epoch"]
+            order = epoch_order(n_items, a.seed, ep)
+            nb = self.n_batches()
+            bar = None
+            if tqdm is not None and not a.no_progress:
+                bar = tqdm(total=nb, initial=st["batch"], desc=f"epoch {ep + 1}/{a.epochs}", mininterval=2.0,
+                           file=sys.stderr, dynamic_ncols=True)
+            t_seg = time.time()
+            while st["batch"] < nb:
+                loss = self.step(order, st["batch"])
+                self._run_batches += 1
+                st["batch"] += 1
+                st["sum_loss"] += loss
+                st["n_batches"] += 1
+                if bar is not None:
+                    bar.update(1)
+                    bar.set_postfix(loss=f"{st['sum_loss'] / st['n_batches']:.4f}", refresh=False)
+                kill = a.stop_after_batches is not None and self._run_batches >= a.stop_after_batches
+                if (time.time() - last_ck > a.checkpoint_minutes * 60 or kill) and st["batch"] < nb:
+                    now = time.time()
+                    st["epoch_wall_s"] += now - t_seg
+                    st["wall_time_s"] += now - t_seg
+                    t_seg = now
+                    self._save("last.pt", True)
+                    last_ck = time.time()
+                    if kill:
+                        print(f"stopping after {a.stop_after_batches} batches (simulated kill)", flush=True)
+                        return
+            if bar is not None:
+                bar.close()
+            t_val = time.time()
+            val = self.validate()
+            now = time.time()
+            st["epoch_wall_s"] += now - t_seg
+            st["wall_time_s"] += now - t_seg
+            rec = {"epoch": ep + 1, "train_loss": st["sum_loss"] / max(st["n_batches"], 1), **val,
+                   "lr": self.opt.param_groups[0]["lr"], "epoch_wall_s": st["epoch_wall_s"],
+                   "val_wall_s": now - t_val, "s_per_batch": (st["epoch_wall_s"] - (now - t_val)) / max(nb, 1),
+                   "wall_time_s": st["wall_time_s"]}
+            st["history"].append(rec)
+            self.sched.step(val["val_loss"])
+            improved = val["val_loss"] < st["best_val"]
+            if improved:
+                st["best_val"], st["best_epoch"], st["bad_epochs"] = val["val_loss"], ep + 1, 0
+            else:
+                st["bad_epochs"] += 1
+            st.update(epoch=ep + 1, batch=0, sum_loss=0.0, n_batches=0, epoch_wall_s=0.0)
+            if st["bad_epochs"] >= a.patience:
+                st["done"] = True
+                print(f"early stopping: no eval1 improvement for {a.patience} epochs", flush=True)
+            if improved:
+                self._save("best.pt", False)
+            self._save("last.pt", True)
+            last_ck = time.time()
+            self.write_logs()
+            print(f"epoch {ep + 1}: train {rec['train_loss']:.4f} val {val['val_loss']:.4f} "
+                  f"(v {val['val_mse_v']:.4f}, w {val['val_mse_w']:.4f}) lr {rec['lr']:.2e} "
+                  f"{rec['epoch_wall_s']:.1f}s ({rec['s_per_batch']:.3f} s/batch){' *best*' if improved else ''}",
+                  flush=True)
+        self.finish()
+
+    def write_logs(self):
+        h = self.state["history"]
+        (self.out / "log.json").write_text(json.dumps(h, indent=1))
+        if h:
+            keys = list(dict.fromkeys(k for r in h for k in r))
+            with open(self.out / "log.csv", "w", newline="") as f:
+                wr = csv.DictWriter(f, fieldnames=keys)
+                wr.writeheader()
+                wr.writerows(h)
+
+    def finish(self):
+        s = self.summary()
+        (self.out / "summary.json").write_text(json.dumps(s, indent=1))
+        bp = self.out / "best.pt"
+        if bp.exists():  # refresh the final-run summary inside best.pt (weights unchanged)
+            ck = torch.load(bp, map_location="cpu", weights_only=False)
+            ck["summary"] = s
+            torch.save(ck, self.out / "best.pt.tmp")
+            os.replace(self.out / "best.pt.tmp", bp)
+        print(f"done: {s['epochs']} epochs, best val {s['best_val_loss']} (epoch {s['best_epoch']}), "
+              f"{s['wall_time_s']:.0f}s -> {self.out}", flush=True)
+
+
+def main(argv=None):
+    a = parse_args(argv)
+    t = Trainer(a)
+    if a.resume:
+        t.resume()
+    t.run()
+    return t
+
+
+if __name__ == "__main__":
+    main()

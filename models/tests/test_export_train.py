@@ -1,0 +1,61 @@
+import json
+
+import numpy as np
+import onnxruntime as ort
+import pytest
+import torch
+
+from e2enav_train import export, train
+from e2enav_train.common import sha256_file
+
+
+def test_random_init_export_round_trip(tmp_path, synth_root):
+    out = tmp_path / "m"
+    rep = export.main(["--random-init", "--seed", "1", "--data", str(synth_root), "--out", str(out)])
+    assert rep["head_split_err"] < 1e-5 and rep["cnn_ort_err"] < 1e-5 and rep["head_ort_err"] < 1e-5
+    for kind, comps in (("cnn", ["model"]), ("cnn_lstm", ["extractor", "head"])):
+        meta = json.loads((out / f"{kind}.json").read_text())
+        assert meta["format"] == "e2enav-model/1" and meta["kind"] == kind and meta["trained"] is False
+        assert meta["training"] is None and meta["lidar"]["no_return_sentinel"] == -1.0
+        assert sorted(meta["onnx"]) == sorted(comps)
+        for c in comps:
+            e = meta["onnx"][c]
+            assert sha256_file(out / e["file"]) == e["sha256"]
+            s = ort.InferenceSession(str(out / e["file"]), providers=["CPUExecutionProvider"])
+            assert [i.name for i in s.get_inputs()] == [i["name"] for i in e["inputs"]]
+            feeds = {i["name"]: np.zeros(i["shape"], np.float32) for i in e["inputs"]}
+            assert list(s.run(None, feeds)[0].shape) == e["outputs"][0]["shape"]
+    # fixtures: ORT reproduces the reference numbers
+    j = json.loads((out / "fixtures" / "cnn_reference.json").read_text())
+    s = ort.InferenceSession(str(out / "cnn.onnx"), providers=["CPUExecutionProvider"])
+    y = s.run(None, {"lidar": np.array(j["lidar_norm"], np.float32), "goal": np.array(j["goal_norm"], np.float32)})[0]
+    np.testing.assert_allclose(y, np.array(j["cmd_norm"]), atol=1e-5)
+    j = json.loads((out / "fixtures" / "cnn_lstm_reference.json").read_text())
+    assert len(j["features"]) >= 10 and len(j["windows"]) >= 3
+    se = ort.InferenceSession(str(out / "cnn_lstm_extractor.onnx"), providers=["CPUExecutionProvider"])
+    f = se.run(None, {"lidar": np.array(j["lidar_norm"], np.float32), "goal": np.array(j["goal_norm"], np.float32)})[0]
+    np.testing.assert_allclose(f, np.array(j["features"]), atol=1e-5)
+    sh = ort.InferenceSession(str(out / "cnn_lstm_head.onnx"), providers=["CPUExecutionProvider"])
+    for w in j["windows"]:  # repeated head calls on one session
+        y = sh.run(None, {"features": np.array(w["features"], np.float32)[None]})[0][0]
+        np.testing.assert_allclose(y, w["head_cmd_norm"], atol=1e-5)
+        np.testing.assert_allclose(np.array(w["features"]), f[w["frame_indices"]], atol=1e-5)
+
+
+def test_train_resume_is_exact(tmp_path, synth_root):
+    base = ["--model", "cnn_lstm", "--data", str(synth_root), "--epochs", "2", "--batch", "16", "--chunk", "8",
+            "--max-frames", "50", "--no-progress", "--balance", "omega"]
+    train.main(base + ["--out", str(tmp_path / "a")])
+    train.main(base + ["--out", str(tmp_path / "b"), "--stop-after-batches", "2"])
+    train.main(base + ["--out", str(tmp_path / "b"), "--resume"])
+    ha = json.loads((tmp_path / "a" / "log.json").read_text())
+    hb = json.loads((tmp_path / "b" / "log.json").read_text())
+    # identical up to float reduction-order noise of oneDNN kernels chosen in a fresh process
+    for ra, rb in zip(ha, hb, strict=True):
+        assert rb["train_loss"] == pytest.approx(ra["train_loss"], rel=1e-5)
+        assert rb["val_loss"] == pytest.approx(ra["val_loss"], rel=1e-5)
+    wa = torch.load(tmp_path / "a" / "last.pt", weights_only=False)["model"]
+    wb = torch.load(tmp_path / "b" / "last.pt", weights_only=False)["model"]
+    assert max((wa[k] - wb[k]).abs().max().item() for k in wa) < 1e-5
+    ck = torch.load(tmp_path / "a" / "best.pt", weights_only=False)
+    assert ck["summary"]["epochs"] == 2 and ck["summary"]["balance"].startswith("omega")

@@ -1,0 +1,32 @@
+import numpy as np
+
+from e2enav_train.data import chunk_batch, episode_bounds, make_chunks, omega_weights, window_index
+
+
+def test_window_padding_repeats_first_frame():
+    np.testing.assert_array_equal(window_index(10, 10), [10] * 8)
+    np.testing.assert_array_equal(window_index(13, 10), [10, 10, 10, 10, 10, 11, 12, 13])
+    np.testing.assert_array_equal(window_index(20, 10), np.arange(13, 21))
+
+
+def test_chunks_cover_every_frame_once_and_windows_match():
+    episode = np.array([0] * 5 + [1] * 23 + [2] * 9)
+    b = episode_bounds(episode)
+    np.testing.assert_array_equal(b, [[0, 5], [5, 28], [28, 37]])
+    ch = make_chunks(b, 6)
+    frames, win, targets, win_frames = chunk_batch(ch)
+    np.testing.assert_array_equal(np.sort(targets), np.arange(len(episode)))
+    for t, wf, w in zip(targets, win_frames, win):
+        es = b[np.searchsorted(b[:, 1], t, side="right"), 0]
+        np.testing.assert_array_equal(wf, window_index(t, es))
+        np.testing.assert_array_equal(frames[w], wf)  # extractor rows point at the right frames
+    # extractor runs on each frame at most once per chunk (+ <= 7 context frames)
+    assert len(frames) <= len(episode) + 7 * len(ch)
+
+
+def test_omega_weights_favour_rare_turns():
+    cmd = np.zeros((1000, 2), np.float32)
+    cmd[:50, 1] = 2.0
+    w = omega_weights(cmd)
+    assert abs(w.mean() - 1.0) < 1e-5
+    assert w[0] > w[-1] * 3

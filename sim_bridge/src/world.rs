@@ -1,0 +1,587 @@
+//! Worlds: static geometry (walls, boxes, circles, polygons), seeded random obstacles and
+//! ROS map_server occupancy maps, loaded from TOML files under `config/worlds/`.
+//!
+//! File format (all lengths in metres, angles in radians, see `config/worlds/README.md`):
+//! ```toml
+//! name = "rooms_a"
+//! size = [8.0, 6.0]            # outer walls around [0, w] x [0, h] (omit with a map)
+//! wall_thickness = 0.1         # optional, default 0.1
+//! [[wall]]    from = [4.0, 0.0], to = [4.0, 2.5], thickness = 0.1   # thickness optional
+//! [[box]]     center = [2.0, 2.0], size = [0.5, 0.8], yaw = 0.3      # yaw optional
+//! [[circle]]  center = [5.0, 1.0], radius = 0.2
+//! [[polygon]] points = [[1, 1], [2, 1], [1.5, 2]]
+//! [[random]]  kind = "chair", count = 6, region = [[0.5, 0.5], [7.5, 5.5]]  # region optional
+//! [map]       yaml = "maps/office.yaml"   # relative to the world file
+//! ```
+//! Random obstacles are re-drawn for every layout seed ([`WorldSpec::instantiate`]), so a
+//! seed fixes the layout bit for bit.
+
+use std::path::{Path, PathBuf};
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Deserialize;
+
+use crate::geometry::{Circle, Polygon, Segment, Vec2};
+
+/// Errors from loading a world file or a map.
+#[derive(Debug, thiserror::Error)]
+pub enum WorldError {
+    #[error("cannot read world file {path}: {source}")]
+    Read { path: PathBuf, source: std::io::Error },
+    #[error("world file {path} is not valid: {message}")]
+    Parse { path: PathBuf, message: String },
+    #[error("world file {path}: field `{field}` is invalid: {message}")]
+    Invalid { path: PathBuf, field: String, message: String },
+    #[error("map {path}: {message}")]
+    Map { path: PathBuf, message: String },
+    #[error("world {name:?} not found in {dir} (known: {known})")]
+    NotFound { name: String, dir: PathBuf, known: String },
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawWorld {
+    name: String,
+    #[serde(default)]
+    description: String,
+    size: Option<[f64; 2]>,
+    wall_thickness: Option<f64>,
+    #[serde(default)]
+    wall: Vec<RawWall>,
+    #[serde(default, rename = "box")]
+    boxes: Vec<RawBox>,
+    #[serde(default)]
+    circle: Vec<RawCircle>,
+    #[serde(default)]
+    polygon: Vec<RawPolygon>,
+    #[serde(default)]
+    random: Vec<RawRandom>,
+    map: Option<RawMap>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawWall {
+    from: [f64; 2],
+    to: [f64; 2],
+    thickness: Option<f64>,
+}
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawBox {
+    center: [f64; 2],
+    size: [f64; 2],
+    #[serde(default)]
+    yaw: f64,
+}
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawCircle {
+    center: [f64; 2],
+    radius: f64,
+}
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawPolygon {
+    points: Vec<[f64; 2]>,
+}
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawRandom {
+    kind: String,
+    count: usize,
+    region: Option<[[f64; 2]; 2]>,
+}
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawMap {
+    yaml: PathBuf,
+}
+
+/// Kinds of randomly placed obstacles, sized like the furniture the thesis's worlds had.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RandomKind {
+    /// 0.45 × 0.45 m box.
+    Chair,
+    /// 0.8 × 1.2 m box.
+    Table,
+    /// Circle of radius 0.2 m.
+    Person,
+    /// Box with sides 0.2–0.6 m.
+    Crate,
+    /// Circle of radius 0.05–0.15 m (posts, bins).
+    Post,
+}
+
+impl RandomKind {
+    fn parse(s: &str) -> Option<Self> {
+        Some(match s {
+            "chair" => Self::Chair,
+            "table" => Self::Table,
+            "person" => Self::Person,
+            "crate" | "box" => Self::Crate,
+            "post" | "circle" => Self::Post,
+            _ => return None,
+        })
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct RandomSpec {
+    pub kind: RandomKind,
+    pub count: usize,
+    pub region: (Vec2, Vec2),
+}
+
+/// A validated world description; [`WorldSpec::instantiate`] turns it into a [`World`].
+#[derive(Debug, Clone)]
+pub struct WorldSpec {
+    pub name: String,
+    pub description: String,
+    pub bounds: (Vec2, Vec2),
+    pub polygons: Vec<Polygon>,
+    pub circles: Vec<Circle>,
+    pub random: Vec<RandomSpec>,
+    pub map: Option<OccupancyGrid>,
+}
+
+/// A ROS map_server occupancy grid: `occupied[row * width + col]`, row 0 at the bottom (y = origin.y).
+#[derive(Debug, Clone)]
+pub struct OccupancyGrid {
+    pub resolution: f64,
+    pub origin: Vec2,
+    pub width: usize,
+    pub height: usize,
+    pub occupied: Vec<bool>,
+}
+
+#[derive(Debug, Deserialize)]
+struct RawMapYaml {
+    image: PathBuf,
+    resolution: f64,
+    origin: Vec<f64>,
+    #[serde(default)]
+    negate: i32,
+    occupied_thresh: f64,
+    #[serde(default = "default_free")]
+    #[allow(dead_code)]
+    free_thresh: f64,
+}
+fn default_free() -> f64 {
+    0.196
+}
+
+impl OccupancyGrid {
+    /// Load a map_server YAML and its image (PGM or PNG). Cells whose occupancy probability
+    /// exceeds `occupied_thresh` are obstacles; unknown cells count as free.
+    pub fn load(yaml_path: &Path) -> Result<Self, WorldError> {
+        let err = |m: String| WorldError::Map { path: yaml_path.to_path_buf(), message: m };
+        let text = std::fs::read_to_string(yaml_path).map_err(|e| err(format!("cannot read: {e}")))?;
+        let raw: RawMapYaml = serde_yaml::from_str(&text).map_err(|e| err(format!("bad YAML: {e}")))?;
+        if !(raw.resolution.is_finite() && raw.resolution > 0.0) {
+            return Err(err(format!("field `resolution` must be > 0, got {}", raw.resolution)));
+        }
+        if raw.origin.len() < 2 || raw.origin.iter().any(|v| !v.is_finite()) {
+            return Err(err(format!("field `origin` must be [x, y, yaw] with finite values, got {:?}", raw.origin)));
+        }
+        if !(0.0..=1.0).contains(&raw.occupied_thresh) {
+            return Err(err(format!("field `occupied_thresh` must be in [0, 1], got {}", raw.occupied_thresh)));
+        }
+        let img_path = yaml_path.parent().unwrap_or(Path::new(".")).join(&raw.image);
+        let img = image::open(&img_path)
+            .map_err(|e| err(format!("field `image`: cannot decode {}: {e}", img_path.display())))?
+            .to_luma8();
+        let (width, height) = (img.width() as usize, img.height() as usize);
+        if width == 0 || height == 0 || width * height > 16_000_000 {
+            return Err(err(format!("image {} has unusable size {width}×{height}", img_path.display())));
+        }
+        let mut occupied = vec![false; width * height];
+        for (x, y, p) in img.enumerate_pixels() {
+            let v = p.0[0] as f64 / 255.0;
+            let occ = if raw.negate != 0 { v } else { 1.0 - v };
+            // Image row 0 is the top of the map; grid row 0 is the bottom.
+            let row = height - 1 - y as usize;
+            occupied[row * width + x as usize] = occ > raw.occupied_thresh;
+        }
+        Ok(Self { resolution: raw.resolution, origin: Vec2::new(raw.origin[0], raw.origin[1]), width, height, occupied })
+    }
+
+    pub fn is_occupied_cell(&self, col: i64, row: i64) -> bool {
+        col >= 0 && row >= 0 && (col as usize) < self.width && (row as usize) < self.height && self.occupied[row as usize * self.width + col as usize]
+    }
+
+    fn cell_of(&self, p: Vec2) -> (i64, i64) {
+        (((p.x - self.origin.x) / self.resolution).floor() as i64, ((p.y - self.origin.y) / self.resolution).floor() as i64)
+    }
+
+    /// Exact ray cast against the occupied cells' squares (Amanatides–Woo traversal).
+    pub fn ray_hit(&self, origin: Vec2, dir: Vec2, max: f64) -> Option<f64> {
+        let (mut cx, mut cy) = self.cell_of(origin);
+        if self.is_occupied_cell(cx, cy) {
+            return Some(0.0);
+        }
+        let r = self.resolution;
+        let step_x = if dir.x > 0.0 { 1 } else { -1 };
+        let step_y = if dir.y > 0.0 { 1 } else { -1 };
+        let next_bx = self.origin.x + (cx + if dir.x > 0.0 { 1 } else { 0 }) as f64 * r;
+        let next_by = self.origin.y + (cy + if dir.y > 0.0 { 1 } else { 0 }) as f64 * r;
+        let mut t_max_x = if dir.x.abs() > 1e-12 { (next_bx - origin.x) / dir.x } else { f64::INFINITY };
+        let mut t_max_y = if dir.y.abs() > 1e-12 { (next_by - origin.y) / dir.y } else { f64::INFINITY };
+        let t_dx = if dir.x.abs() > 1e-12 { r / dir.x.abs() } else { f64::INFINITY };
+        let t_dy = if dir.y.abs() > 1e-12 { r / dir.y.abs() } else { f64::INFINITY };
+        loop {
+            let t = if t_max_x < t_max_y {
+                cx += step_x;
+                let t = t_max_x;
+                t_max_x += t_dx;
+                t
+            } else {
+                cy += step_y;
+                let t = t_max_y;
+                t_max_y += t_dy;
+                t
+            };
+            if t > max {
+                return None;
+            }
+            if cx < -1 || cy < -1 || cx > self.width as i64 || cy > self.height as i64 {
+                return None;
+            }
+            if self.is_occupied_cell(cx, cy) {
+                return Some(t);
+            }
+        }
+    }
+
+    /// Exact distance from `p` to the nearest occupied square within `search` metres
+    /// (returns `search` when none is that close).
+    pub fn distance(&self, p: Vec2, search: f64) -> f64 {
+        let (cx, cy) = self.cell_of(p);
+        let n = (search / self.resolution).ceil() as i64 + 1;
+        let mut best = search;
+        for row in (cy - n)..=(cy + n) {
+            for col in (cx - n)..=(cx + n) {
+                if !self.is_occupied_cell(col, row) {
+                    continue;
+                }
+                let x0 = self.origin.x + col as f64 * self.resolution;
+                let y0 = self.origin.y + row as f64 * self.resolution;
+                let dx = (x0 - p.x).max(0.0).max(p.x - (x0 + self.resolution));
+                let dy = (y0 - p.y).max(0.0).max(p.y - (y0 + self.resolution));
+                best = best.min((dx * dx + dy * dy).sqrt());
+            }
+        }
+        best
+    }
+
+    pub fn bounds(&self) -> (Vec2, Vec2) {
+        (self.origin, self.origin + Vec2::new(self.width as f64, self.height as f64) * self.resolution)
+    }
+}
+
+impl WorldSpec {
+    /// Load and validate a world file.
+    pub fn load(path: &Path) -> Result<Self, WorldError> {
+        let text = std::fs::read_to_string(path).map_err(|source| WorldError::Read { path: path.to_path_buf(), source })?;
+        Self::parse(&text, path)
+    }
+
+    /// Parse world TOML; `path` names the file in errors and anchors relative map paths.
+    pub fn parse(text: &str, path: &Path) -> Result<Self, WorldError> {
+        let raw: RawWorld = toml::from_str(text).map_err(|e| WorldError::Parse { path: path.to_path_buf(), message: e.to_string() })?;
+        let invalid = |field: &str, message: String| WorldError::Invalid { path: path.to_path_buf(), field: field.to_string(), message };
+        let finite2 = |v: [f64; 2]| v.iter().all(|x| x.is_finite());
+        let v2 = |v: [f64; 2]| Vec2::new(v[0], v[1]);
+
+        let map = match &raw.map {
+            Some(m) => Some(OccupancyGrid::load(&path.parent().unwrap_or(Path::new(".")).join(&m.yaml))?),
+            None => None,
+        };
+        let thickness = raw.wall_thickness.unwrap_or(0.1);
+        if !(thickness.is_finite() && thickness > 0.0 && thickness < 2.0) {
+            return Err(invalid("wall_thickness", format!("expected a thickness in (0, 2) m, got {thickness}")));
+        }
+        let mut polygons = Vec::new();
+        let bounds = match (raw.size, &map) {
+            (Some(s), _) => {
+                if !(finite2(s) && s[0] >= 1.0 && s[1] >= 1.0 && s[0] <= 200.0 && s[1] <= 200.0) {
+                    return Err(invalid("size", format!("expected [width, height] in [1, 200] m, got {s:?}")));
+                }
+                let (w, h) = (s[0], s[1]);
+                let c = [(0.0, 0.0), (w, 0.0), (w, h), (0.0, h)];
+                for i in 0..4 {
+                    let (a, b) = (c[i], c[(i + 1) % 4]);
+                    polygons.push(Polygon::thick_segment(Vec2::new(a.0, a.1), Vec2::new(b.0, b.1), thickness));
+                }
+                (Vec2::zeros(), Vec2::new(w, h))
+            }
+            (None, Some(m)) => m.bounds(),
+            (None, None) => return Err(invalid("size", "a world needs `size` or a `[map]`".into())),
+        };
+        for (i, w) in raw.wall.iter().enumerate() {
+            let t = w.thickness.unwrap_or(thickness);
+            if !(finite2(w.from) && finite2(w.to)) || (v2(w.from) - v2(w.to)).norm() < 1e-6 || !(t > 0.0 && t.is_finite()) {
+                return Err(invalid(&format!("wall[{i}]"), format!("expected distinct finite end points and thickness > 0, got from {:?} to {:?} thickness {t}", w.from, w.to)));
+            }
+            polygons.push(Polygon::thick_segment(v2(w.from), v2(w.to), t));
+        }
+        for (i, b) in raw.boxes.iter().enumerate() {
+            if !(finite2(b.center) && finite2(b.size) && b.size[0] > 0.0 && b.size[1] > 0.0 && b.yaw.is_finite()) {
+                return Err(invalid(&format!("box[{i}]"), format!("expected finite center, size > 0 and yaw, got center {:?} size {:?} yaw {}", b.center, b.size, b.yaw)));
+            }
+            polygons.push(Polygon::rectangle(v2(b.center), v2(b.size), b.yaw));
+        }
+        let mut circles = Vec::new();
+        for (i, c) in raw.circle.iter().enumerate() {
+            if !(finite2(c.center) && c.radius.is_finite() && c.radius > 0.0) {
+                return Err(invalid(&format!("circle[{i}]"), format!("expected finite center and radius > 0, got center {:?} radius {}", c.center, c.radius)));
+            }
+            circles.push(Circle { c: v2(c.center), r: c.radius });
+        }
+        for (i, p) in raw.polygon.iter().enumerate() {
+            let poly = Polygon { points: p.points.iter().map(|&q| v2(q)).collect() };
+            if p.points.len() < 3 || !p.points.iter().all(|&q| finite2(q)) || poly.signed_area2().abs() < 1e-9 {
+                return Err(invalid(&format!("polygon[{i}]"), format!("expected ≥ 3 finite points enclosing a non-zero area, got {:?}", p.points)));
+            }
+            polygons.push(poly);
+        }
+        let mut random = Vec::new();
+        for (i, r) in raw.random.iter().enumerate() {
+            let kind = RandomKind::parse(&r.kind).ok_or_else(|| invalid(&format!("random[{i}].kind"), format!("expected one of chair, table, person, crate, post; got {:?}", r.kind)))?;
+            if r.count > 200 {
+                return Err(invalid(&format!("random[{i}].count"), format!("expected at most 200, got {}", r.count)));
+            }
+            let region = match r.region {
+                Some([a, b]) => {
+                    if !(finite2(a) && finite2(b) && b[0] > a[0] && b[1] > a[1]) {
+                        return Err(invalid(&format!("random[{i}].region"), format!("expected [[xmin, ymin], [xmax, ymax]] with max > min, got {:?}", [a, b])));
+                    }
+                    (v2(a), v2(b))
+                }
+                None => bounds,
+            };
+            random.push(RandomSpec { kind, count: r.count, region });
+        }
+        Ok(Self { name: raw.name, description: raw.description, bounds, polygons, circles, random, map })
+    }
+
+    /// Build the concrete world for a layout seed: static geometry plus freshly drawn
+    /// random obstacles (placed so they do not overlap each other).
+    pub fn instantiate(&self, layout_seed: u64) -> World {
+        let mut rng = ChaCha8Rng::seed_from_u64(layout_seed);
+        let mut world = World::from_parts(self.name.clone(), self.bounds, self.polygons.clone(), self.circles.clone(), self.map.clone());
+        for spec in &self.random {
+            for _ in 0..spec.count {
+                for _attempt in 0..50 {
+                    let p = Vec2::new(rng.random_range(spec.region.0.x..spec.region.1.x), rng.random_range(spec.region.0.y..spec.region.1.y));
+                    let yaw = rng.random_range(0.0..std::f64::consts::PI);
+                    let (poly, circle, extent) = match spec.kind {
+                        RandomKind::Chair => (Some(Polygon::rectangle(p, Vec2::new(0.45, 0.45), yaw)), None, 0.32),
+                        RandomKind::Table => (Some(Polygon::rectangle(p, Vec2::new(0.8, 1.2), yaw)), None, 0.73),
+                        RandomKind::Crate => {
+                            let s = Vec2::new(rng.random_range(0.2..0.6), rng.random_range(0.2..0.6));
+                            (Some(Polygon::rectangle(p, s, yaw)), None, s.norm() / 2.0)
+                        }
+                        RandomKind::Person => (None, Some(Circle { c: p, r: 0.2 }), 0.2),
+                        RandomKind::Post => {
+                            let r = rng.random_range(0.05..0.15);
+                            (None, Some(Circle { c: p, r }), r)
+                        }
+                    };
+                    // Keep a robot-sized gap to everything already there, so clutter stays passable.
+                    if world.clearance(p) < extent + 0.35 {
+                        continue;
+                    }
+                    if let Some(poly) = poly {
+                        world.add_polygon(poly);
+                    }
+                    if let Some(c) = circle {
+                        world.add_circle(c);
+                    }
+                    break;
+                }
+            }
+        }
+        world
+    }
+}
+
+/// A concrete world: everything the lidar can see and the robot can hit.
+#[derive(Debug, Clone)]
+pub struct World {
+    pub name: String,
+    pub bounds: (Vec2, Vec2),
+    pub polygons: Vec<Polygon>,
+    pub circles: Vec<Circle>,
+    segments: Vec<Segment>,
+    pub map: Option<OccupancyGrid>,
+}
+
+impl World {
+    pub fn from_parts(name: String, bounds: (Vec2, Vec2), polygons: Vec<Polygon>, circles: Vec<Circle>, map: Option<OccupancyGrid>) -> Self {
+        let segments = polygons.iter().flat_map(|p| p.edges().collect::<Vec<_>>()).collect();
+        Self { name, bounds, polygons, circles, segments, map }
+    }
+
+    pub fn add_polygon(&mut self, p: Polygon) {
+        self.segments.extend(p.edges());
+        self.polygons.push(p);
+    }
+
+    pub fn add_circle(&mut self, c: Circle) {
+        self.circles.push(c);
+    }
+
+    /// Distance along a unit ray to the first surface, if within `max`.
+    pub fn ray_cast(&self, origin: Vec2, dir: Vec2, max: f64) -> Option<f64> {
+        let mut best = f64::INFINITY;
+        for s in &self.segments {
+            if let Some(t) = s.ray_hit(origin, dir) {
+                best = best.min(t);
+            }
+        }
+        for c in &self.circles {
+            if let Some(t) = c.ray_hit(origin, dir) {
+                best = best.min(t);
+            }
+        }
+        if let Some(m) = &self.map {
+            if let Some(t) = m.ray_hit(origin, dir, max.min(best)) {
+                best = best.min(t);
+            }
+        }
+        (best <= max).then_some(best)
+    }
+
+    /// Distance from `p` to the nearest obstacle surface; 0 when `p` is inside an obstacle.
+    /// Map cells further than 2 m are not searched (clearance is capped at 2 m for maps).
+    pub fn clearance(&self, p: Vec2) -> f64 {
+        let mut best = f64::INFINITY;
+        for poly in &self.polygons {
+            if poly.contains(p) {
+                return 0.0;
+            }
+        }
+        for s in &self.segments {
+            best = best.min(s.distance(p));
+        }
+        for c in &self.circles {
+            best = best.min(c.distance(p).max(0.0));
+        }
+        if let Some(m) = &self.map {
+            best = best.min(m.distance(p, 2.0));
+        }
+        best
+    }
+
+    pub fn in_bounds(&self, p: Vec2) -> bool {
+        p.x >= self.bounds.0.x && p.y >= self.bounds.0.y && p.x <= self.bounds.1.x && p.y <= self.bounds.1.y
+    }
+}
+
+/// Directory holding the world files: `$E2ENAV_WORLDS`, else `config/worlds` of this checkout.
+pub fn default_world_dir() -> PathBuf {
+    if let Ok(d) = std::env::var("E2ENAV_WORLDS") {
+        return PathBuf::from(d);
+    }
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/worlds")
+}
+
+/// Resolve a world by name (`eval1`) or by path (`my/world.toml`).
+pub fn load_world(name_or_path: &str, dir: &Path) -> Result<WorldSpec, WorldError> {
+    let p = Path::new(name_or_path);
+    if p.extension().is_some_and(|e| e == "toml") || p.is_file() {
+        return WorldSpec::load(p);
+    }
+    let file = dir.join(format!("{name_or_path}.toml"));
+    if file.is_file() {
+        return WorldSpec::load(&file);
+    }
+    let mut known: Vec<String> = std::fs::read_dir(dir)
+        .map(|rd| rd.filter_map(|e| e.ok()).filter_map(|e| e.path().file_stem().map(|s| s.to_string_lossy().into_owned())).filter(|s| s != "README").collect())
+        .unwrap_or_default();
+    known.sort();
+    Err(WorldError::NotFound { name: name_or_path.to_string(), dir: dir.to_path_buf(), known: known.join(", ") })
+}
+
+/// The world sets the project ships: 8 training worlds, `eval1` for validation, `eval2` unseen.
+pub const TRAIN_WORLDS: [&str; 8] = ["rooms_a", "rooms_b", "corridor_a", "corridor_b", "clutter_a", "clutter_b", "office", "warehouse_map"];
+pub const VALIDATION_WORLD: &str = "eval1";
+pub const TEST_WORLD: &str = "eval2";
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(s: &str) -> Result<WorldSpec, WorldError> {
+        WorldSpec::parse(s, Path::new("test.toml"))
+    }
+
+    #[test]
+    fn bad_world_files_name_the_field() {
+        let e = parse("name = \"x\"\nsize = [0.5, 4]\n").unwrap_err().to_string();
+        assert!(e.contains("test.toml") && e.contains("size"), "{e}");
+        let e = parse("name = \"x\"\nsize = [4, 4]\n[[circle]]\ncenter = [1, 1]\nradius = -1\n").unwrap_err().to_string();
+        assert!(e.contains("circle[0]") && e.contains("radius"), "{e}");
+        let e = parse("name = \"x\"\nsize = [4, 4]\n[[polygon]]\npoints = [[0,0],[1,1],[2,2]]\n").unwrap_err().to_string();
+        assert!(e.contains("polygon[0]") && e.contains("area"), "{e}");
+        let e = parse("name = \"x\"\nsize = [4, 4]\nbogus = 1\n").unwrap_err().to_string();
+        assert!(e.contains("bogus"), "{e}");
+        let e = parse("name = \"x\"\nsize = [4, 4]\n[[random]]\nkind = \"sofa\"\ncount = 2\n").unwrap_err().to_string();
+        assert!(e.contains("random[0].kind") && e.contains("sofa"), "{e}");
+        let e = parse("name = \"x\"\n[map]\nyaml = \"nope.yaml\"\n").unwrap_err().to_string();
+        assert!(e.contains("nope.yaml"), "{e}");
+    }
+
+    #[test]
+    fn ray_cast_in_a_square_room_matches_hand_computed_ranges() {
+        // 4 × 4 room, 0.1 m walls centred on the boundary: inner faces at 0.05 and 3.95.
+        let spec = parse("name = \"room\"\nsize = [4, 4]\n[[circle]]\ncenter = [3, 2]\nradius = 0.25\n").unwrap();
+        let w = spec.instantiate(0);
+        let o = Vec2::new(1.0, 2.0);
+        let east = w.ray_cast(o, Vec2::new(1.0, 0.0), 10.0).unwrap();
+        assert!((east - 1.75).abs() < 1e-9, "{east}");
+        let west = w.ray_cast(o, Vec2::new(-1.0, 0.0), 10.0).unwrap();
+        assert!((west - 0.95).abs() < 1e-9, "{west}");
+        let north = w.ray_cast(o, Vec2::new(0.0, 1.0), 10.0).unwrap();
+        assert!((north - 1.95).abs() < 1e-9, "{north}");
+        // 45° towards the north-east corner region: hits y = 3.95 at x = 2.95 → 1.95·√2.
+        let ne = w.ray_cast(o, Vec2::new(1.0, 1.0).normalize(), 10.0).unwrap();
+        assert!((ne - 1.95 * 2f64.sqrt()).abs() < 1e-9, "{ne}");
+        assert!(w.ray_cast(o, Vec2::new(-1.0, 0.0), 0.5).is_none());
+        assert!((w.clearance(o) - 0.95).abs() < 1e-9);
+        assert!((w.clearance(Vec2::new(3.0, 2.6)) - 0.35).abs() < 1e-9);
+        assert_eq!(w.clearance(Vec2::new(0.0, 2.0)), 0.0);
+    }
+
+    #[test]
+    fn grid_ray_cast_is_exact_on_cell_faces() {
+        // 10 × 10 cells of 0.1 m, column 7 occupied.
+        let mut occ = vec![false; 100];
+        for row in 0..10 {
+            occ[row * 10 + 7] = true;
+        }
+        let g = OccupancyGrid { resolution: 0.1, origin: Vec2::zeros(), width: 10, height: 10, occupied: occ };
+        let t = g.ray_hit(Vec2::new(0.25, 0.55), Vec2::new(1.0, 0.0), 5.0).unwrap();
+        assert!((t - 0.45).abs() < 1e-9, "{t}");
+        let d = Vec2::new(1.0, 0.5).normalize();
+        let t = g.ray_hit(Vec2::new(0.25, 0.25), d, 5.0).unwrap();
+        assert!((t - 0.45 / d.x).abs() < 1e-9, "{t}");
+        assert!(g.ray_hit(Vec2::new(0.25, 0.25), Vec2::new(-1.0, 0.0), 5.0).is_none());
+        assert!((g.distance(Vec2::new(0.5, 0.5), 2.0) - 0.2).abs() < 1e-9);
+    }
+
+    #[test]
+    fn random_layout_is_seeded() {
+        let spec = parse("name = \"c\"\nsize = [6, 6]\n[[random]]\nkind = \"chair\"\ncount = 5\n[[random]]\nkind = \"person\"\ncount = 3\n").unwrap();
+        let a = spec.instantiate(7);
+        let b = spec.instantiate(7);
+        let c = spec.instantiate(8);
+        assert_eq!(a.polygons, b.polygons);
+        assert_eq!(a.circles, b.circles);
+        assert_ne!(a.polygons, c.polygons);
+        assert_eq!(a.polygons.len(), 4 + 5);
+        assert_eq!(a.circles.len(), 3);
+    }
+}
