@@ -65,7 +65,7 @@ impl NavGrid {
         for row in 0..height {
             for col in 0..width {
                 let p = lo + Vec2::new((col as f64 + 0.5) * resolution, (row as f64 + 0.5) * resolution);
-                clearance[row * width + col] = world.clearance(p).min(Self::CAP) as f32;
+                clearance[row * width + col] = world.clearance_capped(p, Self::CAP).min(Self::CAP) as f32;
             }
         }
         Self { resolution, origin: lo, width, height, clearance }

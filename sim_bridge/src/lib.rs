@@ -11,3 +11,6 @@ pub mod lidar;
 pub mod robot;
 pub mod sim;
 pub mod world;
+pub mod collect;
+pub mod dataset;
+pub mod server;

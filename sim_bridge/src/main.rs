@@ -1,1 +1,296 @@
-fn main(){}
+//! `sim_bridge`: headless TurtleBot3 simulator process (see `sim_bridge --help`).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context, Result};
+use clap::{Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+
+use sim_bridge::collect::{collect, evaluate_expert, summarize};
+use sim_bridge::dataset::{FLAG_HARD_EPISODE, FLAG_HARD_TURN, FLAG_NEAR_OBSTACLE, FLAG_STARTUP};
+use sim_bridge::lidar::NoReturn;
+use sim_bridge::server::{serve, ClockMode, Controller, ServeConfig};
+use sim_bridge::sim::{Sim, SimConfig};
+use sim_bridge::world::{default_world_dir, load_world, TEST_WORLD, TRAIN_WORLDS, VALIDATION_WORLD};
+
+#[derive(Parser)]
+#[command(name = "sim_bridge", version, about = "Headless TurtleBot3-burger simulator, DWA + A* expert and data collector, over iceoryx2")]
+struct Cli {
+    /// Directory with the world files.
+    #[arg(long, global = true)]
+    worlds_dir: Option<PathBuf>,
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(clap::Args, Clone)]
+struct SimArgs {
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Lidar range noise σ (m).
+    #[arg(long, default_value_t = 0.01)]
+    noise: f64,
+    /// What a beam with no return reports.
+    #[arg(long, value_enum, default_value_t = NoReturn::Inf)]
+    no_return: NoReturn,
+    /// Goals lie inside this circle around the start (m).
+    #[arg(long, default_value_t = 3.0)]
+    goal_radius: f64,
+    /// Episode time limit (s of simulated time).
+    #[arg(long, default_value_t = 60.0)]
+    time_limit: f64,
+    /// Share of hard episodes: start near an obstacle facing it, goal behind.
+    #[arg(long, default_value_t = 0.0)]
+    hard_share: f64,
+}
+
+impl SimArgs {
+    fn config(&self) -> Result<SimConfig> {
+        if !(self.noise >= 0.0 && self.noise < 0.5) {
+            bail!("--noise must be in [0, 0.5) m, got {}", self.noise);
+        }
+        if !(self.goal_radius > 0.7 && self.goal_radius <= 20.0) {
+            bail!("--goal-radius must be in (0.7, 20] m, got {}", self.goal_radius);
+        }
+        if !(0.0..=1.0).contains(&self.hard_share) {
+            bail!("--hard-share must be in [0, 1], got {}", self.hard_share);
+        }
+        if !(self.time_limit > 1.0) {
+            bail!("--time-limit must be > 1 s, got {}", self.time_limit);
+        }
+        let mut c = SimConfig { seed: self.seed, ..Default::default() };
+        c.lidar.noise_std = self.noise;
+        c.lidar.no_return = self.no_return;
+        c.episode.goal_radius = self.goal_radius;
+        c.episode.time_limit_s = self.time_limit;
+        c.episode.hard_share = self.hard_share;
+        Ok(c)
+    }
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Run as the runtime's peer over iceoryx2 (scan, odom, goal out; cmd_vel in).
+    Serve {
+        #[arg(long, default_value = "eval2")]
+        world: String,
+        #[arg(long, default_value = e2enav::wire::DEFAULT_NAMESPACE)]
+        namespace: String,
+        #[arg(long, value_enum, default_value_t = ClockMode::Lockstep)]
+        clock: ClockMode,
+        #[arg(long, value_enum, default_value_t = Controller::External)]
+        controller: Controller,
+        /// Episodes to run (default: until stopped).
+        #[arg(long)]
+        episodes: Option<u64>,
+        #[arg(long, default_value_t = 0)]
+        first_episode: u64,
+        /// Stop after this many seconds of wall time.
+        #[arg(long)]
+        duration_s: Option<f64>,
+        /// Lockstep: seconds to wait for each command before stepping without it.
+        #[arg(long, default_value_t = 2.0)]
+        lockstep_timeout_s: f64,
+        /// Lockstep: seconds to wait for the first command.
+        #[arg(long, default_value_t = 60.0)]
+        startup_timeout_s: f64,
+        /// Append one JSON line per finished episode to this file.
+        #[arg(long)]
+        report: Option<PathBuf>,
+        #[command(flatten)]
+        sim: SimArgs,
+    },
+    /// Record expert demonstrations into NPY (+ the thesis's CSV layout).
+    Collect {
+        /// Output root; splits go to ROOT/train, ROOT/eval1, ROOT/eval2.
+        #[arg(long, default_value = "data/default")]
+        out: PathBuf,
+        /// Training frames in total (split evenly over the 8 training worlds).
+        #[arg(long, default_value_t = 250_000)]
+        frames: usize,
+        /// Frames for each of eval1 and eval2.
+        #[arg(long, default_value_t = 25_000)]
+        eval_frames: usize,
+        /// Skip the CSV files.
+        #[arg(long)]
+        no_csv: bool,
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+        #[command(flatten)]
+        sim: SimArgs,
+    },
+    /// Evaluate the expert in closed loop (no IPC) on worlds.
+    ExpertEval {
+        #[arg(long, value_delimiter = ',', default_value = "eval1,eval2")]
+        worlds: Vec<String>,
+        #[arg(long, default_value_t = 500)]
+        episodes: u64,
+        #[arg(long)]
+        json: Option<PathBuf>,
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+        #[command(flatten)]
+        sim: SimArgs,
+    },
+    /// List the worlds and their character.
+    Worlds,
+}
+
+fn threads(n: usize) -> usize {
+    if n > 0 {
+        n
+    } else {
+        std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+    }
+}
+
+fn bar(len: u64, what: &str) -> ProgressBar {
+    let b = ProgressBar::new(len);
+    b.set_style(ProgressStyle::with_template("{msg:>10} [{bar:40}] {pos}/{len} {per_sec} eta {eta}").expect("valid template").progress_chars("=> "));
+    b.set_message(what.to_string());
+    b
+}
+
+fn run(cli: Cli) -> Result<()> {
+    let dir = cli.worlds_dir.unwrap_or_else(default_world_dir);
+    match cli.cmd {
+        Cmd::Worlds => {
+            for entry in std::fs::read_dir(&dir).with_context(|| format!("reading {}", dir.display()))? {
+                let p = entry?.path();
+                if p.extension().is_some_and(|e| e == "toml") {
+                    let w = sim_bridge::world::WorldSpec::load(&p)?;
+                    println!("{:<14} {}", w.name, w.description);
+                }
+            }
+        }
+        Cmd::Serve { world, namespace, clock, controller, episodes, first_episode, duration_s, lockstep_timeout_s, startup_timeout_s, report, sim } => {
+            let spec = load_world(&world, &dir)?;
+            let mut s = Sim::new(spec, sim.config()?);
+            let stop = Arc::new(AtomicBool::new(false));
+            let flag = stop.clone();
+            ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed)).context("installing the SIGINT/SIGTERM handler")?;
+            let cfg = ServeConfig {
+                namespace,
+                clock,
+                controller,
+                episodes,
+                first_episode,
+                duration: duration_s.map(Duration::from_secs_f64),
+                lockstep_timeout: Duration::from_secs_f64(lockstep_timeout_s),
+                startup_timeout: Duration::from_secs_f64(startup_timeout_s),
+                report,
+            };
+            let t0 = Instant::now();
+            let reports = serve(&mut s, &cfg, &stop)?;
+            let steps: u64 = reports.iter().map(|r| r.steps).sum();
+            let sum = summarize(&reports);
+            eprintln!(
+                "sim_bridge: {} episodes, {} steps in {:.1} s wall ({:.0} steps/s, {:.0}× real time); success {:.3} collision {:.3} timeout {:.3}",
+                reports.len(),
+                steps,
+                t0.elapsed().as_secs_f64(),
+                steps as f64 / t0.elapsed().as_secs_f64(),
+                steps as f64 * 0.2 / t0.elapsed().as_secs_f64(),
+                sum.success_rate,
+                sum.collision_rate,
+                sum.timeout_rate
+            );
+        }
+        Cmd::Collect { out, frames, eval_frames, no_csv, threads: t, sim } => {
+            let cfg = sim.config()?;
+            let t = threads(t);
+            let train: Vec<_> = TRAIN_WORLDS.iter().map(|w| load_world(w, &dir)).collect::<Result<_, _>>()?;
+            let splits: [(&str, Vec<sim_bridge::world::WorldSpec>, usize); 3] = [
+                ("train", train, frames.div_ceil(TRAIN_WORLDS.len())),
+                (VALIDATION_WORLD, vec![load_world(VALIDATION_WORLD, &dir)?], eval_frames),
+                (TEST_WORLD, vec![load_world(TEST_WORLD, &dir)?], eval_frames),
+            ];
+            let mut summary = serde_json::Map::new();
+            for (split, worlds, per_world) in splits {
+                if per_world == 0 {
+                    continue;
+                }
+                let t0 = Instant::now();
+                let b = bar((per_world * worlds.len()) as u64, split);
+                let ids: Vec<u8> = (0..worlds.len() as u8).collect();
+                // Different seeds per split, so eval episodes are not train episodes replayed.
+                let split_cfg = SimConfig { seed: cfg.seed.wrapping_mul(31).wrapping_add(split.len() as u64 * 7919), ..cfg };
+                let (f, reports) = collect(&worlds, &ids, per_world, split_cfg, t, &b);
+                b.finish_and_clear();
+                let collect_s = t0.elapsed().as_secs_f64();
+                let d = out.join(split);
+                f.write(&d, !no_csv)?;
+                let s = summarize(&reports);
+                let names: Vec<&str> = worlds.iter().map(|w| w.name.as_str()).collect();
+                let meta = serde_json::json!({
+                    "worlds": names,
+                    "frames": f.len(),
+                    "episodes": reports.len(),
+                    "seed": split_cfg.seed,
+                    "hard_share_setting": split_cfg.episode.hard_share,
+                    "lidar": {"beams": 360, "angle_min": cfg.lidar.angle_min, "angle_increment": cfg.lidar.angle_increment, "range_min": cfg.lidar.range_min, "range_max": cfg.lidar.range_max, "noise_std": cfg.lidar.noise_std},
+                    "shares": {"hard_turn": f.share(FLAG_HARD_TURN), "startup": f.share(FLAG_STARTUP), "near_obstacle": f.share(FLAG_NEAR_OBSTACLE), "hard_episode": f.share(FLAG_HARD_EPISODE),
+                               "hard_turn_near_obstacle": f.flags.iter().filter(|x| **x & (FLAG_HARD_TURN | FLAG_NEAR_OBSTACLE) == (FLAG_HARD_TURN | FLAG_NEAR_OBSTACLE)).count() as f64 / f.len().max(1) as f64},
+                    "expert": s,
+                    "collect_seconds": collect_s,
+                    "frames_per_second": f.len() as f64 / collect_s,
+                });
+                std::fs::write(d.join("meta.json"), serde_json::to_string_pretty(&meta)?).with_context(|| format!("writing {}", d.join("meta.json").display()))?;
+                println!(
+                    "{split:<6} {:>7} frames {:>5} episodes in {collect_s:.1} s ({:.0} frames/s); hard-turn {:.3} start-up {:.3} near-obstacle {:.3}; expert success {:.3} collision {:.3}",
+                    f.len(),
+                    reports.len(),
+                    f.len() as f64 / collect_s,
+                    f.share(FLAG_HARD_TURN),
+                    f.share(FLAG_STARTUP),
+                    f.share(FLAG_NEAR_OBSTACLE),
+                    s.success_rate,
+                    s.collision_rate
+                );
+                summary.insert(split.to_string(), meta);
+            }
+            std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
+        }
+        Cmd::ExpertEval { worlds, episodes, json, threads: t, sim } => {
+            let cfg = sim.config()?;
+            let mut all = serde_json::Map::new();
+            println!("{:<14} {:>8} {:>8} {:>9} {:>8} {:>8} {:>9} {:>7} {:>8}", "world", "episodes", "success", "collision", "timeout", "no_prog", "time_s", "spl", "steps/s");
+            for w in &worlds {
+                let spec = load_world(w, &dir)?;
+                let b = bar(episodes, w);
+                let t0 = Instant::now();
+                let reports = evaluate_expert(&spec, episodes, cfg, threads(t), &b);
+                b.finish_and_clear();
+                let secs = t0.elapsed().as_secs_f64();
+                let steps: u64 = reports.iter().map(|r| r.steps).sum();
+                let s = summarize(&reports);
+                println!(
+                    "{:<14} {:>8} {:>8.3} {:>9.3} {:>8.3} {:>8.3} {:>9.2} {:>7.3} {:>8.0}",
+                    w, s.episodes, s.success_rate, s.collision_rate, s.timeout_rate, s.no_progress_rate, s.mean_time_to_goal_s, s.spl, steps as f64 / secs
+                );
+                for r in reports.iter().filter(|r| r.outcome != "success").take(5) {
+                    eprintln!("  {} episode {} ({}) hard={} start {:?} goal {:?} final {:?}", w, r.episode, r.outcome, r.hard, r.start, r.goal, r.final_pose);
+                }
+                all.insert(w.clone(), serde_json::json!({"summary": s, "seed": cfg.seed, "wall_seconds": secs, "steps": steps, "episodes": reports}));
+            }
+            if let Some(p) = json {
+                std::fs::write(&p, serde_json::to_string_pretty(&all)?).with_context(|| format!("writing {}", p.display()))?;
+            }
+        }
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    match run(Cli::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("sim_bridge: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

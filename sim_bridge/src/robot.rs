@@ -63,7 +63,7 @@ pub fn integrate(state: &mut RobotState, cmd_v: f64, cmd_w: f64, dt: f64, max_su
         state.w += (target_w - state.w).clamp(-limits.acc_w * h, limits.acc_w * h);
         let prev = *state;
         arc_step(state, h);
-        if world.clearance(state.pos()) < radius {
+        if world.clearance_capped(state.pos(), radius + 0.01) < radius {
             *state = prev;
             state.v = 0.0;
             state.w = 0.0;

@@ -457,6 +457,12 @@ impl World {
     /// Distance from `p` to the nearest obstacle surface; 0 when `p` is inside an obstacle.
     /// Map cells further than 2 m are not searched (clearance is capped at 2 m for maps).
     pub fn clearance(&self, p: Vec2) -> f64 {
+        self.clearance_capped(p, 2.0)
+    }
+
+    /// [`World::clearance`], but map cells further than `cap` are not searched (fast collision
+    /// checks: a result ≥ `cap` only means "at least `cap`" for map worlds).
+    pub fn clearance_capped(&self, p: Vec2, cap: f64) -> f64 {
         let mut best = f64::INFINITY;
         for poly in &self.polygons {
             if poly.contains(p) {
@@ -470,7 +476,7 @@ impl World {
             best = best.min(c.distance(p).max(0.0));
         }
         if let Some(m) = &self.map {
-            best = best.min(m.distance(p, 2.0));
+            best = best.min(m.distance(p, cap));
         }
         best
     }

@@ -1,0 +1,125 @@
+//! Expert runs without IPC: data collection and the expert's own closed-loop evaluation.
+//! Work is split per world over threads; results are merged in world order, so the output
+//! does not depend on the thread count.
+
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+
+use indicatif::ProgressBar;
+
+use crate::dataset::{goal_in_robot_frame, Frames, FLAG_HARD_EPISODE, FLAG_HARD_TURN, FLAG_NEAR_OBSTACLE, FLAG_STARTUP, HARD_TURN_OMEGA, NEAR_OBSTACLE_M, STARTUP_FRAMES};
+use crate::sim::{run_expert_episode, EpisodeReport, Sim, SimConfig};
+use crate::world::WorldSpec;
+
+/// Run `f` for each item on up to `threads` threads; results come back in item order.
+fn par_map<T: Sync, R: Send>(items: &[T], threads: usize, f: impl Fn(usize, &T) -> R + Sync) -> Vec<R> {
+    let next = AtomicUsize::new(0);
+    let out: Mutex<Vec<Option<R>>> = Mutex::new((0..items.len()).map(|_| None).collect());
+    std::thread::scope(|s| {
+        for _ in 0..threads.max(1).min(items.len().max(1)) {
+            s.spawn(|| loop {
+                let i = next.fetch_add(1, Ordering::Relaxed);
+                if i >= items.len() {
+                    break;
+                }
+                let r = f(i, &items[i]);
+                out.lock().expect("no poisoned worker")[i] = Some(r);
+            });
+        }
+    });
+    out.into_inner().expect("workers done").into_iter().map(|r| r.expect("every item ran")).collect()
+}
+
+/// Record expert demonstrations: about `frames_per_world` frames from each world (whole
+/// episodes). `world_ids[i]` is the index stored in `world.npy` for `worlds[i]`.
+pub fn collect(worlds: &[WorldSpec], world_ids: &[u8], frames_per_world: usize, cfg: SimConfig, threads: usize, bar: &ProgressBar) -> (Frames, Vec<EpisodeReport>) {
+    let parts = par_map(worlds, threads, |i, spec| {
+        let mut sim = Sim::new(spec.clone(), SimConfig { seed: cfg.seed.wrapping_add(1000 * i as u64), ..cfg });
+        let mut frames = Frames::default();
+        let mut reports = Vec::new();
+        let mut ep = 0u64;
+        while frames.len() < frames_per_world {
+            let before = frames.len();
+            let episode_id = (i as i32) * 1_000_000 + ep as i32;
+            let r = run_expert_episode(&mut sim, ep, |obs, cmd, sim| {
+                let mut flags = 0;
+                if cmd.1.abs() >= HARD_TURN_OMEGA {
+                    flags |= FLAG_HARD_TURN;
+                }
+                if sim.step < STARTUP_FRAMES as u64 {
+                    flags |= FLAG_STARTUP;
+                }
+                if Sim::min_range(&obs.ranges, &sim.cfg.lidar) < NEAR_OBSTACLE_M {
+                    flags |= FLAG_NEAR_OBSTACLE;
+                }
+                if sim.hard {
+                    flags |= FLAG_HARD_EPISODE;
+                }
+                let g = goal_in_robot_frame((obs.state.x, obs.state.y, obs.state.theta), obs.goal);
+                frames.push(&obs.ranges, g, [cmd.0 as f32, cmd.1 as f32], episode_id, sim.step as i32, obs.sim_time as f32, world_ids[i], flags);
+            });
+            bar.inc((frames.len() - before) as u64);
+            reports.push(r);
+            ep += 1;
+        }
+        (frames, reports)
+    });
+    let mut frames = Frames::default();
+    let mut reports = Vec::new();
+    for (f, r) in parts {
+        frames.append(f);
+        reports.extend(r);
+    }
+    (frames, reports)
+}
+
+/// The expert's closed-loop results: `episodes` seeded episodes on one world.
+pub fn evaluate_expert(spec: &WorldSpec, episodes: u64, cfg: SimConfig, threads: usize, bar: &ProgressBar) -> Vec<EpisodeReport> {
+    // Episodes depend only on (seed, index), so chunks can run on any thread.
+    let chunks: Vec<(u64, u64)> = (0..episodes).step_by(25).map(|s| (s, (s + 25).min(episodes))).collect();
+    par_map(&chunks, threads, |_, &(a, b)| {
+        let mut sim = Sim::new(spec.clone(), cfg);
+        (a..b)
+            .map(|ep| {
+                let r = run_expert_episode(&mut sim, ep, |_, _, _| {});
+                bar.inc(1);
+                r
+            })
+            .collect::<Vec<_>>()
+    })
+    .into_iter()
+    .flatten()
+    .collect()
+}
+
+/// Outcome counts over a set of episode reports.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct Summary {
+    pub episodes: usize,
+    pub success_rate: f64,
+    pub collision_rate: f64,
+    pub timeout_rate: f64,
+    pub no_progress_rate: f64,
+    pub mean_time_to_goal_s: f64,
+    pub mean_path_length_m: f64,
+    pub spl: f64,
+    pub spun_at_goal: usize,
+}
+
+pub fn summarize(reports: &[EpisodeReport]) -> Summary {
+    let n = reports.len().max(1) as f64;
+    let rate = |o: &str| reports.iter().filter(|r| r.outcome == o).count() as f64 / n;
+    let ok: Vec<&EpisodeReport> = reports.iter().filter(|r| r.outcome == "success").collect();
+    let m = ok.len().max(1) as f64;
+    Summary {
+        episodes: reports.len(),
+        success_rate: rate("success"),
+        collision_rate: rate("collision"),
+        timeout_rate: rate("timeout"),
+        no_progress_rate: rate("no_progress"),
+        mean_time_to_goal_s: ok.iter().map(|r| r.sim_time_s).sum::<f64>() / m,
+        mean_path_length_m: ok.iter().map(|r| r.path_length_m).sum::<f64>() / m,
+        spl: ok.iter().map(|r| r.shortest_path_m / r.path_length_m.max(r.shortest_path_m)).sum::<f64>() / n,
+        spun_at_goal: reports.iter().filter(|r| r.spun_at_goal).count(),
+    }
+}

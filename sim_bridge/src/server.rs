@@ -1,0 +1,237 @@
+//! The bridge: runs a [`Sim`] as an iceoryx2 peer. Publishes scan, odometry, goal and the
+//! status stream for a robot namespace and applies the velocity commands that come back.
+//!
+//! Two clocks:
+//! - **Lockstep**: after publishing scan `k` the bridge waits for the command answering `k`
+//!   (or `lockstep_timeout` of wall time), then advances exactly one 200 ms step. Runs are
+//!   deterministic and as fast as the controller.
+//! - **Real time**: scans go out every 200 ms of wall clock on absolute deadlines; the
+//!   newest command received during the period drives the next step.
+
+use std::io::Write;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use e2enav::wire::{self, CommandStatus, EpisodeState, Goal, LaserScan, Odometry, SimStatus, VelocityCommand, WireError};
+
+use crate::sim::{EpisodeReport, Observation, Sim};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ClockMode {
+    Lockstep,
+    Realtime,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Controller {
+    /// Commands come from a peer over `cmd_vel` (the e2enav runtime).
+    External,
+    /// The built-in DWA + A* expert drives; its commands are published on `cmd_vel` too.
+    Expert,
+}
+
+#[derive(Debug, Clone)]
+pub struct ServeConfig {
+    pub namespace: String,
+    pub clock: ClockMode,
+    pub controller: Controller,
+    /// Episodes to run (`None`: until stopped).
+    pub episodes: Option<u64>,
+    pub first_episode: u64,
+    /// Stop after this much wall time (soak runs).
+    pub duration: Option<Duration>,
+    /// Lockstep: wall time to wait for a command before stepping without one.
+    pub lockstep_timeout: Duration,
+    /// Lockstep: wall time to wait for the first command (the peer starting up).
+    pub startup_timeout: Duration,
+    /// JSON-lines file receiving one report per finished episode, written as each ends.
+    pub report: Option<std::path::PathBuf>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ServeError {
+    #[error(transparent)]
+    Wire(#[from] WireError),
+    #[error("cannot write episode report {path}: {source}")]
+    Report { path: std::path::PathBuf, source: std::io::Error },
+    #[error("no command arrived on {service} within {secs:.1} s of the first scan (is the runtime running on this namespace?)")]
+    NoPeer { service: String, secs: f64 },
+}
+
+struct Ports {
+    scan: iceoryx2::port::publisher::Publisher<wire::Ipc, LaserScan, ()>,
+    odom: iceoryx2::port::publisher::Publisher<wire::Ipc, Odometry, ()>,
+    goal: iceoryx2::port::publisher::Publisher<wire::Ipc, Goal, ()>,
+    status: iceoryx2::port::publisher::Publisher<wire::Ipc, SimStatus, ()>,
+    cmd_pub: iceoryx2::port::publisher::Publisher<wire::Ipc, VelocityCommand, ()>,
+    cmd: iceoryx2::port::subscriber::Subscriber<wire::Ipc, VelocityCommand, ()>,
+    scan_ready: iceoryx2::port::notifier::Notifier<wire::Ipc>,
+    cmd_ready: iceoryx2::port::listener::Listener<wire::Ipc>,
+}
+
+/// Run the bridge until the episode count, the duration or `stop` ends it.
+pub fn serve(sim: &mut Sim, cfg: &ServeConfig, stop: &AtomicBool) -> Result<Vec<EpisodeReport>, ServeError> {
+    let node = wire::create_node(&format!("sim_bridge_{}", std::process::id()))?;
+    let ns = cfg.namespace.as_str();
+    let ports = Ports {
+        scan: wire::publisher(&node, ns, wire::SCAN)?,
+        odom: wire::publisher(&node, ns, wire::ODOM)?,
+        goal: wire::publisher(&node, ns, wire::GOAL)?,
+        status: wire::publisher(&node, ns, wire::SIM_STATUS)?,
+        cmd_pub: wire::publisher(&node, ns, wire::CMD_VEL)?,
+        cmd: wire::subscriber(&node, ns, wire::CMD_VEL)?,
+        scan_ready: wire::notifier(&node, ns, wire::SCAN_EVENT)?,
+        cmd_ready: wire::listener(&node, ns, wire::CMD_EVENT)?,
+    };
+    let mut report_file = match &cfg.report {
+        Some(p) => Some(std::fs::OpenOptions::new().create(true).append(true).open(p).map_err(|source| ServeError::Report { path: p.clone(), source })?),
+        None => None,
+    };
+    let started = Instant::now();
+    let period = Duration::from_secs_f64(sim.cfg.step_dt);
+    let mut deadline = Instant::now();
+    let mut total_steps: u64 = 0;
+    let mut seq: u64 = 0;
+    let mut reports = Vec::new();
+    let mut peer_seen = cfg.controller == Controller::Expert;
+    let mut ep = cfg.first_episode;
+    'episodes: loop {
+        if cfg.episodes.is_some_and(|n| ep >= cfg.first_episode + n) || stop.load(Ordering::Relaxed) || cfg.duration.is_some_and(|d| started.elapsed() >= d) {
+            break;
+        }
+        sim.reset(ep);
+        let goal_id = ep + 1;
+        let stamp = |steps: u64| match cfg.clock {
+            ClockMode::Lockstep => steps * period.as_nanos() as u64,
+            ClockMode::Realtime => wire::monotonic_ns(),
+        };
+        wire::send(&ports.goal, Goal { stamp_ns: stamp(total_steps), id: goal_id, x: sim.goal.0, y: sim.goal.1, theta: sim.goal.2 })?;
+        while sim.episode_state == EpisodeState::Running {
+            if stop.load(Ordering::Relaxed) {
+                break 'episodes;
+            }
+            if cfg.clock == ClockMode::Realtime {
+                // Absolute deadlines: no drift. If a period was missed, skip to the next slot.
+                let now = Instant::now();
+                if deadline > now {
+                    std::thread::sleep(deadline - now);
+                } else if now - deadline > period {
+                    deadline = now;
+                }
+                deadline += period;
+            }
+            let obs = sim.observe();
+            seq += 1;
+            let now_stamp = stamp(total_steps);
+            publish_observation(&ports, &obs, seq, now_stamp)?;
+            let cmd = match cfg.controller {
+                Controller::Expert => {
+                    let c = sim.expert_command();
+                    wire::send(&ports.cmd_pub, VelocityCommand { stamp_ns: now_stamp, seq, scan_seq: seq, v: c.0, w: c.1, status: CommandStatus::Expert as u32, _reserved: 0 })?;
+                    Some(c)
+                }
+                Controller::External => match cfg.clock {
+                    ClockMode::Lockstep => {
+                        let timeout = if peer_seen { cfg.lockstep_timeout } else { cfg.startup_timeout };
+                        let c = wait_for_answer(&ports, seq, &obs, now_stamp, timeout, !peer_seen, stop)?;
+                        if c.is_none() && !peer_seen {
+                            return Err(ServeError::NoPeer { service: wire::service_name(ns, wire::CMD_VEL.suffix), secs: timeout.as_secs_f64() });
+                        }
+                        peer_seen |= c.is_some();
+                        c
+                    }
+                    ClockMode::Realtime => {
+                        // Take the newest command that arrives before the next deadline.
+                        let mut latest = None;
+                        loop {
+                            let now = Instant::now();
+                            if now >= deadline {
+                                break;
+                            }
+                            wire::wait_event(&ports.cmd_ready, deadline - now)?;
+                            if let Some(c) = wire::receive_latest(&ports.cmd)? {
+                                if c.scan_seq == seq || latest.is_none() {
+                                    latest = Some((c.v, c.w));
+                                }
+                            }
+                        }
+                        latest
+                    }
+                },
+            };
+            let state = sim.advance(cmd);
+            total_steps += 1;
+            publish_status(&ports, sim, state, stamp(total_steps))?;
+        }
+        let report = sim.report();
+        if let (Some(f), Some(p)) = (report_file.as_mut(), cfg.report.as_ref()) {
+            let line = serde_json::to_string(&report).expect("report serialises");
+            writeln!(f, "{line}").and_then(|_| f.flush()).map_err(|source| ServeError::Report { path: p.clone(), source })?;
+        }
+        reports.push(report);
+        ep += 1;
+    }
+    // Leave "no goal" behind so a runtime that keeps running holds still.
+    wire::send(&ports.goal, Goal { stamp_ns: 0, id: 0, x: 0.0, y: 0.0, theta: 0.0 })?;
+    Ok(reports)
+}
+
+fn publish_observation(ports: &Ports, obs: &Observation, seq: u64, stamp_ns: u64) -> Result<(), WireError> {
+    let s = obs.state;
+    wire::send(&ports.odom, Odometry { stamp_ns, seq, x: s.x, y: s.y, theta: s.theta, v: s.v, w: s.w })?;
+    let scan = LaserScan { stamp_ns, seq, ranges: obs.ranges, ..LaserScan::default() };
+    wire::send(&ports.scan, scan)?;
+    ports.scan_ready.notify().map_err(|e| WireError::Port { name: "scan_ready".into(), reason: format!("{e:?}") })?;
+    Ok(())
+}
+
+fn publish_status(ports: &Ports, sim: &Sim, state: EpisodeState, stamp_ns: u64) -> Result<(), WireError> {
+    wire::send(
+        &ports.status,
+        SimStatus {
+            stamp_ns,
+            episode: sim.episode,
+            step: sim.step,
+            state: state as u32,
+            missed_commands: sim.missed_commands,
+            x: sim.state.x,
+            y: sim.state.y,
+            theta: sim.state.theta,
+            goal_x: sim.goal.0,
+            goal_y: sim.goal.1,
+            goal_theta: sim.goal.2,
+            path_length: sim.path_length,
+            shortest_path: sim.shortest_path,
+            sim_time: sim.sim_time,
+        },
+    )
+}
+
+/// Lockstep: wait for the command that answers scan `seq`. While waiting for the very first
+/// command, re-publish the observation every 100 ms so a peer that starts late gets it.
+fn wait_for_answer(ports: &Ports, seq: u64, obs: &Observation, stamp_ns: u64, timeout: Duration, republish: bool, stop: &AtomicBool) -> Result<Option<(f64, f64)>, WireError> {
+    let until = Instant::now() + timeout;
+    let mut next_republish = Instant::now() + Duration::from_millis(100);
+    loop {
+        if let Some(c) = wire::receive_latest(&ports.cmd)? {
+            if c.scan_seq == seq && c.status != CommandStatus::Expert as u32 {
+                return Ok(Some((c.v, c.w)));
+            }
+        }
+        let now = Instant::now();
+        if now >= until || stop.load(Ordering::Relaxed) {
+            return Ok(None);
+        }
+        let mut wait = until - now;
+        if republish {
+            if now >= next_republish {
+                publish_observation(ports, obs, seq, stamp_ns)?;
+                next_republish = now + Duration::from_millis(100);
+            }
+            wait = wait.min(Duration::from_millis(100));
+        }
+        wire::wait_event(&ports.cmd_ready, wait)?;
+    }
+}

@@ -1,0 +1,221 @@
+//! Runtime configuration: raw TOML (serde, unknown keys refused) → validated [`Config`] with
+//! units and ranges checked. Relative paths are relative to the config file.
+
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+use crate::guards::{GuardConfig, Limits};
+use crate::policy::StartupStrategy;
+
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read config {path}: {source}")]
+    Read { path: PathBuf, source: std::io::Error },
+    #[error("config {path}: {message}")]
+    Parse { path: PathBuf, message: String },
+    #[error("config {path}: key `{key}` = {value}: expected {expected}")]
+    Invalid { path: PathBuf, key: String, value: String, expected: String },
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum PolicyKind {
+    Cnn,
+    CnnLstm,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum ClockKind {
+    /// Wall clock (`CLOCK_MONOTONIC`): real robots, soak and latency runs.
+    Realtime,
+    /// The simulator's lockstep time, carried in the scan stamps.
+    Lockstep,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum Trigger {
+    /// Tick as soon as a new scan arrives; the period deadline is a watchdog.
+    Scan,
+    /// Tick on the fixed 5 Hz deadlines with the newest inputs.
+    Deadline,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawConfig {
+    namespace: String,
+    rate_hz: f64,
+    clock: ClockKind,
+    trigger: Trigger,
+    stale_timeout_s: f64,
+    max_goal_distance_m: f64,
+    policy: RawPolicy,
+    guards: RawGuards,
+    limits: RawLimits,
+    telemetry: RawTelemetry,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawPolicy {
+    kind: PolicyKind,
+    cnn_model: PathBuf,
+    cnn_lstm_model: PathBuf,
+    startup: StartupStrategy,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawGuards {
+    enabled: bool,
+    xy_goal_tolerance_m: f64,
+    yaw_goal_tolerance_rad: f64,
+    align_gain: f64,
+    align_w_max: f64,
+    stop_distance_m: f64,
+    stop_half_angle_deg: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawLimits {
+    v_max: f64,
+    v_min: f64,
+    w_max: f64,
+    acc_v: f64,
+    acc_w: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawTelemetry {
+    /// JSON-lines file, one record per tick ("" = off).
+    records: String,
+    /// Summary JSON written at exit ("" = off).
+    summary: String,
+    print_summary: bool,
+}
+
+/// Validated runtime configuration.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Config {
+    pub namespace: String,
+    pub period_ns: u64,
+    pub clock: ClockKind,
+    pub trigger: Trigger,
+    pub stale_timeout_ns: u64,
+    pub max_goal_distance_m: f64,
+    pub policy: PolicyKind,
+    pub cnn_model: PathBuf,
+    pub cnn_lstm_model: PathBuf,
+    pub startup: StartupStrategy,
+    pub guards: GuardConfig,
+    pub telemetry_records: Option<PathBuf>,
+    pub telemetry_summary: Option<PathBuf>,
+    pub print_summary: bool,
+}
+
+impl Config {
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: path.to_path_buf(), source })?;
+        Self::parse(&text, path)
+    }
+
+    /// Parse then validate. `path` names the file in errors and anchors relative paths.
+    pub fn parse(text: &str, path: &Path) -> Result<Self, ConfigError> {
+        let raw: RawConfig = toml::from_str(text).map_err(|e| ConfigError::Parse { path: path.to_path_buf(), message: e.to_string().trim_end().replace('\n', " ") })?;
+        let base = path.parent().unwrap_or(Path::new("."));
+        let invalid = |key: &str, value: f64, expected: &str| ConfigError::Invalid { path: path.to_path_buf(), key: key.into(), value: value.to_string(), expected: expected.into() };
+        let check = |key: &str, v: f64, lo: f64, hi: f64, unit: &str| -> Result<f64, ConfigError> {
+            if v.is_finite() && v >= lo && v <= hi {
+                Ok(v)
+            } else {
+                Err(invalid(key, v, &format!("a value in [{lo}, {hi}] {unit}")))
+            }
+        };
+        if raw.namespace.is_empty() || !raw.namespace.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '/') || raw.namespace.len() > 64 {
+            return Err(ConfigError::Invalid { path: path.to_path_buf(), key: "namespace".into(), value: format!("{:?}", raw.namespace), expected: "1–64 characters of [A-Za-z0-9_/]".into() });
+        }
+        let rate = check("rate_hz", raw.rate_hz, 0.5, 100.0, "Hz")?;
+        let stale = check("stale_timeout_s", raw.stale_timeout_s, 0.05, 10.0, "s")?;
+        let max_goal = check("max_goal_distance_m", raw.max_goal_distance_m, 0.5, 1000.0, "m")?;
+        let l = &raw.limits;
+        let limits = Limits {
+            v_max: check("limits.v_max", l.v_max, 0.0, 0.22, "m/s (burger)")?,
+            v_min: check("limits.v_min", l.v_min, -0.22, 0.0, "m/s")?,
+            w_max: check("limits.w_max", l.w_max, 0.0, 2.84, "rad/s (burger)")?,
+            acc_v: check("limits.acc_v", l.acc_v, 0.01, 2.5, "m/s²")?,
+            acc_w: check("limits.acc_w", l.acc_w, 0.01, 3.2, "rad/s²")?,
+        };
+        let g = &raw.guards;
+        let guards = GuardConfig {
+            enabled: g.enabled,
+            xy_goal_tolerance: check("guards.xy_goal_tolerance_m", g.xy_goal_tolerance_m, 0.01, 1.0, "m")?,
+            yaw_goal_tolerance: check("guards.yaw_goal_tolerance_rad", g.yaw_goal_tolerance_rad, 0.01, 1.0, "rad")?,
+            align_gain: check("guards.align_gain", g.align_gain, 0.1, 10.0, "1/s")?,
+            align_w_max: check("guards.align_w_max", g.align_w_max, 0.05, limits.w_max, "rad/s (≤ limits.w_max)")?,
+            stop_distance: check("guards.stop_distance_m", g.stop_distance_m, 0.0, 1.0, "m")?,
+            stop_half_angle: check("guards.stop_half_angle_deg", g.stop_half_angle_deg, 0.0, 90.0, "degrees")?.to_radians(),
+            limits,
+            dt: 1.0 / rate,
+        };
+        let opt_path = |s: &str| (!s.is_empty()).then(|| base.join(s));
+        Ok(Self {
+            namespace: raw.namespace,
+            period_ns: (1e9 / rate).round() as u64,
+            clock: raw.clock,
+            trigger: raw.trigger,
+            stale_timeout_ns: (stale * 1e9) as u64,
+            max_goal_distance_m: max_goal,
+            policy: raw.policy.kind,
+            cnn_model: base.join(raw.policy.cnn_model),
+            cnn_lstm_model: base.join(raw.policy.cnn_lstm_model),
+            startup: raw.policy.startup,
+            guards,
+            telemetry_records: opt_path(&raw.telemetry.records),
+            telemetry_summary: opt_path(&raw.telemetry.summary),
+            print_summary: raw.telemetry.print_summary,
+        })
+    }
+}
+
+/// The shipped default config (`config/runtime.toml`), for tests and the bundled defaults.
+pub fn default_config_path() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("config/runtime.toml")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn shipped() -> String {
+        std::fs::read_to_string(default_config_path()).unwrap()
+    }
+
+    #[test]
+    fn shipped_config_is_valid() {
+        let c = Config::load(&default_config_path()).unwrap();
+        assert_eq!(c.period_ns, 200_000_000);
+        assert!(c.cnn_lstm_model.ends_with("models/cnn_lstm.json"));
+    }
+
+    #[test]
+    fn errors_name_key_value_and_expectation() {
+        let p = Path::new("/etc/e2enav/runtime.toml");
+        let e = Config::parse(&shipped().replace("rate_hz = 5.0", "rate_hz = 500.0"), p).unwrap_err().to_string();
+        assert!(e.contains("runtime.toml") && e.contains("rate_hz") && e.contains("500") && e.contains("[0.5, 100]"), "{e}");
+        let e = Config::parse(&shipped().replace("v_max = 0.22", "v_max = 1.0"), p).unwrap_err().to_string();
+        assert!(e.contains("limits.v_max") && e.contains("burger"), "{e}");
+        let e = Config::parse(&format!("{}\nbogus_key = 1\n", shipped()).replacen("namespace", "bogus_top = 2\nnamespace", 1), p).unwrap_err().to_string();
+        assert!(e.contains("bogus_top"), "{e}");
+        let e = Config::parse(&shipped().replace("rate_hz = 5.0", "rate_hz = \"fast\""), p).unwrap_err().to_string();
+        assert!(e.contains("rate_hz") || e.contains("invalid type"), "{e}");
+        let e = Config::parse(&shipped().replace("kind = \"cnn_lstm\"", "kind = \"transformer\""), p).unwrap_err().to_string();
+        assert!(e.contains("transformer") && e.contains("cnn_lstm"), "{e}");
+        let e = Config::parse(&shipped().replace("stale_timeout_s = 0.5", "stale_timeout_s = nan"), p).unwrap_err().to_string();
+        assert!(e.contains("stale_timeout_s") && e.contains("NaN"), "{e}");
+    }
+}

@@ -1,0 +1,251 @@
+//! Loading shipped models: the metadata JSON beside each ONNX file (normalisation, shapes,
+//! sequence length, limits), checked against the ONNX graph, then a tract plan built once.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use serde::Deserialize;
+use sha2::{Digest, Sha256};
+use tract_onnx::prelude::*;
+
+use crate::wire::BEAMS;
+
+/// Errors from loading a model or its metadata. Each names the file and what was expected.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    #[error("cannot read model metadata {path}: {source}")]
+    ReadMeta { path: PathBuf, source: std::io::Error },
+    #[error("model metadata {path} is not valid: {message}")]
+    Meta { path: PathBuf, message: String },
+    #[error("cannot read ONNX file {path}: {source}")]
+    ReadOnnx { path: PathBuf, source: std::io::Error },
+    #[error("ONNX file {path} does not match its metadata: sha256 is {actual}, metadata {meta} says {expected}")]
+    Checksum { path: PathBuf, meta: PathBuf, expected: String, actual: String },
+    #[error("ONNX file {path} cannot be loaded: {message}")]
+    Onnx { path: PathBuf, message: String },
+    #[error("ONNX file {path}: {what} expected {expected}, found {found}")]
+    Signature { path: PathBuf, what: String, expected: String, found: String },
+    #[error("inference failed in {model}: {message}")]
+    Run { model: &'static str, message: String },
+}
+
+#[derive(Debug, Clone, Deserialize)]
+pub struct TensorSpec {
+    pub name: String,
+    pub shape: Vec<usize>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+pub struct OnnxSpec {
+    pub file: String,
+    pub sha256: String,
+    pub inputs: Vec<TensorSpec>,
+    pub outputs: Vec<TensorSpec>,
+}
+
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LidarSpec {
+    pub beams: usize,
+    pub angle_min: f64,
+    pub angle_increment: f64,
+    pub range_min: f64,
+    pub range_max: f64,
+    pub no_return_sentinel: f64,
+}
+
+/// Normalisation statistics computed on the training split.
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Normalization {
+    pub lidar_mean: f64,
+    pub lidar_std: f64,
+    pub goal_mean: [f64; 3],
+    pub goal_std: [f64; 3],
+    pub cmd_mean: [f64; 2],
+    pub cmd_std: [f64; 2],
+}
+
+#[derive(Debug, Clone, Copy, Deserialize)]
+pub struct RobotLimits {
+    pub v_max: f64,
+    pub w_max: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ModelKind {
+    Cnn,
+    CnnLstm,
+}
+
+/// Parsed, validated `<model>.json`.
+#[derive(Debug, Clone, Deserialize)]
+pub struct ModelMeta {
+    pub format: String,
+    pub kind: ModelKind,
+    pub trained: bool,
+    pub onnx: std::collections::BTreeMap<String, OnnxSpec>,
+    pub lidar: LidarSpec,
+    pub normalization: Normalization,
+    pub sequence_length: Option<usize>,
+    pub feature_size: Option<usize>,
+    pub robot_limits: RobotLimits,
+    pub training: Option<serde_json::Value>,
+    #[serde(skip)]
+    pub path: PathBuf,
+}
+
+pub const META_FORMAT: &str = "e2enav-model/1";
+
+impl ModelMeta {
+    /// Read and validate a metadata file.
+    pub fn load(path: &Path) -> Result<Self, ModelError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ModelError::ReadMeta { path: path.to_path_buf(), source })?;
+        let mut m: ModelMeta = serde_json::from_str(&text).map_err(|e| ModelError::Meta { path: path.to_path_buf(), message: e.to_string() })?;
+        m.path = path.to_path_buf();
+        m.validate()?;
+        Ok(m)
+    }
+
+    fn bad(&self, message: String) -> ModelError {
+        ModelError::Meta { path: self.path.clone(), message }
+    }
+
+    fn validate(&self) -> Result<(), ModelError> {
+        if self.format != META_FORMAT {
+            return Err(self.bad(format!("field `format`: expected {META_FORMAT:?}, found {:?}", self.format)));
+        }
+        let l = &self.lidar;
+        if l.beams != BEAMS {
+            return Err(self.bad(format!("field `lidar.beams`: expected {BEAMS}, found {}", l.beams)));
+        }
+        if !(l.range_min > 0.0 && l.range_max > l.range_min && l.range_max.is_finite()) {
+            return Err(self.bad(format!("fields `lidar.range_min/range_max`: expected 0 < min < max, found {} / {}", l.range_min, l.range_max)));
+        }
+        if !(l.angle_increment > 0.0 && l.angle_min.is_finite()) {
+            return Err(self.bad(format!("field `lidar.angle_increment`: expected > 0, found {}", l.angle_increment)));
+        }
+        let n = &self.normalization;
+        let stds = [n.lidar_std, n.goal_std[0], n.goal_std[1], n.goal_std[2], n.cmd_std[0], n.cmd_std[1]];
+        let means = [n.lidar_mean, n.goal_mean[0], n.goal_mean[1], n.goal_mean[2], n.cmd_mean[0], n.cmd_mean[1]];
+        if stds.iter().any(|s| !(s.is_finite() && *s > 1e-9)) || means.iter().any(|m| !m.is_finite()) {
+            return Err(self.bad(format!("field `normalization`: expected finite means and stds > 0, found {n:?}")));
+        }
+        let roles: &[&str] = match self.kind {
+            ModelKind::Cnn => &["model"],
+            ModelKind::CnnLstm => &["extractor", "head"],
+        };
+        for r in roles {
+            if !self.onnx.contains_key(*r) {
+                return Err(self.bad(format!("field `onnx.{r}`: missing (a {:?} model needs {roles:?})", self.kind)));
+            }
+        }
+        if self.kind == ModelKind::CnnLstm {
+            match (self.sequence_length, self.feature_size) {
+                (Some(s), Some(f)) if (1..=64).contains(&s) && (1..=4096).contains(&f) => {}
+                other => return Err(self.bad(format!("fields `sequence_length`/`feature_size`: expected 1..=64 / 1..=4096, found {other:?}"))),
+            }
+        }
+        Ok(())
+    }
+
+    /// Path of an ONNX file named in the metadata (relative to the metadata file).
+    pub fn onnx_path(&self, role: &str) -> PathBuf {
+        self.path.parent().unwrap_or(Path::new(".")).join(&self.onnx[role].file)
+    }
+}
+
+/// One ONNX graph with its tract plan, built once at start-up, plus its I/O buffers.
+pub struct OnnxModel {
+    pub path: PathBuf,
+    pub role: &'static str,
+    plan: Arc<TypedRunnableModel>,
+    input_shapes: Vec<Vec<usize>>,
+    output_len: usize,
+}
+
+impl std::fmt::Debug for OnnxModel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("OnnxModel").field("path", &self.path).field("inputs", &self.input_shapes).finish()
+    }
+}
+
+fn sha256_hex(bytes: &[u8]) -> String {
+    Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
+}
+
+impl OnnxModel {
+    /// Load `meta.onnx[role]`: verify the checksum, the input/output names and shapes, and
+    /// build an optimised single-threaded plan for batch 1.
+    pub fn load(meta: &ModelMeta, role: &'static str, expected_inputs: &[(&str, &[usize])], expected_output: (&str, &[usize])) -> Result<Self, ModelError> {
+        let spec = &meta.onnx[role];
+        let path = meta.onnx_path(role);
+        let bytes = std::fs::read(&path).map_err(|source| ModelError::ReadOnnx { path: path.clone(), source })?;
+        let actual = sha256_hex(&bytes);
+        if !actual.eq_ignore_ascii_case(&spec.sha256) {
+            return Err(ModelError::Checksum { path, meta: meta.path.clone(), expected: spec.sha256.clone(), actual });
+        }
+        let sig = |what: String, expected: String, found: String| ModelError::Signature { path: path.clone(), what, expected, found };
+        // The metadata must describe the signature this runtime feeds.
+        let meta_in: Vec<(&str, &[usize])> = spec.inputs.iter().map(|t| (t.name.as_str(), t.shape.as_slice())).collect();
+        if meta_in != expected_inputs {
+            return Err(ModelError::Meta { path: meta.path.clone(), message: format!("field `onnx.{role}.inputs`: expected {expected_inputs:?}, found {meta_in:?}") });
+        }
+        let meta_out: Vec<(&str, &[usize])> = spec.outputs.iter().map(|t| (t.name.as_str(), t.shape.as_slice())).collect();
+        if meta_out != [expected_output] {
+            return Err(ModelError::Meta { path: meta.path.clone(), message: format!("field `onnx.{role}.outputs`: expected {:?}, found {meta_out:?}", [expected_output]) });
+        }
+        let onnx_err = |e: TractError| ModelError::Onnx { path: path.clone(), message: format!("{e:#}") };
+        let mut model = tract_onnx::onnx().model_for_read(&mut &bytes[..]).map_err(onnx_err)?;
+        // And the graph itself must have those names, in that order.
+        let names: Vec<String> = model.input_outlets().map_err(onnx_err)?.iter().map(|o| model.node(o.node).name.clone()).collect();
+        let want: Vec<&str> = expected_inputs.iter().map(|(n, _)| *n).collect();
+        if names != want {
+            return Err(sig("input names".into(), format!("{want:?}"), format!("{names:?}")));
+        }
+        let out_names: Vec<String> = model.output_outlets().map_err(onnx_err)?.iter().map(|o| model.outlet_label(*o).map(str::to_string).unwrap_or_else(|| model.node(o.node).name.clone())).collect();
+        if out_names.len() != 1 || out_names[0] != expected_output.0 {
+            return Err(sig("outputs".into(), format!("[{:?}]", expected_output.0), format!("{out_names:?}")));
+        }
+        for (i, (name, shape)) in expected_inputs.iter().enumerate() {
+            model = model.with_input_fact(i, f32::fact(*shape).into()).map_err(|e| sig(format!("input {name:?}"), format!("f32 {shape:?}"), format!("{e:#}")))?;
+        }
+        let typed = model.into_optimized().map_err(onnx_err)?;
+        let out_fact = typed.output_fact(0).map_err(onnx_err)?.clone();
+        let out_shape: Option<Vec<usize>> = out_fact.shape.as_concrete().map(|s| s.to_vec());
+        if out_shape.as_deref() != Some(expected_output.1) || out_fact.datum_type != f32::datum_type() {
+            return Err(sig(format!("output {:?}", expected_output.0), format!("f32 {:?}", expected_output.1), format!("{:?} {:?}", out_fact.datum_type, out_fact.shape)));
+        }
+        let plan = typed.into_runnable().map_err(onnx_err)?;
+        Ok(Self {
+            path,
+            role,
+            plan,
+            input_shapes: expected_inputs.iter().map(|(_, s)| s.to_vec()).collect(),
+            output_len: expected_output.1.iter().product(),
+        })
+    }
+
+    /// Run the plan on `inputs` (one slice per input, in order) into `out`.
+    ///
+    /// `plan.run` spawns a fresh state per call: stateful ops (the LSTM) must not carry their
+    /// hidden state from one call to the next (see shared REFERENCE.md). Tensor creation and
+    /// the run allocate inside tract; the caller's buffers are reused.
+    pub fn run(&self, inputs: &[&[f32]], out: &mut [f32]) -> Result<(), ModelError> {
+        let _tract = crate::alloc_probe::TractSection::enter();
+        let err = |e: TractError| ModelError::Run { model: self.role, message: format!("{e:#}") };
+        let mut tv: TVec<TValue> = tvec![];
+        for (data, shape) in inputs.iter().zip(&self.input_shapes) {
+            tv.push(Tensor::from_shape(shape, data).map_err(err)?.into_tvalue());
+        }
+        let result = self.plan.run(tv).map_err(err)?;
+        let view = result[0].try_as_plain_ram().map_err(err)?;
+        let slice = view.as_slice::<f32>().map_err(err)?;
+        if slice.len() != self.output_len || out.len() != self.output_len {
+            return Err(ModelError::Run { model: self.role, message: format!("output has {} values, expected {}", slice.len(), self.output_len) });
+        }
+        out.copy_from_slice(slice);
+        Ok(())
+    }
+}

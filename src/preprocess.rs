@@ -1,0 +1,117 @@
+//! Preprocessing exactly as in training (`models/e2enav_train/preprocess.py`):
+//! invalid ranges → sentinel −1, one scalar z-score for the scan, per-component z-score for
+//! the goal, and the goal moved from the odom frame into the robot frame. All arithmetic on
+//! the network side is f32 with the statistics cast to f32 first, as numpy does there.
+
+use nalgebra::{Isometry2, Point2, Vector2};
+
+use crate::model::{LidarSpec, Normalization};
+use crate::wire::BEAMS;
+
+/// The statistics and lidar geometry one model was trained with.
+#[derive(Debug, Clone, Copy)]
+pub struct Preprocessor {
+    range_min: f32,
+    range_max: f32,
+    sentinel: f32,
+    lidar_mean: f32,
+    lidar_std: f32,
+    goal_mean: [f32; 3],
+    goal_std: [f32; 3],
+    cmd_mean: [f32; 2],
+    cmd_std: [f32; 2],
+}
+
+impl Preprocessor {
+    pub fn new(lidar: &LidarSpec, n: &Normalization) -> Self {
+        let f3 = |a: [f64; 3]| [a[0] as f32, a[1] as f32, a[2] as f32];
+        Self {
+            range_min: lidar.range_min as f32,
+            range_max: lidar.range_max as f32,
+            sentinel: lidar.no_return_sentinel as f32,
+            lidar_mean: n.lidar_mean as f32,
+            lidar_std: n.lidar_std as f32,
+            goal_mean: f3(n.goal_mean),
+            goal_std: f3(n.goal_std),
+            cmd_mean: [n.cmd_mean[0] as f32, n.cmd_mean[1] as f32],
+            cmd_std: [n.cmd_std[0] as f32, n.cmd_std[1] as f32],
+        }
+    }
+
+    /// A beam is valid iff finite and within [range_min, range_max]; anything else (inf,
+    /// NaN, 0.0 from the real driver, negative, too far) is "no return".
+    #[inline]
+    pub fn substitute(&self, r: f32) -> f32 {
+        if r.is_finite() && r >= self.range_min && r <= self.range_max {
+            r
+        } else {
+            self.sentinel
+        }
+    }
+
+    /// Raw ranges → normalised network input.
+    pub fn lidar(&self, raw: &[f32; BEAMS], out: &mut [f32; BEAMS]) {
+        for (o, &r) in out.iter_mut().zip(raw) {
+            *o = (self.substitute(r) - self.lidar_mean) / self.lidar_std;
+        }
+    }
+
+    /// Goal in the robot frame (x, y, θ) → normalised network input.
+    pub fn goal(&self, goal_robot: [f64; 3], out: &mut [f32; 3]) {
+        for k in 0..3 {
+            out[k] = (goal_robot[k] as f32 - self.goal_mean[k]) / self.goal_std[k];
+        }
+    }
+
+    /// Network output → (v, ω) in m/s and rad/s.
+    pub fn denormalize(&self, cmd_n: [f32; 2]) -> (f64, f64) {
+        ((cmd_n[0] * self.cmd_std[0] + self.cmd_mean[0]) as f64, (cmd_n[1] * self.cmd_std[1] + self.cmd_mean[1]) as f64)
+    }
+}
+
+/// The goal pose (odom frame) seen from the robot pose (odom frame): (x forward, y left,
+/// θ = goal yaw − robot yaw wrapped to (−π, π]).
+pub fn goal_in_robot_frame(robot: (f64, f64, f64), goal: (f64, f64, f64)) -> [f64; 3] {
+    let pose = Isometry2::new(Vector2::new(robot.0, robot.1), robot.2);
+    let p = pose.inverse_transform_point(&Point2::new(goal.0, goal.1));
+    [p.x, p.y, wrap_angle(goal.2 - robot.2)]
+}
+
+/// Wrap to (−π, π].
+pub fn wrap_angle(a: f64) -> f64 {
+    use std::f64::consts::{PI, TAU};
+    let x = (a + PI).rem_euclid(TAU) - PI;
+    if x <= -PI {
+        x + TAU
+    } else {
+        x
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn goal_transform_matches_hand_computation() {
+        let g = goal_in_robot_frame((1.0, 1.0, std::f64::consts::FRAC_PI_2), (1.0, 3.0, std::f64::consts::PI));
+        assert!((g[0] - 2.0).abs() < 1e-12 && g[1].abs() < 1e-12 && (g[2] - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+        let g = goal_in_robot_frame((0.0, 0.0, 0.0), (0.0, -1.0, -3.0));
+        assert!(g[0].abs() < 1e-12 && (g[1] + 1.0).abs() < 1e-12 && (g[2] + 3.0).abs() < 1e-12);
+        let g = goal_in_robot_frame((0.0, 0.0, 3.0), (0.0, 0.0, -3.0));
+        assert!((g[2] - (-6.0 + std::f64::consts::TAU)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn invalid_ranges_become_the_sentinel() {
+        let l = LidarSpec { beams: 360, angle_min: 0.0, angle_increment: 0.0174533, range_min: 0.12, range_max: 3.5, no_return_sentinel: -1.0 };
+        let n = Normalization { lidar_mean: 0.0, lidar_std: 1.0, goal_mean: [0.0; 3], goal_std: [1.0; 3], cmd_mean: [0.0; 2], cmd_std: [1.0; 2] };
+        let p = Preprocessor::new(&l, &n);
+        for bad in [f32::INFINITY, f32::NEG_INFINITY, f32::NAN, 0.0, -0.5, 0.1, 3.6] {
+            assert_eq!(p.substitute(bad), -1.0, "{bad}");
+        }
+        for ok in [0.12f32, 1.0, 3.5] {
+            assert_eq!(p.substitute(ok), ok);
+        }
+    }
+}
