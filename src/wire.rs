@@ -294,6 +294,10 @@ pub fn service_name(namespace: &str, suffix: &str) -> String {
 /// Create a node with iceoryx2's own signal handling switched off (the processes install
 /// their own with `ctrlc`). Creating a node also cleans up resources of dead nodes.
 pub fn create_node(name: &str) -> Result<Node<Ipc>, WireError> {
+    // iceoryx2 warns on every start that no config file exists; its defaults are what we use.
+    if std::env::var_os("IOX2_LOG_LEVEL").is_none() {
+        set_log_level(LogLevel::Error);
+    }
     let node_name = NodeName::new(name).map_err(|e| WireError::Node(format!("{name:?}: {e:?}")))?;
     NodeBuilder::new()
         .name(&node_name)
@@ -383,9 +387,12 @@ pub fn listener(node: &Node<Ipc>, namespace: &str, suffix: &str) -> Result<Liste
 /// Returns true when at least one notification arrived.
 pub fn wait_event(listener: &Listener<Ipc>, timeout: Duration) -> Result<bool, WireError> {
     let mut fired = false;
-    listener
-        .timed_wait(|_| fired = true, timeout)
-        .map_err(|e| WireError::Port { name: "listener".into(), reason: format!("{e:?}") })?;
+    match listener.timed_wait(|_| fired = true, timeout) {
+        Ok(_) => {}
+        // A signal (Ctrl-C, SIGTERM) interrupted the wait: the caller checks its stop flag.
+        Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => return Ok(false),
+        Err(e) => return Err(WireError::Port { name: "listener".into(), reason: format!("{e:?}") }),
+    }
     // Drain anything else already queued, so one wake-up answers one burst.
     let _ = listener.try_wait(|_| fired = true);
     Ok(fired)

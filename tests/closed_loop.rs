@@ -1,0 +1,92 @@
+//! sim_bridge (lockstep) and e2enav run as separate processes over iceoryx2 for whole
+//! episodes; SIGINT/SIGTERM leave a zero command and flushed telemetry, exit 0.
+
+mod common;
+use common::*;
+
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use e2enav::wire::{self, CommandStatus, VelocityCommand};
+
+fn runtime(ns: &str, dir: &std::path::Path, extra: &[&str]) -> Reaped {
+    let mut c = Command::new(workspace_bin("e2enav"));
+    c.args(["run", "--config"]).arg(repo().join("config/runtime.toml"));
+    c.args(["--namespace", ns, "--clock", "lockstep", "--telemetry"]).arg(dir.join("telemetry.jsonl"));
+    c.arg("--summary").arg(dir.join("summary.json"));
+    c.args(extra).stdout(Stdio::null()).stderr(Stdio::piped());
+    Reaped(Some(c.spawn().unwrap()))
+}
+
+fn bridge(ns: &str, dir: &std::path::Path, episodes: u32) -> Reaped {
+    let mut c = Command::new(workspace_bin("sim_bridge"));
+    c.args(["serve", "--world", "eval2", "--clock", "lockstep", "--namespace", ns, "--seed", "5", "--time-limit", "12"]);
+    c.args(["--episodes", &episodes.to_string(), "--report"]).arg(dir.join("episodes.jsonl"));
+    c.stdout(Stdio::null()).stderr(Stdio::piped());
+    Reaped(Some(c.spawn().unwrap()))
+}
+
+#[test]
+fn whole_episodes_between_real_processes_then_clean_shutdown() {
+    let ns = unique_namespace("loop");
+    let dir = temp_dir("closed_loop");
+    // An observer on cmd_vel, to see the shutdown command.
+    let node = wire::create_node("closed_loop_test").unwrap();
+    let cmds = wire::subscriber::<VelocityCommand>(&node, &ns, wire::CMD_VEL).unwrap();
+
+    let mut rt = runtime(&ns, &dir, &[]);
+    let mut sim = bridge(&ns, &dir, 2);
+    let status = sim.wait_for(Duration::from_secs(240)).expect("sim_bridge finishes its episodes");
+    assert!(status.success(), "sim_bridge failed");
+    let episodes = read_lines(&dir.join("episodes.jsonl"));
+    assert_eq!(episodes.len(), 2);
+    for e in &episodes {
+        assert_eq!(e["missed_commands"], 0, "every scan was answered in lockstep: {e}");
+        assert!(e["steps"].as_u64().unwrap() > 0);
+        assert!(["success", "collision", "timeout", "no_progress"].contains(&e["outcome"].as_str().unwrap()));
+    }
+
+    // SIGINT: zero command with reason "shutdown", telemetry flushed, exit 0.
+    while wire::receive_latest(&cmds).unwrap().is_some() {}
+    rt.signal(libc::SIGINT);
+    // Watch cmd_vel until the runtime has exited.
+    let mut last = None;
+    let until = std::time::Instant::now() + Duration::from_secs(10);
+    let st = loop {
+        if let Some(c) = wire::receive_latest(&cmds).unwrap() {
+            last = Some(c);
+        }
+        if let Some(st) = rt.child().try_wait().unwrap() {
+            break st;
+        }
+        assert!(std::time::Instant::now() < until, "runtime exits on SIGINT");
+        std::thread::sleep(Duration::from_micros(200));
+    };
+    if let Some(c) = wire::receive_latest(&cmds).unwrap() {
+        last = Some(c);
+    }
+    assert!(st.success(), "exit status {st:?}");
+    let last = last.expect("commands seen");
+    assert_eq!((last.v, last.w, last.status), (0.0, 0.0, CommandStatus::Shutdown as u32));
+    let records = read_lines(&dir.join("telemetry.jsonl"));
+    let steps: u64 = episodes.iter().map(|e| e["steps"].as_u64().unwrap()).sum();
+    let scan_ticks = records.iter().filter(|r| r["trigger"] == "scan").count() as u64;
+    assert!(scan_ticks >= steps, "one telemetry record per answered scan ({scan_ticks} < {steps})");
+    for r in &records {
+        assert!(r["v"].as_f64().unwrap().is_finite() && r["v"].as_f64().unwrap() <= 0.22 && r["w"].as_f64().unwrap().abs() <= 2.84);
+    }
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["ticks"].as_u64().unwrap(), records.len() as u64);
+}
+
+#[test]
+fn sigterm_also_stops_cleanly() {
+    let ns = unique_namespace("term");
+    let dir = temp_dir("sigterm");
+    let mut rt = runtime(&ns, &dir, &["--policy", "cnn"]);
+    std::thread::sleep(Duration::from_millis(1500));
+    rt.signal(libc::SIGTERM);
+    let st = rt.wait_for(Duration::from_secs(10)).expect("runtime exits on SIGTERM");
+    assert!(st.success(), "{st:?}");
+    assert!(dir.join("summary.json").exists());
+}
