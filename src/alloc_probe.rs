@@ -1,30 +1,53 @@
-//! Marks the code that runs inside tract, so a counting global allocator (in the
-//! allocation test and bench) can tell tract's own allocations from the runtime's.
+//! Marks code that runs inside a library, so a counting global allocator (the allocation
+//! test and bench) can tell tract's and iceoryx2's own allocations from the runtime's.
 //! Costs one thread-local write on entry and exit.
 
 use std::cell::Cell;
 
+/// Whose allocations a section holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Owner {
+    /// tract: tensor creation and `plan.run` (≈100–300 allocations per run).
+    Tract,
+    /// iceoryx2: `loan_uninit` allocates one small shared-state cell per sample (0.10).
+    Ipc,
+}
+
 thread_local! {
-    static DEPTH: Cell<u32> = const { Cell::new(0) };
+    static TRACT: Cell<u32> = const { Cell::new(0) };
+    static IPC: Cell<u32> = const { Cell::new(0) };
 }
 
-/// Guard: while alive, allocations on this thread are attributed to tract.
-pub struct TractSection(());
+/// Guard: while alive, allocations on this thread are attributed to `owner`.
+pub struct Section(Owner);
 
-impl TractSection {
-    pub fn enter() -> Self {
-        DEPTH.with(|d| d.set(d.get() + 1));
-        TractSection(())
+impl Section {
+    pub fn enter(owner: Owner) -> Self {
+        cell(owner, |c| c.set(c.get() + 1));
+        Section(owner)
     }
 }
 
-impl Drop for TractSection {
+fn cell<R>(owner: Owner, f: impl FnOnce(&Cell<u32>) -> R) -> Option<R> {
+    match owner {
+        Owner::Tract => TRACT.try_with(f).ok(),
+        Owner::Ipc => IPC.try_with(f).ok(),
+    }
+}
+
+impl Drop for Section {
     fn drop(&mut self) {
-        DEPTH.with(|d| d.set(d.get().saturating_sub(1)));
+        cell(self.0, |c| c.set(c.get().saturating_sub(1)));
     }
 }
 
-/// True while the current thread is inside a [`TractSection`].
-pub fn in_tract() -> bool {
-    DEPTH.try_with(|d| d.get() > 0).unwrap_or(false)
+/// The library the current thread is inside, if any.
+pub fn current() -> Option<Owner> {
+    if cell(Owner::Tract, |c| c.get() > 0).unwrap_or(false) {
+        Some(Owner::Tract)
+    } else if cell(Owner::Ipc, |c| c.get() > 0).unwrap_or(false) {
+        Some(Owner::Ipc)
+    } else {
+        None
+    }
 }

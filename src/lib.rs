@@ -7,10 +7,9 @@
 //! - plumbing: [`model`] (metadata + tract plans), [`runtime`] (the iceoryx2 loop),
 //!   [`telemetry`] (writer thread and histograms), [`config`].
 
+pub mod alloc_probe;
 pub mod wire;
 
-#[cfg(feature = "runtime")]
-pub mod alloc_probe;
 #[cfg(feature = "runtime")]
 pub mod clock;
 #[cfg(feature = "runtime")]

@@ -233,7 +233,7 @@ impl OnnxModel {
     /// hidden state from one call to the next (see shared REFERENCE.md). Tensor creation and
     /// the run allocate inside tract; the caller's buffers are reused.
     pub fn run(&self, inputs: &[&[f32]], out: &mut [f32]) -> Result<(), ModelError> {
-        let _tract = crate::alloc_probe::TractSection::enter();
+        let _tract = crate::alloc_probe::Section::enter(crate::alloc_probe::Owner::Tract);
         let err = |e: TractError| ModelError::Run { model: self.role, message: format!("{e:#}") };
         let mut tv: TVec<TValue> = tvec![];
         for (data, shape) in inputs.iter().zip(&self.input_shapes) {

@@ -403,6 +403,7 @@ pub fn send<T>(publisher: &Publisher<Ipc, T, ()>, value: T) -> Result<(), WireEr
 where
     T: core::fmt::Debug + ZeroCopySend + Copy + 'static,
 {
+    let _ipc = crate::alloc_probe::Section::enter(crate::alloc_probe::Owner::Ipc);
     let sample = publisher
         .loan_uninit()
         .map_err(|e| WireError::Port { name: "publisher".into(), reason: format!("loan: {e:?}") })?;

@@ -1,0 +1,81 @@
+//! Another process (this test) talks to the `sim_bridge` binary over iceoryx2: it receives
+//! scans, odometry and goals, answers each scan with a command in lockstep, and sees the
+//! robot move and the episode end on the status stream.
+
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use e2enav::wire::{self, CommandStatus, EpisodeState, Goal, LaserScan, Odometry, SimStatus, VelocityCommand, BEAMS};
+
+struct Reaped(std::process::Child);
+impl Drop for Reaped {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+#[test]
+fn lockstep_peer_drives_the_simulated_robot() {
+    let ns = format!("ipc{}", std::process::id());
+    let report = std::env::temp_dir().join(format!("sim_ipc_{}.jsonl", std::process::id()));
+    let _ = std::fs::remove_file(&report);
+    let node = wire::create_node("ipc_peer_test").unwrap();
+    let scan_sub = wire::subscriber::<LaserScan>(&node, &ns, wire::SCAN).unwrap();
+    let odom_sub = wire::subscriber::<Odometry>(&node, &ns, wire::ODOM).unwrap();
+    let goal_sub = wire::subscriber::<Goal>(&node, &ns, wire::GOAL).unwrap();
+    let status_sub = wire::subscriber::<SimStatus>(&node, &ns, wire::SIM_STATUS).unwrap();
+    let cmd_pub = wire::publisher::<VelocityCommand>(&node, &ns, wire::CMD_VEL).unwrap();
+    let scan_ready = wire::listener(&node, &ns, wire::SCAN_EVENT).unwrap();
+    let cmd_ready = wire::notifier(&node, &ns, wire::CMD_EVENT).unwrap();
+
+    let mut child = Reaped(
+        Command::new(env!("CARGO_BIN_EXE_sim_bridge"))
+            .args(["serve", "--world", "eval1", "--clock", "lockstep", "--namespace", &ns, "--episodes", "1", "--time-limit", "4", "--seed", "3", "--report"])
+            .arg(&report)
+            .stdout(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let mut answered = 0u64;
+    let mut first_odom: Option<Odometry> = None;
+    let mut last_odom = None;
+    let mut goal = None;
+    let mut terminal = None;
+    let until = Instant::now() + Duration::from_secs(60);
+    while Instant::now() < until && terminal.is_none() {
+        wire::wait_event(&scan_ready, Duration::from_millis(50)).unwrap();
+        if let Some(g) = wire::receive_latest(&goal_sub).unwrap().filter(|g| g.id != 0) {
+            goal = Some(g);
+        }
+        if let Some(s) = wire::receive_latest(&status_sub).unwrap() {
+            if EpisodeState::from_code(s.state).unwrap().is_terminal() {
+                terminal = Some(s);
+            }
+        }
+        let Some(scan) = wire::receive_latest(&scan_sub).unwrap() else { continue };
+        let odom = wire::receive_latest(&odom_sub).unwrap().expect("odometry published with every scan");
+        assert_eq!(odom.seq, scan.seq);
+        assert_eq!(scan.beam_count as usize, BEAMS);
+        assert!((scan.angle_increment - std::f32::consts::TAU / 360.0).abs() < 1e-6);
+        assert!(scan.ranges.iter().all(|r| r.is_infinite() || (*r >= scan.range_min && *r <= scan.range_max)));
+        first_odom.get_or_insert(odom);
+        last_odom = Some(odom);
+        // Drive a gentle arc.
+        let cmd = VelocityCommand { stamp_ns: scan.stamp_ns, seq: scan.seq, scan_seq: scan.seq, v: 0.1, w: 0.3, status: CommandStatus::Policy as u32, _reserved: 0 };
+        wire::send(&cmd_pub, cmd).unwrap();
+        cmd_ready.notify().unwrap();
+        answered += 1;
+    }
+    let st = child.0.wait().unwrap();
+    assert!(st.success());
+    let goal = goal.expect("goal published");
+    assert_eq!(goal.id, 1);
+    let (a, b) = (first_odom.unwrap(), last_odom.unwrap());
+    assert!(((b.x - a.x).powi(2) + (b.y - a.y).powi(2)).sqrt() > 0.05, "the robot moved under our commands");
+    assert!(answered >= 20, "4 s of lockstep = 20 steps, answered {answered}");
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(&report).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(lines.len(), 1);
+    assert_eq!(lines[0]["missed_commands"], 0, "{}", lines[0]);
+    let _ = std::fs::remove_file(&report);
+}
