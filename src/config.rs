@@ -19,6 +19,7 @@ pub enum ConfigError {
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize, clap::ValueEnum)]
+#[value(rename_all = "snake_case")]
 #[serde(rename_all = "snake_case")]
 pub enum PolicyKind {
     Cnn,
@@ -26,6 +27,7 @@ pub enum PolicyKind {
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize, clap::ValueEnum)]
+#[value(rename_all = "snake_case")]
 #[serde(rename_all = "snake_case")]
 pub enum ClockKind {
     /// Wall clock (`CLOCK_MONOTONIC`): real robots, soak and latency runs.
@@ -35,6 +37,7 @@ pub enum ClockKind {
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize, clap::ValueEnum)]
+#[value(rename_all = "snake_case")]
 #[serde(rename_all = "snake_case")]
 pub enum Trigger {
     /// Tick as soon as a new scan arrives; the period deadline is a watchdog.
@@ -76,7 +79,8 @@ struct RawGuards {
     align_gain: f64,
     align_w_max: f64,
     stop_distance_m: f64,
-    stop_half_angle_deg: f64,
+    footprint_radius_m: f64,
+    side_margin_m: f64,
 }
 
 #[derive(Debug, Deserialize)]
@@ -158,7 +162,8 @@ impl Config {
             align_gain: check("guards.align_gain", g.align_gain, 0.1, 10.0, "1/s")?,
             align_w_max: check("guards.align_w_max", g.align_w_max, 0.05, limits.w_max, "rad/s (≤ limits.w_max)")?,
             stop_distance: check("guards.stop_distance_m", g.stop_distance_m, 0.0, 1.0, "m")?,
-            stop_half_angle: check("guards.stop_half_angle_deg", g.stop_half_angle_deg, 0.0, 90.0, "degrees")?.to_radians(),
+            footprint_radius: check("guards.footprint_radius_m", g.footprint_radius_m, 0.0, 1.0, "m")?,
+            side_margin: check("guards.side_margin_m", g.side_margin_m, 0.0, 0.5, "m")?,
             limits,
             dt: 1.0 / rate,
         };

@@ -6,9 +6,10 @@
 //!    too, stop and latch "goal reached" until the goal changes (`GoalReached`). Once the xy
 //!    tolerance was reached it stays reached, so the robot never spins around the goal;
 //! 3. **velocity and acceleration limits** of the base (`Limited` when clipping changed it);
-//! 4. **collision stop**: a return closer than the stop distance inside the cone around the
-//!    direction of travel → no translation towards it (`CollisionStop`); turning in place stays
-//!    allowed (the footprint is round). Braking is always allowed, so this comes after 3.
+//! 4. **collision stop**: a return inside the corridor the footprint sweeps in the direction of
+//!    travel (up to the stop distance ahead, footprint radius + margin to each side), or touching
+//!    the footprint's front half, → no translation towards it (`CollisionStop`); turning in place
+//!    stays allowed (the footprint is round). Braking is always allowed, so this comes after 3.
 //!
 //! Stale or invalid input is handled before the policy runs (see `control`). Pure: no clock.
 
@@ -38,9 +39,11 @@ pub struct GuardConfig {
     /// Proportional gain and cap of the in-place turn to the goal heading.
     pub align_gain: f64,
     pub align_w_max: f64,
+    /// A return this far ahead (m, from the robot centre) inside the footprint's corridor stops translation.
     pub stop_distance: f64,
-    /// Half-angle of the cone around the direction of travel checked for obstacles (rad).
-    pub stop_half_angle: f64,
+    /// Footprint radius (m) and the extra width each side of the corridor that is checked.
+    pub footprint_radius: f64,
+    pub side_margin: f64,
     pub limits: Limits,
     /// Control period (s), for the acceleration limit.
     pub dt: f64,
@@ -54,8 +57,9 @@ impl Default for GuardConfig {
             yaw_goal_tolerance: 0.15,
             align_gain: 1.5,
             align_w_max: 1.2,
-            stop_distance: 0.2,
-            stop_half_angle: 0.5,
+            stop_distance: 0.25,
+            footprint_radius: 0.105,
+            side_margin: 0.04,
             limits: Limits::BURGER,
             dt: 0.2,
         }
@@ -171,15 +175,20 @@ fn accel_limit(target: f64, prev: f64, step: f64) -> f64 {
     }
 }
 
-/// Any valid return within the stop distance inside the cone around +x (forward) or −x.
+/// Any valid return in the swept corridor ahead (or behind, when reversing), or within the
+/// footprint plus margin on that side.
 fn obstacle_ahead(cfg: &GuardConfig, input: &GuardInput, forward: bool) -> bool {
-    let heading = if forward { 0.0 } else { std::f64::consts::PI };
+    let half_width = cfg.footprint_radius + cfg.side_margin;
+    let touch = cfg.footprint_radius + cfg.side_margin;
     input.ranges.iter().enumerate().any(|(i, &r)| {
-        if !(r.is_finite() && r >= input.range_min && r <= input.range_max) || r as f64 > cfg.stop_distance {
+        if !(r.is_finite() && r >= input.range_min && r <= input.range_max) {
             return false;
         }
         let a = input.angle_min as f64 + i as f64 * input.angle_increment as f64;
-        wrap_angle(a - heading).abs() <= cfg.stop_half_angle
+        let (r, (s, c)) = (r as f64, a.sin_cos());
+        let x = if forward { r * c } else { -r * c };
+        let y = r * s;
+        x > 0.0 && ((x <= cfg.stop_distance && y.abs() <= half_width) || r <= touch)
     })
 }
 
@@ -257,7 +266,7 @@ mod tests {
         let mut g = GuardState::default();
         g.set_previous(0.2, 0.0);
         let mut r = free();
-        r[10] = 0.15; // 10° left of forward, inside the 0.5 rad cone, closer than 0.2 m
+        r[10] = 0.15; // 10° left of forward: 0.148 m ahead, 0.026 m to the side, in the corridor
         let out = g.apply(&cfg, 0.2, 0.5, &input([2.0, 0.0, 0.0], &r));
         assert_eq!(out.status, CommandStatus::CollisionStop);
         assert_eq!(out.v, 0.0);
@@ -265,8 +274,14 @@ mod tests {
         // Same distance but at 90°: not in the direction of travel.
         let mut r = free();
         r[90] = 0.15;
+        r[60] = 0.4; // 0.2 m ahead but 0.35 m to the side: outside the corridor
         let out = g.apply(&cfg, 0.2, 0.0, &input([2.0, 0.0, 0.0], &r));
         assert_ne!(out.status, CommandStatus::CollisionStop);
+        // 50° to the side at 0.14 m touches the footprint when driving on.
+        let mut r = free();
+        r[50] = 0.14;
+        let out = g.apply(&cfg, 0.2, 0.0, &input([2.0, 0.0, 0.0], &r));
+        assert_eq!(out.status, CommandStatus::CollisionStop);
         // Readings below range_min are not returns (the sensor's blind zone).
         let mut r = free();
         r[0] = 0.05;

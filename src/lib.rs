@@ -15,6 +15,8 @@ pub mod clock;
 #[cfg(feature = "runtime")]
 pub mod config;
 #[cfg(feature = "runtime")]
+pub mod eval;
+#[cfg(feature = "runtime")]
 pub mod control;
 #[cfg(feature = "runtime")]
 pub mod guards;

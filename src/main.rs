@@ -9,13 +9,17 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 
 use e2enav::config::{ClockKind, Config, PolicyKind, Trigger};
+use e2enav::eval::{EvalJob, EvalPolicy};
 use e2enav::policy::StartupStrategy;
+use indicatif::{ProgressBar, ProgressStyle};
 
 #[derive(Parser)]
 #[command(name = "e2enav", version, about = "Real-time runtime for learned end-to-end lidar navigation policies (CNN, CNN-LSTM on tract) over iceoryx2")]
 struct Cli {
+    /// Without a subcommand: the main job, a short closed-loop evaluation of the shipped
+    /// CNN-LSTM (and the expert) on eval2 through sim_bridge (see `eval --help`).
     #[command(subcommand)]
-    cmd: Cmd,
+    cmd: Option<Cmd>,
 }
 
 /// Overrides of the config file, for experiments.
@@ -72,8 +76,42 @@ impl Overrides {
     }
 }
 
+#[derive(clap::Args, Clone)]
+struct EvalArgs {
+    #[arg(long, default_value = "config/runtime.toml")]
+    config: PathBuf,
+    #[arg(long, value_enum, value_delimiter = ',', default_values_t = [EvalPolicy::Expert, EvalPolicy::CnnLstm])]
+    policies: Vec<EvalPolicy>,
+    /// Guard settings to run each learned policy with.
+    #[arg(long, value_enum, value_delimiter = ',', default_values_t = [GuardSetting::On])]
+    guards: Vec<GuardSetting>,
+    #[arg(long, value_delimiter = ',', default_value = "eval2")]
+    worlds: Vec<String>,
+    #[arg(long, default_value_t = 10)]
+    episodes: u64,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// CNN-LSTM start-up strategy (default: the config's).
+    #[arg(long, value_enum)]
+    startup: Option<StartupStrategy>,
+    /// Per-episode reports, traces and runtime summaries go here.
+    #[arg(long, default_value = "runs/eval")]
+    out: PathBuf,
+    /// Write all metrics (with one row per episode) as JSON.
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum GuardSetting {
+    On,
+    Off,
+}
+
 #[derive(Subcommand)]
 enum Cmd {
+    /// Closed-loop evaluation in lockstep through sim_bridge and e2enav processes.
+    Eval(EvalArgs),
     /// Run the controller: subscribe to scan, odom and goal, publish cmd_vel.
     Run {
         #[arg(long, default_value = "config/runtime.toml")]
@@ -83,8 +121,48 @@ enum Cmd {
     },
 }
 
+fn eval(a: EvalArgs) -> Result<()> {
+    let sim_bin = e2enav::eval::sim_bridge_binary()?;
+    let mut jobs = Vec::new();
+    for world in &a.worlds {
+        for &p in &a.policies {
+            let settings: Vec<bool> = if p == EvalPolicy::Expert { vec![true] } else { a.guards.iter().map(|g| *g == GuardSetting::On).collect() };
+            for guards in settings {
+                jobs.push(EvalJob { policy: p, guards, world: world.clone(), episodes: a.episodes, seed: a.seed, config: a.config.clone(), startup: a.startup, out_dir: a.out.clone() });
+            }
+        }
+    }
+    let bar = ProgressBar::new(jobs.len() as u64 * a.episodes);
+    bar.set_style(ProgressStyle::with_template("{msg:<24} [{bar:40}] {pos}/{len} episodes, eta {eta}").expect("valid template").progress_chars("=> "));
+    let mut all = Vec::new();
+    for job in &jobs {
+        bar.set_message(format!("{} {}", job.policy.name(), job.world));
+        let m = e2enav::eval::run_job(job, &sim_bin, &|n| bar.inc(n)).with_context(|| format!("evaluating {} on {}", job.policy.name(), job.world))?;
+        all.push(m);
+    }
+    bar.finish_and_clear();
+    println!("{}", e2enav::eval::table_header());
+    for m in &all {
+        println!("{}", e2enav::eval::table_row(m));
+    }
+    let json = a.json.clone().unwrap_or_else(|| a.out.join("eval.json"));
+    std::fs::write(&json, serde_json::to_string_pretty(&all)?).with_context(|| format!("writing {}", json.display()))?;
+    println!("per-episode rows and traces: {} (metrics: {})", a.out.display(), json.display());
+    Ok(())
+}
+
 fn run(cli: Cli) -> Result<()> {
-    match cli.cmd {
+    let Some(cmd) = cli.cmd else {
+        // The main job on the bundled defaults.
+        #[derive(Parser)]
+        struct Defaults {
+            #[command(flatten)]
+            a: EvalArgs,
+        }
+        return eval(Defaults::parse_from(["e2enav"]).a);
+    };
+    match cmd {
+        Cmd::Eval(a) => eval(a)?,
         Cmd::Run { config, overrides } => {
             let cfg = overrides.apply(Config::load(&config)?);
             let stop = Arc::new(AtomicBool::new(false));

@@ -25,6 +25,7 @@ pub enum Source {
 
 /// What CNN-LSTM does before the window holds `SEQ_LEN` real frames.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize, serde::Serialize, clap::ValueEnum)]
+#[value(rename_all = "snake_case")]
 #[serde(rename_all = "snake_case")]
 pub enum StartupStrategy {
     /// Drive with the CNN until 8 real frames exist (needs the CNN model too).

@@ -10,6 +10,7 @@ use e2enav::wire::BEAMS;
 
 /// What a beam with no return reports.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize, serde::Serialize, clap::ValueEnum)]
+#[value(rename_all = "snake_case")]
 #[serde(rename_all = "snake_case")]
 pub enum NoReturn {
     /// `inf`, as the Gazebo plugin reports (the thesis's data).

@@ -101,6 +101,9 @@ enum Cmd {
         /// Append one JSON line per finished episode to this file.
         #[arg(long)]
         report: Option<PathBuf>,
+        /// Append one JSON line per step (pose, applied command, the expert's command there).
+        #[arg(long)]
+        trace: Option<PathBuf>,
         #[command(flatten)]
         sim: SimArgs,
     },
@@ -167,7 +170,7 @@ fn run(cli: Cli) -> Result<()> {
                 }
             }
         }
-        Cmd::Serve { world, namespace, clock, controller, episodes, first_episode, duration_s, lockstep_timeout_s, startup_timeout_s, report, sim } => {
+        Cmd::Serve { world, namespace, clock, controller, episodes, first_episode, duration_s, lockstep_timeout_s, startup_timeout_s, report, trace, sim } => {
             let spec = load_world(&world, &dir)?;
             let mut s = Sim::new(spec, sim.config()?);
             let stop = Arc::new(AtomicBool::new(false));
@@ -183,6 +186,7 @@ fn run(cli: Cli) -> Result<()> {
                 lockstep_timeout: Duration::from_secs_f64(lockstep_timeout_s),
                 startup_timeout: Duration::from_secs_f64(startup_timeout_s),
                 report,
+                trace,
             };
             let t0 = Instant::now();
             let reports = serve(&mut s, &cfg, &stop)?;

@@ -17,6 +17,7 @@ use e2enav::wire::{self, CommandStatus, EpisodeState, Goal, LaserScan, Odometry,
 use crate::sim::{EpisodeReport, Observation, Sim};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[value(rename_all = "snake_case")]
 #[serde(rename_all = "snake_case")]
 pub enum ClockMode {
     Lockstep,
@@ -24,6 +25,7 @@ pub enum ClockMode {
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[value(rename_all = "snake_case")]
 #[serde(rename_all = "snake_case")]
 pub enum Controller {
     /// Commands come from a peer over `cmd_vel` (the e2enav runtime).
@@ -48,6 +50,26 @@ pub struct ServeConfig {
     pub startup_timeout: Duration,
     /// JSON-lines file receiving one report per finished episode, written as each ends.
     pub report: Option<std::path::PathBuf>,
+    /// JSON-lines file receiving one record per step: pose, the command applied and what the
+    /// expert would command in the same state (for learned-vs-expert comparisons).
+    pub trace: Option<std::path::PathBuf>,
+}
+
+/// One step of a trace file.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct TraceStep {
+    pub episode: u64,
+    pub step: u64,
+    pub x: f64,
+    pub y: f64,
+    pub theta: f64,
+    /// Command applied in this step (`null` when none arrived).
+    pub v: Option<f64>,
+    pub w: Option<f64>,
+    pub status: Option<u32>,
+    pub v_expert: f64,
+    pub w_expert: f64,
+    pub min_range: f64,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -89,6 +111,10 @@ pub fn serve(sim: &mut Sim, cfg: &ServeConfig, stop: &AtomicBool) -> Result<Vec<
         Some(p) => Some(std::fs::OpenOptions::new().create(true).append(true).open(p).map_err(|source| ServeError::Report { path: p.clone(), source })?),
         None => None,
     };
+    let open_append = |p: &std::path::PathBuf| {
+        std::fs::OpenOptions::new().create(true).append(true).open(p).map(std::io::BufWriter::new).map_err(|source| ServeError::Report { path: p.clone(), source })
+    };
+    let mut trace_file = cfg.trace.as_ref().map(open_append).transpose()?;
     let started = Instant::now();
     let period = Duration::from_secs_f64(sim.cfg.step_dt);
     let mut deadline = Instant::now();
@@ -126,9 +152,11 @@ pub fn serve(sim: &mut Sim, cfg: &ServeConfig, stop: &AtomicBool) -> Result<Vec<
             seq += 1;
             let now_stamp = stamp(total_steps);
             publish_observation(&ports, &obs, seq, now_stamp)?;
+            let expert_cmd = if cfg.controller == Controller::Expert || trace_file.is_some() { Some(sim.expert_command()) } else { None };
+            let mut cmd_status = None;
             let cmd = match cfg.controller {
                 Controller::Expert => {
-                    let c = sim.expert_command();
+                    let c = expert_cmd.expect("computed for the expert");
                     wire::send(&ports.cmd_pub, VelocityCommand { stamp_ns: now_stamp, seq, scan_seq: seq, v: c.0, w: c.1, status: CommandStatus::Expert as u32, _reserved: 0 })?;
                     Some(c)
                 }
@@ -136,6 +164,8 @@ pub fn serve(sim: &mut Sim, cfg: &ServeConfig, stop: &AtomicBool) -> Result<Vec<
                     ClockMode::Lockstep => {
                         let timeout = if peer_seen { cfg.lockstep_timeout } else { cfg.startup_timeout };
                         let c = wait_for_answer(&ports, seq, &obs, now_stamp, timeout, !peer_seen, stop)?;
+                        cmd_status = c.map(|c| c.2);
+                        let c = c.map(|c| (c.0, c.1));
                         if c.is_none() && !peer_seen {
                             return Err(ServeError::NoPeer { service: wire::service_name(ns, wire::CMD_VEL.suffix), secs: timeout.as_secs_f64() });
                         }
@@ -161,6 +191,23 @@ pub fn serve(sim: &mut Sim, cfg: &ServeConfig, stop: &AtomicBool) -> Result<Vec<
                     }
                 },
             };
+            if let (Some(f), Some(e)) = (trace_file.as_mut(), expert_cmd) {
+                let t = TraceStep {
+                    episode: sim.episode,
+                    step: sim.step,
+                    x: obs.state.x,
+                    y: obs.state.y,
+                    theta: obs.state.theta,
+                    v: cmd.map(|c| c.0),
+                    w: cmd.map(|c| c.1),
+                    status: if cfg.controller == Controller::Expert { Some(CommandStatus::Expert as u32) } else { cmd_status },
+                    v_expert: e.0,
+                    w_expert: e.1,
+                    min_range: Sim::min_range(&obs.ranges, &sim.cfg.lidar),
+                };
+                serde_json::to_writer(&mut *f, &t).map_err(|e| ServeError::Report { path: cfg.trace.clone().unwrap_or_default(), source: e.into() })?;
+                f.write_all(b"\n").map_err(|source| ServeError::Report { path: cfg.trace.clone().unwrap_or_default(), source })?;
+            }
             let state = sim.advance(cmd);
             total_steps += 1;
             publish_status(&ports, sim, state, stamp(total_steps))?;
@@ -171,6 +218,9 @@ pub fn serve(sim: &mut Sim, cfg: &ServeConfig, stop: &AtomicBool) -> Result<Vec<
             writeln!(f, "{line}").and_then(|_| f.flush()).map_err(|source| ServeError::Report { path: p.clone(), source })?;
         }
         reports.push(report);
+        if let Some(f) = trace_file.as_mut() {
+            f.flush().map_err(|source| ServeError::Report { path: cfg.trace.clone().unwrap_or_default(), source })?;
+        }
         ep += 1;
     }
     // Leave "no goal" behind so a runtime that keeps running holds still.
@@ -211,13 +261,13 @@ fn publish_status(ports: &Ports, sim: &Sim, state: EpisodeState, stamp_ns: u64) 
 
 /// Lockstep: wait for the command that answers scan `seq`. While waiting for the very first
 /// command, re-publish the observation every 100 ms so a peer that starts late gets it.
-fn wait_for_answer(ports: &Ports, seq: u64, obs: &Observation, stamp_ns: u64, timeout: Duration, republish: bool, stop: &AtomicBool) -> Result<Option<(f64, f64)>, WireError> {
+fn wait_for_answer(ports: &Ports, seq: u64, obs: &Observation, stamp_ns: u64, timeout: Duration, republish: bool, stop: &AtomicBool) -> Result<Option<(f64, f64, u32)>, WireError> {
     let until = Instant::now() + timeout;
     let mut next_republish = Instant::now() + Duration::from_millis(100);
     loop {
         if let Some(c) = wire::receive_latest(&ports.cmd)? {
             if c.scan_seq == seq && c.status != CommandStatus::Expert as u32 {
-                return Ok(Some((c.v, c.w)));
+                return Ok(Some((c.v, c.w, c.status)));
             }
         }
         let now = Instant::now();
