@@ -66,12 +66,22 @@ impl Default for GuardConfig {
     }
 }
 
-/// Per-goal guard state (the goal checker latches).
-#[derive(Debug, Clone, Copy, Default)]
+/// Per-goal guard state (the goal checker latches), plus the beam direction table.
+#[derive(Debug, Clone)]
 pub struct GuardState {
     xy_reached: bool,
     goal_reached: bool,
     prev: (f64, f64),
+    /// (cos, sin) of each beam angle for `dirs_for` = (angle_min, angle_increment): the
+    /// collision check then needs no trigonometry per tick.
+    dirs: [(f64, f64); BEAMS],
+    dirs_for: (f32, f32),
+}
+
+impl Default for GuardState {
+    fn default() -> Self {
+        Self { xy_reached: false, goal_reached: false, prev: (0.0, 0.0), dirs: [(1.0, 0.0); BEAMS], dirs_for: (f32::NAN, f32::NAN) }
+    }
 }
 
 /// What the guards see besides the command.
@@ -95,7 +105,8 @@ pub struct Guarded {
 impl GuardState {
     /// Forget the latches (new goal).
     pub fn reset(&mut self) {
-        *self = Self { prev: self.prev, ..Self::default() };
+        self.xy_reached = false;
+        self.goal_reached = false;
     }
 
     /// The last command that went out (for the acceleration limit).
@@ -148,7 +159,7 @@ impl GuardState {
             w = lim_w;
         }
         // 4. Collision stop in the direction of travel (braking bypasses the acceleration limit).
-        if cfg.enabled && v.abs() > 1e-6 && obstacle_ahead(cfg, input, v > 0.0) {
+        if cfg.enabled && v.abs() > 1e-6 && self.obstacle_ahead(cfg, input, v > 0.0) {
             v = 0.0;
             status = CommandStatus::CollisionStop;
         }
@@ -175,21 +186,27 @@ fn accel_limit(target: f64, prev: f64, step: f64) -> f64 {
     }
 }
 
-/// Any valid return in the swept corridor ahead (or behind, when reversing), or within the
-/// footprint plus margin on that side.
-fn obstacle_ahead(cfg: &GuardConfig, input: &GuardInput, forward: bool) -> bool {
-    let half_width = cfg.footprint_radius + cfg.side_margin;
-    let touch = cfg.footprint_radius + cfg.side_margin;
-    input.ranges.iter().enumerate().any(|(i, &r)| {
-        if !(r.is_finite() && r >= input.range_min && r <= input.range_max) {
-            return false;
+impl GuardState {
+    /// Any valid return in the swept corridor ahead (or behind, when reversing), or within
+    /// the footprint plus margin on that side.
+    fn obstacle_ahead(&mut self, cfg: &GuardConfig, input: &GuardInput, forward: bool) -> bool {
+        if self.dirs_for != (input.angle_min, input.angle_increment) {
+            for (i, d) in self.dirs.iter_mut().enumerate() {
+                let a = input.angle_min as f64 + i as f64 * input.angle_increment as f64;
+                *d = (a.cos(), a.sin());
+            }
+            self.dirs_for = (input.angle_min, input.angle_increment);
         }
-        let a = input.angle_min as f64 + i as f64 * input.angle_increment as f64;
-        let (r, (s, c)) = (r as f64, a.sin_cos());
-        let x = if forward { r * c } else { -r * c };
-        let y = r * s;
-        x > 0.0 && ((x <= cfg.stop_distance && y.abs() <= half_width) || r <= touch)
-    })
+        let half_width = cfg.footprint_radius + cfg.side_margin;
+        input.ranges.iter().zip(&self.dirs).any(|(&r, &(c, s))| {
+            if !(r.is_finite() && r >= input.range_min && r <= input.range_max) {
+                return false;
+            }
+            let r = r as f64;
+            let x = if forward { r * c } else { -r * c };
+            x > 0.0 && ((x <= cfg.stop_distance && (r * s).abs() <= half_width) || r <= half_width)
+        })
+    }
 }
 
 #[cfg(test)]

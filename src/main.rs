@@ -108,8 +108,37 @@ enum GuardSetting {
     Off,
 }
 
+#[derive(clap::Args, Clone)]
+struct SoakArgs {
+    #[arg(long, default_value = "config/runtime.toml")]
+    config: PathBuf,
+    /// How long to run, e.g. 2m, 1h.
+    #[arg(long, default_value = "2m", value_parser = humantime::parse_duration)]
+    duration: std::time::Duration,
+    #[arg(long, default_value = "eval2")]
+    world: String,
+    #[arg(long, value_enum, default_value_t = PolicyKind::CnnLstm)]
+    policy: PolicyKind,
+    #[arg(long, default_value = "runs/soak")]
+    out: PathBuf,
+    #[arg(long, default_value_t = 0)]
+    max_overruns: u64,
+    #[arg(long, default_value_t = 3000.0)]
+    max_scan_to_cmd_p99_us: f64,
+    #[arg(long, default_value_t = 3000.0)]
+    max_wake_lateness_p99_us: f64,
+    #[arg(long, default_value_t = 5000.0)]
+    max_compute_p99_us: f64,
+    #[arg(long, default_value_t = 4096)]
+    max_rss_growth_kib: u64,
+    #[arg(long, default_value_t = 1.0)]
+    max_collision_rate: f64,
+}
+
 #[derive(Subcommand)]
 enum Cmd {
+    /// Real-time soak against sim_bridge: latency, lateness, overruns, RSS; pass/fail verdict.
+    Soak(SoakArgs),
     /// Closed-loop evaluation in lockstep through sim_bridge and e2enav processes.
     Eval(EvalArgs),
     /// Run the controller: subscribe to scan, odom and goal, publish cmd_vel.
@@ -151,6 +180,40 @@ fn eval(a: EvalArgs) -> Result<()> {
     Ok(())
 }
 
+fn soak(a: SoakArgs) -> Result<()> {
+    let sim_bin = e2enav::eval::sim_bridge_binary()?;
+    let limits = e2enav::soak::SoakLimits {
+        max_overruns: a.max_overruns,
+        max_scan_to_cmd_p99_us: a.max_scan_to_cmd_p99_us,
+        max_wake_lateness_p99_us: a.max_wake_lateness_p99_us,
+        max_compute_p99_us: a.max_compute_p99_us,
+        max_rss_growth_kib: a.max_rss_growth_kib,
+        max_collision_rate: a.max_collision_rate,
+    };
+    let bar = ProgressBar::new(a.duration.as_secs());
+    bar.set_style(ProgressStyle::with_template("soak [{bar:40}] {pos}/{len} s").expect("valid template").progress_chars("=> "));
+    let policy = match a.policy {
+        PolicyKind::Cnn => "cnn",
+        PolicyKind::CnnLstm => "cnn_lstm",
+    };
+    let r = e2enav::soak::soak(&sim_bin, &a.config, &a.world, a.duration, &a.out, policy, limits, &|n| bar.inc(n))?;
+    bar.finish_and_clear();
+    println!("soak {:.0} s, policy {}, {} episodes {:?}", r.duration_s, r.policy, r.episodes, r.outcomes);
+    print!("{}", r.telemetry.table());
+    let first = r.rss_kib.first().map_or(0, |x| x.1);
+    let max = r.rss_kib.iter().map(|x| x.1).max().unwrap_or(0);
+    println!("runtime RSS: first {first} KiB, max {max} KiB, growth after warm-up {} KiB ({} samples)", r.rss_growth_kib, r.rss_kib.len());
+    let path = a.out.join("soak.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&r)?).with_context(|| format!("writing {}", path.display()))?;
+    if r.pass {
+        println!("verdict: PASS ({})", path.display());
+        Ok(())
+    } else {
+        println!("verdict: FAIL: {}", r.failures.join("; "));
+        anyhow::bail!("soak failed: {}", r.failures.join("; "))
+    }
+}
+
 fn run(cli: Cli) -> Result<()> {
     let Some(cmd) = cli.cmd else {
         // The main job on the bundled defaults.
@@ -163,6 +226,7 @@ fn run(cli: Cli) -> Result<()> {
     };
     match cmd {
         Cmd::Eval(a) => eval(a)?,
+        Cmd::Soak(a) => return soak(a),
         Cmd::Run { config, overrides } => {
             let cfg = overrides.apply(Config::load(&config)?);
             let stop = Arc::new(AtomicBool::new(false));

@@ -53,7 +53,7 @@ pub struct TelemetrySink {
 }
 
 /// Histograms summary.
-#[derive(Debug, Clone, Serialize, Default)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, Default)]
 pub struct Summary {
     pub ticks: u64,
     pub dropped_records: u64,
@@ -63,9 +63,9 @@ pub struct Summary {
     pub statuses: Vec<(String, u64)>,
 }
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct MetricSummary {
-    pub name: &'static str,
+    pub name: String,
     pub count: u64,
     pub p50_us: f64,
     pub p99_us: f64,
@@ -129,6 +129,10 @@ fn writer(rx: Receiver<TickRecord>, mut file: Option<&mut std::io::BufWriter<std
             if name == "scan_to_cmd" && v == 0 {
                 continue;
             }
+            // Ages of inputs that never arrived are not ages.
+            if v >= u64::MAX / 4 {
+                continue;
+            }
             h.saturating_record(v.max(1));
         }
         if let Some(i) = CommandStatus::ALL.iter().position(|c| c.name() == r.status) {
@@ -144,7 +148,7 @@ fn writer(rx: Receiver<TickRecord>, mut file: Option<&mut std::io::BufWriter<std
         .iter()
         .zip(&hists)
         .map(|(name, h)| MetricSummary {
-            name,
+            name: name.to_string(),
             count: h.len(),
             p50_us: h.value_at_quantile(0.5) as f64 / 1e3,
             p99_us: h.value_at_quantile(0.99) as f64 / 1e3,

@@ -135,7 +135,9 @@ pub fn serve(sim: &mut Sim, cfg: &ServeConfig, stop: &AtomicBool) -> Result<Vec<
         };
         wire::send(&ports.goal, Goal { stamp_ns: stamp(total_steps), id: goal_id, x: sim.goal.0, y: sim.goal.1, theta: sim.goal.2 })?;
         while sim.episode_state == EpisodeState::Running {
-            if stop.load(Ordering::Relaxed) {
+            // A stop or the end of the soak duration ends the run mid-episode (that episode is
+            // not reported: it has no outcome).
+            if stop.load(Ordering::Relaxed) || cfg.duration.is_some_and(|d| started.elapsed() >= d) {
                 break 'episodes;
             }
             if cfg.clock == ClockMode::Realtime {
