@@ -54,6 +54,7 @@ pub fn run(cfg: &Config, stop: &AtomicBool) -> Result<Summary, RuntimeError> {
     let mut controller = Controller::new(policy, cfg.guards, cfg.stale_timeout_ns, cfg.max_goal_distance_m, geometry);
     let node = wire::create_node(&format!("e2enav_{}", std::process::id()))?;
     let ns = cfg.namespace.as_str();
+    let _owner = wire::claim_namespace(&node, ns)?;
     let ports = Ports {
         scan: wire::subscriber(&node, ns, wire::SCAN)?,
         odom: wire::subscriber(&node, ns, wire::ODOM)?,

@@ -266,6 +266,26 @@ pub const GOAL: Topic = Topic { suffix: "goal", history: 1 };
 pub const CMD_VEL: Topic = Topic { suffix: "cmd_vel", history: 0 };
 pub const SIM_STATUS: Topic = Topic { suffix: "sim_status", history: 1 };
 
+/// Service whose single publisher slot marks "a controller owns this namespace".
+pub const CONTROLLER_LOCK: &str = "controller_lock";
+
+/// Claim the namespace for one controller: a service with exactly one publisher slot. A
+/// second runtime on the same namespace fails here; a dead owner's slot is reclaimed by
+/// iceoryx2's dead-node cleanup when the next node is created.
+pub fn claim_namespace(node: &Node<Ipc>, namespace: &str) -> Result<Publisher<Ipc, u64, ()>, WireError> {
+    let name = service_name(namespace, CONTROLLER_LOCK);
+    let service = node
+        .service_builder(&parse_name(&name)?)
+        .publish_subscribe::<u64>()
+        .max_publishers(1)
+        .max_subscribers(1)
+        .history_size(0)
+        .subscriber_max_buffer_size(1)
+        .open_or_create()
+        .map_err(|e| WireError::Open { name: name.clone(), reason: format!("{e:?}") })?;
+    service.publisher_builder().create().map_err(|e| WireError::NamespaceTaken { namespace: namespace.to_string(), reason: format!("{e:?}") })
+}
+
 /// Event services used to wake the peer without polling.
 pub const SCAN_EVENT: &str = "scan_ready";
 pub const CMD_EVENT: &str = "cmd_ready";
@@ -284,6 +304,8 @@ pub enum WireError {
     Port { name: String, reason: String },
     #[error("cannot create iceoryx2 node: {0}")]
     Node(String),
+    #[error("another controller already runs on namespace {namespace:?} ({reason}); stop it or choose another --namespace")]
+    NamespaceTaken { namespace: String, reason: String },
 }
 
 /// Full service name for a topic under a namespace, e.g. `robot0/scan`.

@@ -153,6 +153,9 @@ pub fn serve(sim: &mut Sim, cfg: &ServeConfig, stop: &AtomicBool) -> Result<Vec<
             let obs = sim.observe();
             seq += 1;
             let now_stamp = stamp(total_steps);
+            // Re-send the goal with every scan: a controller that (re)starts mid-episode gets
+            // it at once (iceoryx2 delivers history to late joiners only on the next send).
+            wire::send(&ports.goal, Goal { stamp_ns: now_stamp, id: goal_id, x: sim.goal.0, y: sim.goal.1, theta: sim.goal.2 })?;
             publish_observation(&ports, &obs, seq, now_stamp)?;
             let expert_cmd = if cfg.controller == Controller::Expert || trace_file.is_some() { Some(sim.expert_command()) } else { None };
             let mut cmd_status = None;

@@ -1,0 +1,80 @@
+//! Bad model files and metadata: each gets an error naming the file, the field and what was
+//! expected; nothing panics. (Config and world files: unit tests beside their parsers.)
+
+mod common;
+use common::*;
+
+use std::path::{Path, PathBuf};
+
+use e2enav::policy::{CnnLstmPolicy, CnnPolicy, StartupStrategy};
+
+/// Copy the shipped CNN into a scratch dir, with `edit` applied to its metadata.
+fn scratch(tag: &str, edit: impl Fn(&mut serde_json::Value), onnx: Option<&[u8]>) -> PathBuf {
+    let d = temp_dir(&format!("badfiles_{tag}"));
+    let bytes = onnx.map(|b| b.to_vec()).unwrap_or_else(|| std::fs::read(repo().join("models/cnn.onnx")).unwrap());
+    std::fs::write(d.join("cnn.onnx"), &bytes).unwrap();
+    let mut meta = load_json("models/cnn.json");
+    edit(&mut meta);
+    std::fs::write(d.join("cnn.json"), serde_json::to_string(&meta).unwrap()).unwrap();
+    d.join("cnn.json")
+}
+
+fn sha(bytes: &[u8]) -> String {
+    use sha2::Digest;
+    sha2::Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
+}
+
+fn err(p: &Path) -> String {
+    CnnPolicy::load(p).err().expect("must be refused").to_string()
+}
+
+#[test]
+fn model_file_faults_are_named() {
+    // Missing metadata.
+    let e = err(Path::new("/nonexistent/cnn.json"));
+    assert!(e.contains("/nonexistent/cnn.json"), "{e}");
+    // Missing ONNX.
+    let p = scratch("missing", |m| m["onnx"]["model"]["file"] = "gone.onnx".into(), None);
+    let e = err(&p);
+    assert!(e.contains("gone.onnx") && e.contains("cannot read"), "{e}");
+    // Truncated ONNX: the checksum no longer matches the metadata.
+    let full = std::fs::read(repo().join("models/cnn.onnx")).unwrap();
+    let p = scratch("truncated", |_| {}, Some(&full[..full.len() / 3]));
+    let e = err(&p);
+    assert!(e.contains("sha256") && e.contains("cnn.onnx"), "{e}");
+    // Truncated or garbage ONNX whose checksum was updated: tract refuses to parse it.
+    for (tag, bytes) in [("trunc2", full[..full.len() / 3].to_vec()), ("garbage", b"this is not a protobuf at all".repeat(100))] {
+        let h = sha(&bytes);
+        let p = scratch(tag, |m| m["onnx"]["model"]["sha256"] = h.clone().into(), Some(&bytes));
+        let e = err(&p);
+        assert!(e.contains("cannot be loaded") && e.contains("cnn.onnx"), "{tag}: {e}");
+    }
+    // A real ONNX with other input names and shapes (the CNN-LSTM head) under CNN metadata.
+    let head = std::fs::read(repo().join("models/cnn_lstm_head.onnx")).unwrap();
+    let h = sha(&head);
+    let p = scratch("wrongnames", |m| m["onnx"]["model"]["sha256"] = h.clone().into(), Some(&head));
+    let e = err(&p);
+    assert!(e.contains("input names") && e.contains("lidar") && e.contains("features"), "{e}");
+    // Metadata that disagrees with what the runtime feeds.
+    let p = scratch("shape", |m| m["onnx"]["model"]["inputs"][0]["shape"] = serde_json::json!([1, 720]), None);
+    let e = err(&p);
+    assert!(e.contains("onnx.model.inputs") && e.contains("720"), "{e}");
+    // Inconsistent metadata.
+    let p = scratch("std", |m| m["normalization"]["lidar_std"] = 0.0.into(), None);
+    assert!(err(&p).contains("normalization"));
+    let p = scratch("beams", |m| m["lidar"]["beams"] = 720.into(), None);
+    assert!(err(&p).contains("lidar.beams"));
+    let p = scratch("format", |m| m["format"] = "other/9".into(), None);
+    assert!(err(&p).contains("format"));
+    let p = scratch("nofield", |m| m.as_object_mut().unwrap().remove("normalization").map(|_| ()).unwrap(), None);
+    let e = err(&p);
+    assert!(e.contains("normalization") && e.contains("cnn.json"), "{e}");
+    let p = scratch("kind", |m| m["kind"] = "cnn_lstm".into(), None);
+    assert!(err(&p).contains("kind") || err(&p).contains("onnx.extractor"));
+}
+
+#[test]
+fn cnn_lstm_needs_its_cnn_for_fallback() {
+    let e = CnnLstmPolicy::load(&repo().join("models/cnn_lstm.json"), StartupStrategy::CnnFallback, None).err().unwrap().to_string();
+    assert!(e.contains("cnn_fallback"), "{e}");
+}
