@@ -331,6 +331,28 @@ pub fn run_job(job: &EvalJob, sim_bin: &Path, on_episode: &dyn Fn(u64)) -> Resul
     Ok(metrics(job.policy.name(), job.guards, &job.world, rows, wall))
 }
 
+/// The learned policy's commands along an episode next to the expert's in the same states
+/// (the analogue of the thesis's Tables 1 and 2), as markdown.
+pub fn command_table(label: &str, trace: &[TraceStep], episode: u64, max_rows: usize) -> String {
+    let mut s = format!("{label}, episode {episode}: learned command vs the expert's in the same state\n\n| step | x | y | θ | v | ω | v expert | ω expert | status |\n|---|---|---|---|---|---|---|---|---|\n");
+    for t in trace.iter().filter(|t| t.episode == episode).take(max_rows) {
+        let status = t.status.and_then(crate::wire::CommandStatus::from_code).map_or("-", |c| c.name());
+        s += &format!(
+            "| {} | {:.2} | {:.2} | {:.2} | {:.3} | {:.3} | {:.3} | {:.3} | {} |\n",
+            t.step,
+            t.x,
+            t.y,
+            t.theta,
+            t.v.unwrap_or(f64::NAN),
+            t.w.unwrap_or(f64::NAN),
+            t.v_expert,
+            t.w_expert,
+            status
+        );
+    }
+    s
+}
+
 pub fn read_jsonl<T: for<'de> Deserialize<'de>>(p: &Path) -> Result<Vec<T>, EvalError> {
     let text = std::fs::read_to_string(p).map_err(|e| EvalError::Read { path: p.to_path_buf(), message: e.to_string() })?;
     text.lines().enumerate().map(|(i, l)| serde_json::from_str(l).map_err(|e| EvalError::Read { path: p.to_path_buf(), message: format!("line {}: {e}", i + 1) })).collect()

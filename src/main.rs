@@ -174,6 +174,37 @@ fn eval(a: EvalArgs) -> Result<()> {
     for m in &all {
         println!("{}", e2enav::eval::table_row(m));
     }
+    // Plots and the learned-vs-expert command tables, per world.
+    for world in &a.worlds {
+        let mine: Vec<&e2enav::eval::Metrics> = all.iter().filter(|m| &m.world == world).collect();
+        let eps: Vec<String> = (0..a.episodes.min(6)).map(|e| e.to_string()).collect();
+        let png = a.out.join(format!("trajectories_{world}.png"));
+        let mut cmd = std::process::Command::new(&sim_bin);
+        cmd.args(["plot", "--world", world, "--seed", &a.seed.to_string(), "--episodes", &eps.join(","), "--out"]).arg(&png);
+        let mut last_learned = None;
+        for m in &mine {
+            let tag = format!("{}_{}_{world}", m.policy, if m.guards { "guarded" } else { "raw" });
+            let label = if m.policy == "expert" { "expert".to_string() } else { format!("{} (guards {})", m.policy, if m.guards { "on" } else { "off" }) };
+            cmd.arg("--trace").arg(format!("{label}={}", a.out.join(format!("{tag}.trace.jsonl")).display()));
+            if m.policy != "expert" {
+                last_learned = Some(tag);
+            }
+        }
+        if let Some(tag) = &last_learned {
+            // The last learned trace goes last, so `--commands` plots it against the expert.
+            cmd.arg("--commands").arg(a.out.join(format!("commands_{world}.png")));
+            let trace: Vec<e2enav::eval::TraceStep> = e2enav::eval::read_jsonl(&a.out.join(format!("{tag}.trace.jsonl")))?;
+            let table = e2enav::eval::command_table(tag, &trace, 0, 25);
+            std::fs::write(a.out.join(format!("commands_{tag}.md")), &table)?;
+            println!("\n{table}");
+        }
+        let out = cmd.stdout(std::process::Stdio::null()).status().context("running sim_bridge plot")?;
+        if out.success() {
+            println!("plots: {}", png.display());
+        } else {
+            eprintln!("warning: plotting failed ({out})");
+        }
+    }
     let json = a.json.clone().unwrap_or_else(|| a.out.join("eval.json"));
     std::fs::write(&json, serde_json::to_string_pretty(&all)?).with_context(|| format!("writing {}", json.display()))?;
     println!("per-episode rows and traces: {} (metrics: {})", a.out.display(), json.display());

@@ -14,3 +14,4 @@ pub mod world;
 pub mod collect;
 pub mod dataset;
 pub mod server;
+pub mod plot;

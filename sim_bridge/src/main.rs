@@ -139,6 +139,24 @@ enum Cmd {
         #[command(flatten)]
         sim: SimArgs,
     },
+    /// Plot evaluation traces: trajectories on the map, and commands vs the expert's.
+    Plot {
+        #[arg(long, default_value = "eval2")]
+        world: String,
+        /// Episodes to draw (one panel each).
+        #[arg(long, value_delimiter = ',', default_value = "0,1,2,3,4,5")]
+        episodes: Vec<u64>,
+        /// LABEL=FILE trace (from `serve --trace`); repeat for several policies.
+        #[arg(long = "trace")]
+        traces: Vec<String>,
+        #[arg(long, default_value = "trajectories.png")]
+        out: PathBuf,
+        /// Also plot the commands of the LAST trace against the expert's into this file.
+        #[arg(long)]
+        commands: Option<PathBuf>,
+        #[command(flatten)]
+        sim: SimArgs,
+    },
     /// List the worlds and their character.
     Worlds,
 }
@@ -168,6 +186,22 @@ fn run(cli: Cli) -> Result<()> {
                     let w = sim_bridge::world::WorldSpec::load(&p)?;
                     println!("{:<14} {}", w.name, w.description);
                 }
+            }
+        }
+        Cmd::Plot { world, episodes, traces, out, commands, sim } => {
+            let spec = load_world(&world, &dir)?;
+            let mut loaded = Vec::new();
+            for t in &traces {
+                let (label, file) = t.split_once('=').with_context(|| format!("--trace expects LABEL=FILE, got {t:?}"))?;
+                let text = std::fs::read_to_string(file).with_context(|| format!("reading trace {file}"))?;
+                let steps: Vec<sim_bridge::server::TraceStep> = text.lines().enumerate().map(|(i, l)| serde_json::from_str(l).with_context(|| format!("{file} line {}", i + 1))).collect::<Result<_>>()?;
+                loaded.push((label.to_string(), steps));
+            }
+            sim_bridge::plot::trajectories(&spec, sim.config()?, &episodes, &loaded, &out)?;
+            println!("wrote {}", out.display());
+            if let (Some(c), Some((label, steps))) = (commands, loaded.last()) {
+                sim_bridge::plot::commands(label, steps, episodes.first().copied().unwrap_or(0), &c)?;
+                println!("wrote {}", c.display());
             }
         }
         Cmd::Serve { world, namespace, clock, controller, episodes, first_episode, duration_s, lockstep_timeout_s, startup_timeout_s, report, trace, sim } => {

@@ -56,7 +56,7 @@ pub struct ServeConfig {
 }
 
 /// One step of a trace file.
-#[derive(Debug, Clone, Copy, serde::Serialize)]
+#[derive(Debug, Clone, Copy, serde::Serialize, serde::Deserialize)]
 pub struct TraceStep {
     pub episode: u64,
     pub step: u64,

@@ -1,0 +1,144 @@
+//! PNG plots from evaluation traces: trajectories on the world map (thesis Figs 4.3, 4.4) and
+//! a learned policy's commands next to the expert's in the same states (Tables 1 and 2).
+//! Episode layouts are rebuilt from (seed, episode index), exactly as the run drew them.
+
+use std::path::Path;
+
+use plotters::prelude::*;
+
+use crate::server::TraceStep;
+use crate::sim::{Sim, SimConfig};
+use crate::world::WorldSpec;
+
+#[derive(Debug, thiserror::Error)]
+pub enum PlotError {
+    #[error("plotting {path}: {message}")]
+    Draw { path: String, message: String },
+}
+
+fn draw_err<E: std::fmt::Display>(path: &Path) -> impl Fn(E) -> PlotError + '_ {
+    move |e| PlotError::Draw { path: path.display().to_string(), message: e.to_string() }
+}
+
+/// Register a TrueType font for labels (plotters draws no text without one). Tries the
+/// usual system locations; without a font, plots are drawn without text.
+pub fn register_font() -> bool {
+    static ONCE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *ONCE.get_or_init(|| {
+        for p in ["/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf", "/usr/share/fonts/TTF/DejaVuSans.ttf", "/usr/share/fonts/dejavu/DejaVuSans.ttf"] {
+            if let Ok(bytes) = std::fs::read(p) {
+                let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+                if plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).is_ok() {
+                    return true;
+                }
+            }
+        }
+        false
+    })
+}
+
+const COLORS: [RGBColor; 5] = [RGBColor(20, 110, 220), RGBColor(230, 120, 20), RGBColor(40, 160, 60), RGBColor(160, 40, 170), RGBColor(120, 120, 120)];
+
+/// One panel per episode: obstacles, start (green), goal (red, with heading), and each
+/// labelled trace's path.
+pub fn trajectories(spec: &WorldSpec, cfg: SimConfig, episodes: &[u64], traces: &[(String, Vec<TraceStep>)], out: &Path) -> Result<(), PlotError> {
+    let text = register_font();
+    let cols = episodes.len().clamp(1, 3);
+    let rows = episodes.len().div_ceil(cols).max(1);
+    let root = BitMapBackend::new(out, (520 * cols as u32, 480 * rows as u32)).into_drawing_area();
+    root.fill(&WHITE).map_err(draw_err(out))?;
+    let panels = root.split_evenly((rows, cols));
+    let mut sim = Sim::new(spec.clone(), cfg);
+    for (panel, &ep) in panels.iter().zip(episodes) {
+        sim.reset(ep);
+        let (lo, hi) = sim.world.bounds;
+        let mut b = ChartBuilder::on(panel);
+        b.margin(10);
+        if text {
+            b.caption(format!("{} episode {ep}", spec.name), ("sans-serif", 18)).x_label_area_size(25).y_label_area_size(30);
+        }
+        let mut chart = b.build_cartesian_2d(lo.x..hi.x, lo.y..hi.y).map_err(draw_err(out))?;
+        if text {
+            chart.configure_mesh().disable_mesh().draw().map_err(draw_err(out))?;
+        }
+        if let Some(m) = &sim.world.map {
+            for row in 0..m.height {
+                for col in 0..m.width {
+                    if m.occupied[row * m.width + col] {
+                        let x0 = m.origin.x + col as f64 * m.resolution;
+                        let y0 = m.origin.y + row as f64 * m.resolution;
+                        chart.draw_series(std::iter::once(Rectangle::new([(x0, y0), (x0 + m.resolution, y0 + m.resolution)], BLACK.mix(0.6).filled()))).map_err(draw_err(out))?;
+                    }
+                }
+            }
+        }
+        for poly in &sim.world.polygons {
+            let pts: Vec<(f64, f64)> = poly.points.iter().map(|p| (p.x, p.y)).collect();
+            chart.draw_series(std::iter::once(Polygon::new(pts, BLACK.mix(0.45).filled()))).map_err(draw_err(out))?;
+        }
+        for c in &sim.world.circles {
+            let n = 24;
+            let pts: Vec<(f64, f64)> = (0..n).map(|k| {
+                let a = k as f64 / n as f64 * std::f64::consts::TAU;
+                (c.c.x + c.r * a.cos(), c.c.y + c.r * a.sin())
+            }).collect();
+            chart.draw_series(std::iter::once(Polygon::new(pts, BLACK.mix(0.45).filled()))).map_err(draw_err(out))?;
+        }
+        for (k, (label, trace)) in traces.iter().enumerate() {
+            let path: Vec<(f64, f64)> = trace.iter().filter(|t| t.episode == ep).map(|t| (t.x, t.y)).collect();
+            let color = COLORS[k % COLORS.len()];
+            let s = chart.draw_series(LineSeries::new(path, color.stroke_width(2))).map_err(draw_err(out))?;
+            if text {
+                s.label(label.clone()).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2)));
+            }
+        }
+        let (s, g) = (sim.start, sim.goal);
+        chart.draw_series(std::iter::once(Circle::new((s.x, s.y), 6, GREEN.filled()))).map_err(draw_err(out))?;
+        chart.draw_series(std::iter::once(Circle::new((g.0, g.1), 6, RED.filled()))).map_err(draw_err(out))?;
+        let tip = (g.0 + 0.35 * g.2.cos(), g.1 + 0.35 * g.2.sin());
+        chart.draw_series(std::iter::once(PathElement::new(vec![(g.0, g.1), tip], RED.stroke_width(2)))).map_err(draw_err(out))?;
+        if text && !traces.is_empty() {
+            chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).draw().map_err(draw_err(out))?;
+        }
+    }
+    root.present().map_err(draw_err(out))?;
+    Ok(())
+}
+
+/// v and ω of a policy along one episode next to the expert's command in the same states.
+pub fn commands(label: &str, trace: &[TraceStep], episode: u64, out: &Path) -> Result<(), PlotError> {
+    let text = register_font();
+    let steps: Vec<&TraceStep> = trace.iter().filter(|t| t.episode == episode).collect();
+    let root = BitMapBackend::new(out, (900, 600)).into_drawing_area();
+    root.fill(&WHITE).map_err(draw_err(out))?;
+    let halves = root.split_evenly((2, 1));
+    let n = steps.len().max(2) as f64;
+    let series: [(&str, f64, f64, Box<dyn Fn(&TraceStep) -> (f64, f64)>); 2] = [
+        ("v (m/s)", -0.05, 0.25, Box::new(|t: &TraceStep| (t.v.unwrap_or(0.0), t.v_expert))),
+        ("ω (rad/s)", -2.9, 2.9, Box::new(|t: &TraceStep| (t.w.unwrap_or(0.0), t.w_expert))),
+    ];
+    for (area, (name, lo, hi, f)) in halves.iter().zip(series) {
+        let mut b = ChartBuilder::on(area);
+        b.margin(10);
+        if text {
+            b.caption(format!("{label} vs expert, episode {episode}: {name}"), ("sans-serif", 18)).x_label_area_size(25).y_label_area_size(45);
+        }
+        let mut chart = b.build_cartesian_2d(0.0..n * 0.2, lo..hi).map_err(draw_err(out))?;
+        if text {
+            chart.configure_mesh().x_desc("time (s)").draw().map_err(draw_err(out))?;
+        }
+        let pol: Vec<(f64, f64)> = steps.iter().enumerate().map(|(i, t)| (i as f64 * 0.2, f(t).0)).collect();
+        let exp: Vec<(f64, f64)> = steps.iter().enumerate().map(|(i, t)| (i as f64 * 0.2, f(t).1)).collect();
+        let a = chart.draw_series(LineSeries::new(pol, COLORS[0].stroke_width(2))).map_err(draw_err(out))?;
+        if text {
+            a.label(label.to_string()).legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], COLORS[0].stroke_width(2)));
+        }
+        let e = chart.draw_series(LineSeries::new(exp, COLORS[1].stroke_width(2))).map_err(draw_err(out))?;
+        if text {
+            e.label("expert (same state)").legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], COLORS[1].stroke_width(2)));
+            chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).draw().map_err(draw_err(out))?;
+        }
+    }
+    root.present().map_err(draw_err(out))?;
+    Ok(())
+}
