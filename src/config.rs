@@ -100,6 +100,8 @@ struct RawTelemetry {
     records: String,
     /// Summary JSON written at exit ("" = off).
     summary: String,
+    /// MCAP recording of every tick's inputs and outputs ("" = off).
+    recording: String,
     print_summary: bool,
 }
 
@@ -119,6 +121,7 @@ pub struct Config {
     pub guards: GuardConfig,
     pub telemetry_records: Option<PathBuf>,
     pub telemetry_summary: Option<PathBuf>,
+    pub recording: Option<PathBuf>,
     pub print_summary: bool,
 }
 
@@ -182,6 +185,7 @@ impl Config {
             guards,
             telemetry_records: opt_path(&raw.telemetry.records),
             telemetry_summary: opt_path(&raw.telemetry.summary),
+            recording: opt_path(&raw.telemetry.recording),
             print_summary: raw.telemetry.print_summary,
         })
     }

@@ -27,6 +27,8 @@ pub mod policy;
 #[cfg(feature = "runtime")]
 pub mod preprocess;
 #[cfg(feature = "runtime")]
+pub mod record;
+#[cfg(feature = "runtime")]
 pub mod runtime;
 #[cfg(feature = "runtime")]
 pub mod soak;

@@ -44,6 +44,9 @@ struct Overrides {
     /// Summary JSON written at exit.
     #[arg(long)]
     summary: Option<PathBuf>,
+    /// Record every tick to this MCAP file (ROS 2 schemas).
+    #[arg(long)]
+    record: Option<PathBuf>,
 }
 
 impl Overrides {
@@ -71,6 +74,9 @@ impl Overrides {
         }
         if self.summary.is_some() {
             c.telemetry_summary = self.summary.clone();
+        }
+        if self.record.is_some() {
+            c.recording = self.record.clone();
         }
         c
     }
@@ -139,6 +145,14 @@ struct SoakArgs {
 enum Cmd {
     /// Real-time soak against sim_bridge: latency, lateness, overruns, RSS; pass/fail verdict.
     Soak(SoakArgs),
+    /// Replay an MCAP recording through the runtime offline and compare the commands bit for bit.
+    Replay {
+        recording: PathBuf,
+        #[arg(long, default_value = "config/runtime.toml")]
+        config: PathBuf,
+        #[command(flatten)]
+        overrides: Overrides,
+    },
     /// Closed-loop evaluation in lockstep through sim_bridge and e2enav processes.
     Eval(EvalArgs),
     /// Run the controller: subscribe to scan, odom and goal, publish cmd_vel.
@@ -258,6 +272,18 @@ fn run(cli: Cli) -> Result<()> {
     match cmd {
         Cmd::Eval(a) => eval(a)?,
         Cmd::Soak(a) => return soak(a),
+        Cmd::Replay { recording, config, overrides } => {
+            let cfg = overrides.apply(Config::load(&config)?);
+            let samples = e2enav::record::read(&recording)?;
+            let (policy, geometry) = e2enav::runtime::load_policy(&cfg)?;
+            let mut c = e2enav::control::Controller::new(policy, cfg.guards, cfg.stale_timeout_ns, cfg.max_goal_distance_m, geometry);
+            let r = e2enav::record::replay(&samples, &mut c);
+            println!("replayed {} ticks from {}: {} commands differ", r.ticks, recording.display(), r.mismatches);
+            if let Some((tick, got, want)) = r.first_mismatch {
+                println!("first difference at tick {tick}: replay {got:?}, recorded {want:?}");
+            }
+            anyhow::ensure!(r.mismatches == 0, "replay differs from the recording");
+        }
         Cmd::Run { config, overrides } => {
             let cfg = overrides.apply(Config::load(&config)?);
             let stop = Arc::new(AtomicBool::new(false));

@@ -20,6 +20,8 @@ pub enum RuntimeError {
     Model(#[from] ModelError),
     #[error("telemetry: {0}")]
     Telemetry(#[from] std::io::Error),
+    #[error(transparent)]
+    Record(#[from] crate::record::RecordError),
 }
 
 /// Load the configured policy (tract plans built here, once).
@@ -64,6 +66,7 @@ pub fn run(cfg: &Config, stop: &AtomicBool) -> Result<Summary, RuntimeError> {
         cmd_ready: wire::notifier(&node, ns, wire::CMD_EVENT)?,
     };
     let mut telemetry = TelemetrySink::start(cfg.telemetry_records.clone())?;
+    let mut recorder = cfg.recording.as_ref().map(|p| crate::record::Recorder::start(p, ns)).transpose()?;
     let wall = MonotonicClock;
     let mut ticker = Ticker::new(wall.now_ns(), cfg.period_ns);
     let mut inputs = Inputs::default();
@@ -136,13 +139,17 @@ pub fn run(cfg: &Config, stop: &AtomicBool) -> Result<Summary, RuntimeError> {
         let r = controller.tick(now, &inputs, &wall);
         cmd_seq += 1;
         let answered = if r.status == CommandStatus::Stale { 0 } else { r.scan_seq };
-        wire::send(&ports.cmd, VelocityCommand { stamp_ns: now, seq: cmd_seq, scan_seq: answered, v: r.v, w: r.w, status: r.status as u32, _reserved: 0 })?;
+        let cmd = VelocityCommand { stamp_ns: now, seq: cmd_seq, scan_seq: answered, v: r.v, w: r.w, status: r.status as u32, _reserved: 0 };
+        wire::send(&ports.cmd, cmd)?;
         let _ = ports.cmd_ready.notify();
         let done = wall.now_ns();
         if new_scan && done > wake + cfg.period_ns {
             ticker.overruns += 1;
         }
         tick_no += 1;
+        if let Some(rec) = recorder.as_mut() {
+            rec.send(crate::record::TickSample { tick: tick_no, now_ns: now, inputs, cmd });
+        }
         telemetry.send(TickRecord {
             tick: tick_no,
             trigger,
@@ -186,5 +193,8 @@ pub fn run(cfg: &Config, stop: &AtomicBool) -> Result<Summary, RuntimeError> {
     wire::send(&ports.cmd, VelocityCommand { stamp_ns: stamp, seq: cmd_seq, scan_seq: 0, v: 0.0, w: 0.0, status: CommandStatus::Shutdown as u32, _reserved: 0 })?;
     let _ = ports.cmd_ready.notify();
     let summary = telemetry.finish()?;
+    if let Some(rec) = recorder {
+        rec.finish()?;
+    }
     Ok(summary)
 }
