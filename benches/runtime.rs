@@ -4,7 +4,9 @@
 
 use std::path::PathBuf;
 
-use criterion::{black_box, criterion_group, criterion_main, Criterion};
+use std::hint::black_box;
+
+use criterion::{criterion_group, criterion_main, Criterion};
 
 use e2enav::clock::MonotonicClock;
 use e2enav::control::{Controller, Inputs, ScanGeometry};
