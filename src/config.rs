@@ -81,6 +81,7 @@ struct RawGuards {
     stop_distance_m: f64,
     footprint_radius_m: f64,
     side_margin_m: f64,
+    escape_w: f64,
 }
 
 #[derive(Debug, Deserialize)]
@@ -167,6 +168,7 @@ impl Config {
             stop_distance: check("guards.stop_distance_m", g.stop_distance_m, 0.0, 1.0, "m")?,
             footprint_radius: check("guards.footprint_radius_m", g.footprint_radius_m, 0.0, 1.0, "m")?,
             side_margin: check("guards.side_margin_m", g.side_margin_m, 0.0, 0.5, "m")?,
+            escape_w: check("guards.escape_w", g.escape_w, 0.0, limits.w_max, "rad/s (≤ limits.w_max)")?,
             limits,
             dt: 1.0 / rate,
         };

@@ -44,6 +44,10 @@ pub struct GuardConfig {
     /// Footprint radius (m) and the extra width each side of the corridor that is checked.
     pub footprint_radius: f64,
     pub side_margin: f64,
+    /// While translation is blocked and the policy barely turns (|ω| below this), turn in
+    /// place at this rate towards the freer side so the robot cannot stall facing an
+    /// obstacle (a nav2-style spin recovery). 0 disables.
+    pub escape_w: f64,
     pub limits: Limits,
     /// Control period (s), for the acceleration limit.
     pub dt: f64,
@@ -60,6 +64,7 @@ impl Default for GuardConfig {
             stop_distance: 0.25,
             footprint_radius: 0.105,
             side_margin: 0.04,
+            escape_w: 0.6,
             limits: Limits::BURGER,
             dt: 0.2,
         }
@@ -76,11 +81,13 @@ pub struct GuardState {
     /// collision check then needs no trigonometry per tick.
     dirs: [(f64, f64); BEAMS],
     dirs_for: (f32, f32),
+    /// Turn direction of the current escape (kept while blocked, so it does not dither).
+    escape_sign: f64,
 }
 
 impl Default for GuardState {
     fn default() -> Self {
-        Self { xy_reached: false, goal_reached: false, prev: (0.0, 0.0), dirs: [(1.0, 0.0); BEAMS], dirs_for: (f32::NAN, f32::NAN) }
+        Self { xy_reached: false, goal_reached: false, prev: (0.0, 0.0), dirs: [(1.0, 0.0); BEAMS], dirs_for: (f32::NAN, f32::NAN), escape_sign: 0.0 }
     }
 }
 
@@ -162,6 +169,14 @@ impl GuardState {
         if cfg.enabled && v.abs() > 1e-6 && self.obstacle_ahead(cfg, input, v > 0.0) {
             v = 0.0;
             status = CommandStatus::CollisionStop;
+            if w.abs() < cfg.escape_w {
+                if self.escape_sign == 0.0 {
+                    self.escape_sign = self.freer_side(input);
+                }
+                w = self.escape_sign * cfg.escape_w.min(l.w_max);
+            }
+        } else if status != CommandStatus::CollisionStop {
+            self.escape_sign = 0.0;
         }
         // Final invariant: finite and inside the limits, whatever happened above.
         if !(v.is_finite() && w.is_finite()) {
@@ -187,6 +202,25 @@ fn accel_limit(target: f64, prev: f64, step: f64) -> f64 {
 }
 
 impl GuardState {
+    /// +1 (turn left) when the left half of the scan is freer than the right, else −1.
+    /// No-return beams count as `range_max`.
+    fn freer_side(&self, input: &GuardInput) -> f64 {
+        let (mut left, mut right) = (0.0, 0.0);
+        for (&r, &(_, s)) in input.ranges.iter().zip(&self.dirs) {
+            let r = if r.is_finite() && r >= input.range_min && r <= input.range_max { r as f64 } else { input.range_max as f64 };
+            if s > 0.0 {
+                left += r;
+            } else if s < 0.0 {
+                right += r;
+            }
+        }
+        if left >= right {
+            1.0
+        } else {
+            -1.0
+        }
+    }
+
     /// Any valid return in the swept corridor ahead (or behind, when reversing), or within
     /// the footprint plus margin on that side.
     fn obstacle_ahead(&mut self, cfg: &GuardConfig, input: &GuardInput, forward: bool) -> bool {
@@ -288,6 +322,17 @@ mod tests {
         assert_eq!(out.status, CommandStatus::CollisionStop);
         assert_eq!(out.v, 0.0);
         assert_eq!(out.w, 0.5, "turning away stays allowed");
+        // Blocked and the policy does not turn: spin towards the freer side (here the right:
+        // returns on the left).
+        let mut r = free();
+        r[0] = 0.15;
+        for b in 20..120 {
+            r[b] = 0.5;
+        }
+        let mut g2 = GuardState::default();
+        let out = g2.apply(&cfg, 0.2, 0.0, &input([2.0, 0.0, 0.0], &r));
+        assert_eq!((out.v, out.status), (0.0, CommandStatus::CollisionStop));
+        assert!(out.w < 0.0 && (out.w.abs() - cfg.escape_w).abs() < 1e-9, "{out:?}");
         // Same distance but at 90°: not in the direction of travel.
         let mut r = free();
         r[90] = 0.15;
