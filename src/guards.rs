@@ -44,8 +44,8 @@ pub struct GuardConfig {
     /// Footprint radius (m) and the extra width each side of the corridor that is checked.
     pub footprint_radius: f64,
     pub side_margin: f64,
-    /// While translation is blocked and the policy barely turns (|ω| below this), turn in
-    /// place at this rate towards the freer side so the robot cannot stall facing an
+    /// While translation is blocked and the policy barely turns (|ω| below half of this),
+    /// turn in place at this rate towards the freer side so the robot cannot stall facing an
     /// obstacle (a nav2-style spin recovery). 0 disables.
     pub escape_w: f64,
     pub limits: Limits,
@@ -169,7 +169,7 @@ impl GuardState {
         if cfg.enabled && v.abs() > 1e-6 && self.obstacle_ahead(cfg, input, v > 0.0) {
             v = 0.0;
             status = CommandStatus::CollisionStop;
-            if w.abs() < cfg.escape_w {
+            if w.abs() < cfg.escape_w / 2.0 {
                 if self.escape_sign == 0.0 {
                     self.escape_sign = self.freer_side(input);
                 }
@@ -205,16 +205,18 @@ impl GuardState {
     /// +1 (turn left) when the left half of the scan is freer than the right, else −1.
     /// No-return beams count as `range_max`.
     fn freer_side(&self, input: &GuardInput) -> f64 {
-        let (mut left, mut right) = (0.0, 0.0);
+        let (mut left, mut right, mut nl, mut nr) = (0.0, 0.0, 0u32, 0u32);
         for (&r, &(_, s)) in input.ranges.iter().zip(&self.dirs) {
             let r = if r.is_finite() && r >= input.range_min && r <= input.range_max { r as f64 } else { input.range_max as f64 };
-            if s > 0.0 {
+            if s > 1e-9 {
                 left += r;
-            } else if s < 0.0 {
+                nl += 1;
+            } else if s < -1e-9 {
                 right += r;
+                nr += 1;
             }
         }
-        if left >= right {
+        if left / nl.max(1) as f64 >= right / nr.max(1) as f64 {
             1.0
         } else {
             -1.0
