@@ -9,6 +9,8 @@ use std::time::{Duration, Instant};
 
 use serde::{Deserialize, Serialize};
 
+pub use crate::reports::{EpisodeReport, TraceStep};
+
 #[derive(Debug, thiserror::Error)]
 pub enum EvalError {
     #[error("cannot find or build the sim_bridge binary: {0}")]
@@ -41,49 +43,6 @@ impl EvalPolicy {
     }
 }
 
-/// One episode as `sim_bridge` reports it.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct EpisodeRow {
-    pub world: String,
-    pub episode: u64,
-    pub hard: bool,
-    pub outcome: String,
-    pub steps: u64,
-    pub sim_time_s: f64,
-    pub path_length_m: f64,
-    pub shortest_path_m: f64,
-    pub start: [f64; 3],
-    pub goal: [f64; 3],
-    pub final_pose: [f64; 3],
-    pub spun_at_goal: bool,
-    pub rotation_in_goal_rad: f64,
-    pub sum_abs_dw: f64,
-    pub missed_commands: u32,
-    /// Start-up steps (first 8) whose command differs from the expert's in the same state by
-    /// more than 0.1 m/s or 0.8 rad/s (filled from the trace).
-    #[serde(default)]
-    pub startup_errors: u32,
-    /// Mean |ω − ω_expert| over the first 8 steps (rad/s).
-    #[serde(default)]
-    pub startup_w_error: f64,
-}
-
-/// One step of a `sim_bridge` trace.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct TraceStep {
-    pub episode: u64,
-    pub step: u64,
-    pub x: f64,
-    pub y: f64,
-    pub theta: f64,
-    pub v: Option<f64>,
-    pub w: Option<f64>,
-    pub status: Option<u32>,
-    pub v_expert: f64,
-    pub w_expert: f64,
-    pub min_range: f64,
-}
-
 /// Metrics for one (policy, guards, world) cell.
 #[derive(Debug, Clone, Serialize)]
 pub struct Metrics {
@@ -107,7 +66,7 @@ pub struct Metrics {
     pub wall_s: f64,
     /// Simulated seconds per wall second.
     pub speedup: f64,
-    pub rows: Vec<EpisodeRow>,
+    pub rows: Vec<EpisodeReport>,
 }
 
 /// Thresholds for a start-up error (one step in the first 8).
@@ -116,7 +75,7 @@ pub const STARTUP_V_ERR: f64 = 0.1;
 pub const STARTUP_W_ERR: f64 = 0.8;
 
 /// Fill the start-up error fields of `rows` from a trace.
-pub fn attach_startup_errors(rows: &mut [EpisodeRow], trace: &[TraceStep]) {
+pub fn attach_startup_errors(rows: &mut [EpisodeReport], trace: &[TraceStep]) {
     for r in rows.iter_mut() {
         let first: Vec<&TraceStep> = trace.iter().filter(|t| t.episode == r.episode && t.step < STARTUP_STEPS).collect();
         let mut errs = 0;
@@ -134,10 +93,10 @@ pub fn attach_startup_errors(rows: &mut [EpisodeRow], trace: &[TraceStep]) {
 }
 
 /// Metrics over episode rows (definitions in `../shared/REFERENCE.md`).
-pub fn metrics(policy: &str, guards: bool, world: &str, rows: Vec<EpisodeRow>, wall_s: f64) -> Metrics {
+pub fn metrics(policy: &str, guards: bool, world: &str, rows: Vec<EpisodeReport>, wall_s: f64) -> Metrics {
     let n = rows.len().max(1) as f64;
     let rate = |o: &str| rows.iter().filter(|r| r.outcome == o).count() as f64 / n;
-    let ok: Vec<&EpisodeRow> = rows.iter().filter(|r| r.outcome == "success").collect();
+    let ok: Vec<&EpisodeReport> = rows.iter().filter(|r| r.outcome == "success").collect();
     let m = ok.len().max(1) as f64;
     let spl = rows.iter().filter(|r| r.outcome == "success").map(|r| r.shortest_path_m / r.path_length_m.max(r.shortest_path_m).max(1e-9)).sum::<f64>() / n;
     // BARN: success × OT / clip(AT, 2·OT, 8·OT), OT = shortest path / 2 m/s.
@@ -325,7 +284,7 @@ pub fn run_job(job: &EvalJob, sim_bin: &Path, on_episode: &dyn Fn(u64)) -> Resul
     }
     let n = std::fs::read_to_string(&report).map(|s| s.lines().count() as u64).unwrap_or(0);
     on_episode(n.saturating_sub(seen));
-    let mut rows: Vec<EpisodeRow> = read_jsonl(&report)?;
+    let mut rows: Vec<EpisodeReport> = read_jsonl(&report)?;
     let steps: Vec<TraceStep> = read_jsonl(&trace)?;
     attach_startup_errors(&mut rows, &steps);
     Ok(metrics(job.policy.name(), job.guards, &job.world, rows, wall))
@@ -362,8 +321,8 @@ pub fn read_jsonl<T: for<'de> Deserialize<'de>>(p: &Path) -> Result<Vec<T>, Eval
 mod tests {
     use super::*;
 
-    fn row(outcome: &str, t: f64, p: f64, l: f64) -> EpisodeRow {
-        EpisodeRow {
+    fn row(outcome: &str, t: f64, p: f64, l: f64) -> EpisodeReport {
+        EpisodeReport {
             world: "w".into(),
             episode: 0,
             hard: false,

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use serde::Serialize;
 
-use crate::eval::{read_jsonl, EpisodeRow, EvalError};
+use crate::eval::{read_jsonl, EpisodeReport, EvalError};
 use crate::telemetry::Summary;
 
 #[derive(Debug, Clone, Serialize)]
@@ -101,7 +101,7 @@ pub fn soak(sim_bin: &Path, config: &Path, world: &str, duration: Duration, out:
     }
     let text = std::fs::read_to_string(&summary).map_err(|e| EvalError::Read { path: summary.clone(), message: e.to_string() })?;
     let telemetry: Summary = serde_json::from_str(&text).map_err(|e| EvalError::Read { path: summary.clone(), message: e.to_string() })?;
-    let rows: Vec<EpisodeRow> = read_jsonl(&report).unwrap_or_default();
+    let rows: Vec<EpisodeReport> = read_jsonl(&report).unwrap_or_default();
     let mut outcomes: Vec<(String, usize)> = Vec::new();
     for r in &rows {
         match outcomes.iter_mut().find(|(o, _)| *o == r.outcome) {

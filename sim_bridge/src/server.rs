@@ -55,22 +55,7 @@ pub struct ServeConfig {
     pub trace: Option<std::path::PathBuf>,
 }
 
-/// One step of a trace file.
-#[derive(Debug, Clone, Copy, serde::Serialize, serde::Deserialize)]
-pub struct TraceStep {
-    pub episode: u64,
-    pub step: u64,
-    pub x: f64,
-    pub y: f64,
-    pub theta: f64,
-    /// Command applied in this step (`null` when none arrived).
-    pub v: Option<f64>,
-    pub w: Option<f64>,
-    pub status: Option<u32>,
-    pub v_expert: f64,
-    pub w_expert: f64,
-    pub min_range: f64,
-}
+pub use e2enav::reports::TraceStep;
 
 #[derive(Debug, thiserror::Error)]
 pub enum ServeError {

@@ -88,27 +88,7 @@ pub struct Observation {
     pub goal: (f64, f64, f64),
 }
 
-/// Per-episode facts, reported at the end.
-#[derive(Debug, Clone, serde::Serialize)]
-pub struct EpisodeReport {
-    pub world: String,
-    pub episode: u64,
-    pub hard: bool,
-    pub outcome: String,
-    pub steps: u64,
-    pub sim_time_s: f64,
-    pub path_length_m: f64,
-    pub shortest_path_m: f64,
-    pub start: [f64; 3],
-    pub goal: [f64; 3],
-    pub final_pose: [f64; 3],
-    /// Entered the xy tolerance but did not finish stopped and aligned (spinning at the goal).
-    pub spun_at_goal: bool,
-    /// Total |Δθ| turned while inside the xy tolerance (rad).
-    pub rotation_in_goal_rad: f64,
-    pub sum_abs_dw: f64,
-    pub missed_commands: u32,
-}
+pub use e2enav::reports::EpisodeReport;
 
 /// A running simulation of one world.
 pub struct Sim {
@@ -350,6 +330,8 @@ impl Sim {
             rotation_in_goal_rad: self.rotation_in_goal,
             sum_abs_dw: self.sum_abs_dw,
             missed_commands: self.missed_commands,
+            startup_errors: 0,
+            startup_w_error: 0.0,
         }
     }
 
