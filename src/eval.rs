@@ -94,11 +94,8 @@ pub fn attach_startup_errors(rows: &mut [EpisodeReport], trace: &[TraceStep]) {
 
 /// Metrics over episode rows (definitions in `../shared/REFERENCE.md`).
 pub fn metrics(policy: &str, guards: bool, world: &str, rows: Vec<EpisodeReport>, wall_s: f64) -> Metrics {
+    let s = crate::reports::summarize(&rows);
     let n = rows.len().max(1) as f64;
-    let rate = |o: &str| rows.iter().filter(|r| r.outcome == o).count() as f64 / n;
-    let ok: Vec<&EpisodeReport> = rows.iter().filter(|r| r.outcome == "success").collect();
-    let m = ok.len().max(1) as f64;
-    let spl = rows.iter().filter(|r| r.outcome == "success").map(|r| r.shortest_path_m / r.path_length_m.max(r.shortest_path_m).max(1e-9)).sum::<f64>() / n;
     // BARN: success × OT / clip(AT, 2·OT, 8·OT), OT = shortest path / 2 m/s.
     let barn = rows
         .iter()
@@ -119,17 +116,17 @@ pub fn metrics(policy: &str, guards: bool, world: &str, rows: Vec<EpisodeReport>
         policy: policy.into(),
         guards,
         world: world.into(),
-        episodes: rows.len(),
-        success_rate: rate("success"),
-        collision_rate: rate("collision"),
-        timeout_rate: rate("timeout"),
-        no_progress_rate: rate("no_progress"),
-        mean_time_to_goal_s: ok.iter().map(|r| r.sim_time_s).sum::<f64>() / m,
-        mean_path_length_m: ok.iter().map(|r| r.path_length_m).sum::<f64>() / m,
-        spl,
+        episodes: s.episodes,
+        success_rate: s.success_rate,
+        collision_rate: s.collision_rate,
+        timeout_rate: s.timeout_rate,
+        no_progress_rate: s.no_progress_rate,
+        mean_time_to_goal_s: s.mean_time_to_goal_s,
+        mean_path_length_m: s.mean_path_length_m,
+        spl: s.spl,
         barn_score: barn,
         smoothness_mean_abs_dw: rows.iter().map(|r| r.sum_abs_dw).sum::<f64>() / steps.max(1) as f64,
-        spun_at_goal: rows.iter().filter(|r| r.spun_at_goal).count(),
+        spun_at_goal: s.spun_at_goal,
         startup_errors: rows.iter().map(|r| r.startup_errors as u64).sum(),
         startup_mean_w_error: rows.iter().map(|r| r.startup_w_error).sum::<f64>() / n,
         wall_s,

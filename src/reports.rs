@@ -46,3 +46,36 @@ pub struct TraceStep {
     pub w_expert: f64,
     pub min_range: f64,
 }
+
+/// Outcome counts and path metrics over a set of episode reports (definitions in
+/// `../shared/REFERENCE.md`; SPL = (1/N) Σ Sᵢ · lᵢ / max(pᵢ, lᵢ)).
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Summary {
+    pub episodes: usize,
+    pub success_rate: f64,
+    pub collision_rate: f64,
+    pub timeout_rate: f64,
+    pub no_progress_rate: f64,
+    pub mean_time_to_goal_s: f64,
+    pub mean_path_length_m: f64,
+    pub spl: f64,
+    pub spun_at_goal: usize,
+}
+
+pub fn summarize(reports: &[EpisodeReport]) -> Summary {
+    let n = reports.len().max(1) as f64;
+    let rate = |o: &str| reports.iter().filter(|r| r.outcome == o).count() as f64 / n;
+    let ok: Vec<&EpisodeReport> = reports.iter().filter(|r| r.outcome == "success").collect();
+    let m = ok.len().max(1) as f64;
+    Summary {
+        episodes: reports.len(),
+        success_rate: rate("success"),
+        collision_rate: rate("collision"),
+        timeout_rate: rate("timeout"),
+        no_progress_rate: rate("no_progress"),
+        mean_time_to_goal_s: ok.iter().map(|r| r.sim_time_s).sum::<f64>() / m,
+        mean_path_length_m: ok.iter().map(|r| r.path_length_m).sum::<f64>() / m,
+        spl: ok.iter().map(|r| r.shortest_path_m / r.path_length_m.max(r.shortest_path_m).max(1e-9)).sum::<f64>() / n,
+        spun_at_goal: reports.iter().filter(|r| r.spun_at_goal).count(),
+    }
+}
