@@ -59,6 +59,17 @@ struct RawConfig {
     guards: RawGuards,
     limits: RawLimits,
     telemetry: RawTelemetry,
+    realtime: RawRealtime,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawRealtime {
+    /// CPU to pin the control thread to; -1 = no pinning.
+    cpu: i64,
+    /// SCHED_FIFO priority of the control thread, 1–99; 0 = the normal scheduler.
+    fifo_priority: i64,
+    lock_memory: bool,
 }
 
 #[derive(Debug, Deserialize)]
@@ -124,6 +135,7 @@ pub struct Config {
     pub telemetry_summary: Option<PathBuf>,
     pub recording: Option<PathBuf>,
     pub print_summary: bool,
+    pub realtime: crate::realtime::RealtimeSettings,
 }
 
 impl Config {
@@ -172,6 +184,18 @@ impl Config {
             limits,
             dt: 1.0 / rate,
         };
+        let r = &raw.realtime;
+        let online = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let cpu = match r.cpu {
+            -1 => None,
+            c if c >= 0 && (c as usize) < online => Some(c as usize),
+            c => return Err(ConfigError::Invalid { path: path.to_path_buf(), key: "realtime.cpu".into(), value: c.to_string(), expected: format!("-1 (no pinning) or a CPU index below {online} (this machine's CPU count)") }),
+        };
+        let fifo_priority = match r.fifo_priority {
+            0 => None,
+            p @ 1..=99 => Some(p as u8),
+            p => return Err(ConfigError::Invalid { path: path.to_path_buf(), key: "realtime.fifo_priority".into(), value: p.to_string(), expected: "0 (normal scheduler) or a SCHED_FIFO priority in [1, 99]".into() }),
+        };
         let opt_path = |s: &str| (!s.is_empty()).then(|| base.join(s));
         Ok(Self {
             namespace: raw.namespace,
@@ -189,6 +213,7 @@ impl Config {
             telemetry_summary: opt_path(&raw.telemetry.summary),
             recording: opt_path(&raw.telemetry.recording),
             print_summary: raw.telemetry.print_summary,
+            realtime: crate::realtime::RealtimeSettings { cpu, fifo_priority, lock_memory: r.lock_memory },
         })
     }
 }
@@ -228,5 +253,9 @@ mod tests {
         assert!(e.contains("transformer") && e.contains("cnn_lstm"), "{e}");
         let e = Config::parse(&shipped().replace("stale_timeout_s = 0.5", "stale_timeout_s = nan"), p).unwrap_err().to_string();
         assert!(e.contains("stale_timeout_s") && e.contains("NaN"), "{e}");
+        let e = Config::parse(&shipped().replace("fifo_priority = 0", "fifo_priority = 150"), p).unwrap_err().to_string();
+        assert!(e.contains("realtime.fifo_priority") && e.contains("150") && e.contains("[1, 99]"), "{e}");
+        let e = Config::parse(&shipped().replace("cpu = -1", "cpu = 4096"), p).unwrap_err().to_string();
+        assert!(e.contains("realtime.cpu") && e.contains("4096"), "{e}");
     }
 }

@@ -82,7 +82,8 @@ impl Controller {
             guard_ns: 0,
         };
         // A new goal (or none) resets the sequence and the goal checker.
-        if r.goal_id != self.goal_id {
+        let new_goal = r.goal_id != self.goal_id;
+        if new_goal {
             self.goal_id = r.goal_id;
             self.policy.reset();
             self.state.reset();
@@ -110,6 +111,11 @@ impl Controller {
         if !pose_ok || !goal_ok || goal_robot[0].hypot(goal_robot[1]) > self.max_goal_distance {
             self.bad_goals += 1;
             return self.stop(CommandStatus::BadInput, r);
+        }
+        // A new goal starts from the robot's measured motion, not from the last command of
+        // the previous one (the acceleration limit's reference).
+        if new_goal && odom.v.is_finite() && odom.w.is_finite() {
+            self.state.set_previous(odom.v, odom.w);
         }
         // Goal reached stays reached: no need to run the model.
         let guard_input = GuardInput {

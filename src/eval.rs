@@ -70,7 +70,7 @@ pub struct Metrics {
 }
 
 /// Thresholds for a start-up error (one step in the first 8).
-pub const STARTUP_STEPS: u64 = 8;
+pub use crate::reports::STARTUP_STEPS;
 pub const STARTUP_V_ERR: f64 = 0.1;
 pub const STARTUP_W_ERR: f64 = 0.8;
 
@@ -82,10 +82,11 @@ pub fn attach_startup_errors(rows: &mut [EpisodeReport], trace: &[TraceStep]) {
         let mut sum = 0.0;
         for t in &first {
             let (v, w) = (t.v.unwrap_or(0.0), t.w.unwrap_or(0.0));
-            if (v - t.v_expert).abs() > STARTUP_V_ERR || (w - t.w_expert).abs() > STARTUP_W_ERR {
+            let (Some(ve), Some(we)) = (t.v_expert, t.w_expert) else { continue };
+            if (v - ve).abs() > STARTUP_V_ERR || (w - we).abs() > STARTUP_W_ERR {
                 errs += 1;
             }
-            sum += (w - t.w_expert).abs();
+            sum += (w - we).abs();
         }
         r.startup_errors = errs;
         r.startup_w_error = if first.is_empty() { 0.0 } else { sum / first.len() as f64 };
@@ -209,19 +210,73 @@ pub struct EvalJob {
     pub config: PathBuf,
     pub startup: Option<crate::policy::StartupStrategy>,
     pub out_dir: PathBuf,
+    /// Sim + runtime pairs run side by side (episode shards).
+    pub parallel: u64,
 }
 
 /// Run one job through the real processes; returns its metrics.
-pub fn run_job(job: &EvalJob, sim_bin: &Path, on_episode: &dyn Fn(u64)) -> Result<Metrics, EvalError> {
+///
+/// With `job.parallel` > 1 the episodes are split into that many contiguous shards, each run
+/// by its own sim_bridge + e2enav pair on its own namespace. Episodes are deterministic per
+/// (seed, index) and the runtime resets on each new goal, so the merged rows equal a serial
+/// run's (`tests/closed_loop.rs` checks it); only the wall time changes.
+pub fn run_job(job: &EvalJob, sim_bin: &Path, on_episode: &(dyn Fn(u64) + Sync)) -> Result<Metrics, EvalError> {
     let tag = format!("{}_{}_{}", job.policy.name(), if job.guards { "guarded" } else { "raw" }, job.world);
     std::fs::create_dir_all(&job.out_dir).map_err(|e| EvalError::Read { path: job.out_dir.clone(), message: e.to_string() })?;
     let report = job.out_dir.join(format!("{tag}.episodes.jsonl"));
     let trace = job.out_dir.join(format!("{tag}.trace.jsonl"));
+    let shards = job.parallel.clamp(1, job.episodes.max(1));
+    let t0 = Instant::now();
+    let parts: Vec<Result<(PathBuf, PathBuf), EvalError>> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..shards)
+            .map(|k| {
+                let (first, end) = (k * job.episodes / shards, (k + 1) * job.episodes / shards);
+                let name = if shards == 1 { tag.clone() } else { format!("{tag}.shard{k}") };
+                s.spawn(move || run_shard(job, sim_bin, &name, first, end - first, on_episode))
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().unwrap_or_else(|_| Err(EvalError::Failed { what: "evaluation shard".into(), detail: "its thread panicked".into() }))).collect()
+    });
+    let wall = t0.elapsed().as_secs_f64();
+    let mut rows: Vec<EpisodeReport> = Vec::new();
+    let mut steps: Vec<TraceStep> = Vec::new();
+    for part in parts {
+        let (r, t) = part?;
+        rows.extend(read_jsonl::<EpisodeReport>(&r)?);
+        steps.extend(read_jsonl::<TraceStep>(&t)?);
+        if shards > 1 {
+            let _ = std::fs::remove_file(&r);
+            let _ = std::fs::remove_file(&t);
+        }
+    }
+    rows.sort_by_key(|r| r.episode);
+    if shards > 1 {
+        write_jsonl(&report, &rows)?;
+        write_jsonl(&trace, &steps)?;
+    }
+    attach_startup_errors(&mut rows, &steps);
+    Ok(metrics(job.policy.name(), job.guards, &job.world, rows, wall))
+}
+
+fn write_jsonl<T: Serialize>(path: &Path, items: &[T]) -> Result<(), EvalError> {
+    let err = |e: String| EvalError::Read { path: path.to_path_buf(), message: e };
+    let mut w = std::io::BufWriter::new(std::fs::File::create(path).map_err(|e| err(e.to_string()))?);
+    for it in items {
+        serde_json::to_writer(&mut w, it).map_err(|e| err(e.to_string()))?;
+        std::io::Write::write_all(&mut w, b"\n").map_err(|e| err(e.to_string()))?;
+    }
+    std::io::Write::flush(&mut w).map_err(|e| err(e.to_string()))
+}
+
+/// Episodes `first .. first + count` of `job` through one sim_bridge + e2enav pair; returns
+/// the report and trace files it wrote.
+fn run_shard(job: &EvalJob, sim_bin: &Path, name: &str, first: u64, count: u64, on_episode: &(dyn Fn(u64) + Sync)) -> Result<(PathBuf, PathBuf), EvalError> {
+    let report = job.out_dir.join(format!("{name}.episodes.jsonl"));
+    let trace = job.out_dir.join(format!("{name}.trace.jsonl"));
     for p in [&report, &trace] {
         let _ = std::fs::remove_file(p);
     }
-    let ns = format!("eval{}_{}", std::process::id(), tag.replace(['-', '.'], "_"));
-    let t0 = Instant::now();
+    let ns = format!("eval{}_{}", std::process::id(), name.replace(['-', '.'], "_"));
     let runtime = match job.policy {
         EvalPolicy::Expert => None,
         p => {
@@ -237,15 +292,16 @@ pub fn run_job(job: &EvalJob, sim_bin: &Path, on_episode: &dyn Fn(u64)) -> Resul
                     crate::policy::StartupStrategy::RepeatFirst => "repeat_first",
                 }]);
             }
-            c.arg("--summary").arg(job.out_dir.join(format!("{tag}.runtime.json")));
+            c.arg("--summary").arg(job.out_dir.join(format!("{name}.runtime.json")));
             c.stdout(Stdio::null()).stderr(Stdio::piped());
             Some(Reaped(c.spawn().map_err(|source| EvalError::Spawn { what: "e2enav run".into(), source })?))
         }
     };
     let mut sim = Command::new(sim_bin);
-    sim.args(["serve", "--world", &job.world, "--clock", "lockstep", "--namespace", &ns, "--seed", &job.seed.to_string(), "--episodes", &job.episodes.to_string()]);
+    sim.args(["serve", "--world", &job.world, "--clock", "lockstep", "--namespace", &ns, "--seed", &job.seed.to_string(), "--first-episode", &first.to_string(), "--episodes", &count.to_string()]);
     sim.args(["--controller", if job.policy == EvalPolicy::Expert { "expert" } else { "external" }]);
     sim.arg("--report").arg(&report).arg("--trace").arg(&trace);
+    sim.args(["--trace-expert-episodes", &crate::reports::TRACE_EXPERT_EPISODES.to_string(), "--trace-expert-steps", &STARTUP_STEPS.to_string()]);
     sim.stdout(Stdio::null()).stderr(Stdio::piped());
     let mut sim = Reaped(sim.spawn().map_err(|source| EvalError::Spawn { what: "sim_bridge serve".into(), source })?);
     let mut seen = 0u64;
@@ -266,9 +322,8 @@ pub fn run_job(job: &EvalJob, sim_bin: &Path, on_episode: &dyn Fn(u64)) -> Resul
             use std::io::Read;
             let _ = e.read_to_string(&mut err);
         }
-        return Err(EvalError::Failed { what: format!("sim_bridge for {tag}"), detail: format!("{status}: {}", err.trim()) });
+        return Err(EvalError::Failed { what: format!("sim_bridge for {name}"), detail: format!("{status}: {}", err.trim()) });
     }
-    let wall = t0.elapsed().as_secs_f64();
     if let Some(mut rt) = runtime {
         // Ask for a clean stop (zero command, telemetry flushed), then reap.
         // SAFETY: signalling our own child by pid.
@@ -281,10 +336,7 @@ pub fn run_job(job: &EvalJob, sim_bin: &Path, on_episode: &dyn Fn(u64)) -> Resul
     }
     let n = std::fs::read_to_string(&report).map(|s| s.lines().count() as u64).unwrap_or(0);
     on_episode(n.saturating_sub(seen));
-    let mut rows: Vec<EpisodeReport> = read_jsonl(&report)?;
-    let steps: Vec<TraceStep> = read_jsonl(&trace)?;
-    attach_startup_errors(&mut rows, &steps);
-    Ok(metrics(job.policy.name(), job.guards, &job.world, rows, wall))
+    Ok((report, trace))
 }
 
 /// The learned policy's commands along an episode next to the expert's in the same states
@@ -301,8 +353,8 @@ pub fn command_table(label: &str, trace: &[TraceStep], episode: u64, max_rows: u
             t.theta,
             t.v.unwrap_or(f64::NAN),
             t.w.unwrap_or(f64::NAN),
-            t.v_expert,
-            t.w_expert,
+            t.v_expert.unwrap_or(f64::NAN),
+            t.w_expert.unwrap_or(f64::NAN),
             status
         );
     }
@@ -357,7 +409,7 @@ mod tests {
     #[test]
     fn startup_errors_compare_with_the_expert() {
         let mut rows = vec![row("success", 1.0, 1.0, 1.0)];
-        let mk = |step, w, we| TraceStep { episode: 0, step, x: 0.0, y: 0.0, theta: 0.0, v: Some(0.1), w: Some(w), status: Some(0), v_expert: 0.1, w_expert: we, min_range: 1.0 };
+        let mk = |step, w, we| TraceStep { episode: 0, step, x: 0.0, y: 0.0, theta: 0.0, v: Some(0.1), w: Some(w), status: Some(0), v_expert: Some(0.1), w_expert: Some(we), min_range: 1.0 };
         let trace = vec![mk(0, 1.0, 0.0), mk(1, 0.1, 0.0), mk(9, 3.0, 0.0)];
         attach_startup_errors(&mut rows, &trace);
         assert_eq!(rows[0].startup_errors, 1);

@@ -8,6 +8,7 @@
 //!   [`telemetry`] (writer thread and histograms), [`config`].
 
 pub mod alloc_probe;
+pub mod realtime;
 pub mod reports;
 pub mod wire;
 

@@ -47,6 +47,15 @@ struct Overrides {
     /// Record every tick to this MCAP file (ROS 2 schemas).
     #[arg(long)]
     record: Option<PathBuf>,
+    /// Pin the control thread to this CPU (realtime.cpu).
+    #[arg(long)]
+    cpu: Option<usize>,
+    /// SCHED_FIFO priority 1–99 for the control thread (realtime.fifo_priority).
+    #[arg(long, value_parser = clap::value_parser!(u8).range(1..=99))]
+    fifo_priority: Option<u8>,
+    /// mlockall the process (realtime.lock_memory).
+    #[arg(long)]
+    lock_memory: bool,
 }
 
 impl Overrides {
@@ -78,6 +87,13 @@ impl Overrides {
         if self.record.is_some() {
             c.recording = self.record.clone();
         }
+        if self.cpu.is_some() {
+            c.realtime.cpu = self.cpu;
+        }
+        if self.fifo_priority.is_some() {
+            c.realtime.fifo_priority = self.fifo_priority;
+        }
+        c.realtime.lock_memory |= self.lock_memory;
         c
     }
 }
@@ -106,6 +122,10 @@ struct EvalArgs {
     /// Write all metrics (with one row per episode) as JSON.
     #[arg(long)]
     json: Option<PathBuf>,
+    /// Sim + runtime pairs per job, each on a shard of the episodes (results are identical
+    /// to a serial run; 0 = one per CPU).
+    #[arg(long, default_value_t = 0)]
+    parallel: u64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -139,6 +159,24 @@ struct SoakArgs {
     max_rss_growth_kib: u64,
     #[arg(long, default_value_t = 1.0)]
     max_collision_rate: f64,
+    /// Runtime: pin the control thread to this CPU.
+    #[arg(long)]
+    cpu: Option<usize>,
+    /// Runtime: SCHED_FIFO priority 1–99 for the control thread.
+    #[arg(long, value_parser = clap::value_parser!(u8).range(1..=99))]
+    fifo_priority: Option<u8>,
+    /// Runtime: mlockall.
+    #[arg(long)]
+    lock_memory: bool,
+    /// Pin sim_bridge to this CPU.
+    #[arg(long)]
+    sim_cpu: Option<usize>,
+    /// Run a CPU- and memory-heavy load pinned to this CPU for the whole soak.
+    #[arg(long)]
+    stress_cpu: Option<usize>,
+    /// Working set of the load, MiB.
+    #[arg(long, default_value_t = 64)]
+    stress_mib: usize,
 }
 
 #[derive(Subcommand)]
@@ -155,6 +193,14 @@ enum Cmd {
     },
     /// Closed-loop evaluation in lockstep through sim_bridge and e2enav processes.
     Eval(EvalArgs),
+    /// A CPU- and memory-heavy load pinned to one CPU until SIGINT/SIGTERM (used by `soak --stress-cpu`).
+    #[command(hide = true)]
+    Stress {
+        #[arg(long)]
+        cpu: usize,
+        #[arg(long, default_value_t = 64)]
+        mib: usize,
+    },
     /// Run the controller: subscribe to scan, odom and goal, publish cmd_vel.
     Run {
         #[arg(long, default_value = "config/runtime.toml")]
@@ -166,12 +212,13 @@ enum Cmd {
 
 fn eval(a: EvalArgs) -> Result<()> {
     let sim_bin = e2enav::eval::sim_bridge_binary()?;
+    let parallel = if a.parallel == 0 { std::thread::available_parallelism().map_or(1, |n| n.get() as u64) } else { a.parallel };
     let mut jobs = Vec::new();
     for world in &a.worlds {
         for &p in &a.policies {
             let settings: Vec<bool> = if p == EvalPolicy::Expert { vec![true] } else { a.guards.iter().map(|g| *g == GuardSetting::On).collect() };
             for guards in settings {
-                jobs.push(EvalJob { policy: p, guards, world: world.clone(), episodes: a.episodes, seed: a.seed, config: a.config.clone(), startup: a.startup, out_dir: a.out.clone() });
+                jobs.push(EvalJob { policy: p, guards, world: world.clone(), episodes: a.episodes, seed: a.seed, config: a.config.clone(), startup: a.startup, out_dir: a.out.clone(), parallel });
             }
         }
     }
@@ -241,12 +288,26 @@ fn soak(a: SoakArgs) -> Result<()> {
         PolicyKind::Cnn => "cnn",
         PolicyKind::CnnLstm => "cnn_lstm",
     };
-    let r = e2enav::soak::soak(&sim_bin, &a.config, &a.world, a.duration, &a.out, policy, limits, &|n| bar.inc(n))?;
+    let mut runtime_args = Vec::new();
+    if let Some(c) = a.cpu {
+        runtime_args.extend(["--cpu".to_string(), c.to_string()]);
+    }
+    if let Some(p) = a.fifo_priority {
+        runtime_args.extend(["--fifo-priority".to_string(), p.to_string()]);
+    }
+    if a.lock_memory {
+        runtime_args.push("--lock-memory".into());
+    }
+    let layout = e2enav::soak::SoakLayout { runtime_args, sim_cpu: a.sim_cpu, stress_cpu: a.stress_cpu, stress_mib: a.stress_mib };
+    let r = e2enav::soak::soak(&sim_bin, &a.config, &a.world, a.duration, &a.out, policy, limits, layout, &|n| bar.inc(n))?;
     bar.finish_and_clear();
     println!("soak {:.0} s, policy {}, {} episodes {:?}", r.duration_s, r.policy, r.episodes, r.outcomes);
     print!("{}", r.telemetry.table());
     let first = r.rss_kib.first().map_or(0, |x| x.1);
     let max = r.rss_kib.iter().map(|x| x.1).max().unwrap_or(0);
+    if let Some(c) = r.layout.stress_cpu {
+        println!("load: {} MiB streamed on CPU {c}, {} passes", r.layout.stress_mib, r.stress_passes);
+    }
     println!("runtime RSS: first {first} KiB, max {max} KiB, growth after warm-up {} KiB ({} samples)", r.rss_growth_kib, r.rss_kib.len());
     let path = a.out.join("soak.json");
     std::fs::write(&path, serde_json::to_string_pretty(&r)?).with_context(|| format!("writing {}", path.display()))?;
@@ -283,6 +344,13 @@ fn run(cli: Cli) -> Result<()> {
                 println!("first difference at tick {tick}: replay {got:?}, recorded {want:?}");
             }
             anyhow::ensure!(r.mismatches == 0, "replay differs from the recording");
+        }
+        Cmd::Stress { cpu, mib } => {
+            let stop = Arc::new(AtomicBool::new(false));
+            let flag = stop.clone();
+            ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed)).context("installing the SIGINT/SIGTERM handler")?;
+            let passes = e2enav::soak::stress(cpu, mib, &stop)?;
+            println!("passes={passes}");
         }
         Cmd::Run { config, overrides } => {
             let cfg = overrides.apply(Config::load(&config)?);

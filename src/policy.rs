@@ -53,6 +53,12 @@ pub trait Policy {
     fn prepare(&mut self, ranges: &[f32; BEAMS], goal_robot: [f64; 3]);
     /// Run the model(s) on the prepared frame.
     fn infer(&mut self) -> Result<PolicyOutput, ModelError>;
+    /// Run the model(s) once on the current buffers without changing any state, so their
+    /// weights are in cache when the next frame arrives. `benches/idle_gap.rs` measures this
+    /// remedy; it did not pay off on the dev VM, so the loop does not use it.
+    fn warm(&mut self) -> Result<(), ModelError> {
+        Ok(())
+    }
 }
 
 /// The thesis's CNN: one ONNX model, lidar + goal → (v, ω).
@@ -100,6 +106,9 @@ impl Policy for CnnPolicy {
         let out = self.infer_normalized()?;
         let (v, w) = self.pre.denormalize(out);
         Ok(PolicyOutput { v, w, source: Source::Cnn })
+    }
+    fn warm(&mut self) -> Result<(), ModelError> {
+        self.infer_normalized().map(|_| ())
     }
 }
 
@@ -208,5 +217,19 @@ impl Policy for CnnLstmPolicy {
         self.head.run(&[&self.window_buf[..]], &mut out)?;
         let (v, w) = self.pre.denormalize(out);
         Ok(PolicyOutput { v, w, source: Source::CnnLstm })
+    }
+    fn warm(&mut self) -> Result<(), ModelError> {
+        // The extractor writes into a scratch copy, the head reads the last ordered window:
+        // the ring and the output stay as they were.
+        let mut scratch = self.features;
+        self.extractor.run(&[&self.lidar, &self.goal], &mut scratch)?;
+        let mut out = [0f32; 2];
+        self.head.run(&[&self.window_buf[..]], &mut out)?;
+        if !self.window.is_full() {
+            if let Some(cnn) = self.fallback.as_mut() {
+                cnn.warm()?;
+            }
+        }
+        Ok(())
     }
 }

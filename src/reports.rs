@@ -32,6 +32,14 @@ pub struct EpisodeReport {
 
 /// One step of a `sim_bridge` trace (a line of `serve --trace`): pose, the command applied
 /// (`None` when none arrived) and what the expert would command in the same state.
+/// Steps at the start of each episode that count as start-up (the CNN-LSTM window fills).
+pub const STARTUP_STEPS: u64 = 8;
+/// Episodes (from the first) for which an evaluation trace carries the expert's command on
+/// every step, for the learned-vs-expert plots and tables; later episodes carry it for the
+/// first [`STARTUP_STEPS`] only. The DWA expert per step would otherwise cost most of the
+/// sim's time in lockstep.
+pub const TRACE_EXPERT_EPISODES: u64 = 6;
+
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct TraceStep {
     pub episode: u64,
@@ -42,8 +50,12 @@ pub struct TraceStep {
     pub v: Option<f64>,
     pub w: Option<f64>,
     pub status: Option<u32>,
-    pub v_expert: f64,
-    pub w_expert: f64,
+    /// What the expert would command in this state; absent where the sim did not compute it
+    /// (see [`TRACE_EXPERT_EPISODES`]).
+    #[serde(default)]
+    pub v_expert: Option<f64>,
+    #[serde(default)]
+    pub w_expert: Option<f64>,
     pub min_range: f64,
 }
 

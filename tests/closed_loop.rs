@@ -90,3 +90,29 @@ fn sigterm_also_stops_cleanly() {
     assert!(st.success(), "{st:?}");
     assert!(dir.join("summary.json").exists());
 }
+
+/// `e2enav eval --parallel 3` splits the episodes over three sim + runtime pairs; the rows
+/// must equal a serial run's exactly (episodes are deterministic per index, the runtime resets
+/// per goal and the sim's start-up handshake makes a fresh runtime's first step like any other).
+#[test]
+fn sharded_evaluation_equals_serial() {
+    let dir = temp_dir("shards");
+    let mut rows = Vec::new();
+    for parallel in ["1", "3"] {
+        let out = dir.join(format!("p{parallel}"));
+        let st = Command::new(workspace_bin("e2enav"))
+            .args(["eval", "--policies", "cnn_lstm", "--worlds", "eval2", "--episodes", "6", "--seed", "3", "--parallel", parallel, "--out"])
+            .arg(&out)
+            .current_dir(repo())
+            .env("E2ENAV_SIM_BRIDGE", workspace_bin("sim_bridge"))
+            .stdout(Stdio::null())
+            .status()
+            .unwrap();
+        assert!(st.success(), "eval --parallel {parallel} failed: {st}");
+        let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("eval.json")).unwrap()).unwrap();
+        let r = m[0]["rows"].clone();
+        assert_eq!(r.as_array().unwrap().len(), 6);
+        rows.push(r);
+    }
+    assert_eq!(rows[0], rows[1], "sharded rows differ from the serial run");
+}

@@ -104,6 +104,16 @@ enum Cmd {
         /// Append one JSON line per step (pose, applied command, the expert's command there).
         #[arg(long)]
         trace: Option<PathBuf>,
+        /// In the trace, compute the expert's command on every step of only the first K
+        /// episodes (default: all; it costs most of the sim's time) …
+        #[arg(long, value_name = "K")]
+        trace_expert_episodes: Option<u64>,
+        /// … and on the first S steps of every episode.
+        #[arg(long, value_name = "S", default_value_t = 0)]
+        trace_expert_steps: u64,
+        /// Pin the simulator to this CPU (soak layouts: keep it off the load's core).
+        #[arg(long)]
+        cpu: Option<usize>,
         #[command(flatten)]
         sim: SimArgs,
     },
@@ -204,7 +214,10 @@ fn run(cli: Cli) -> Result<()> {
                 println!("wrote {}", c.display());
             }
         }
-        Cmd::Serve { world, namespace, clock, controller, episodes, first_episode, duration_s, lockstep_timeout_s, startup_timeout_s, report, trace, sim } => {
+        Cmd::Serve { world, namespace, clock, controller, episodes, first_episode, duration_s, lockstep_timeout_s, startup_timeout_s, report, trace, trace_expert_episodes, trace_expert_steps, cpu, sim } => {
+            if cpu.is_some() {
+                e2enav::realtime::apply(&e2enav::realtime::RealtimeSettings { cpu, ..Default::default() })?;
+            }
             let spec = load_world(&world, &dir)?;
             let mut s = Sim::new(spec, sim.config()?);
             let stop = Arc::new(AtomicBool::new(false));
@@ -221,6 +234,8 @@ fn run(cli: Cli) -> Result<()> {
                 startup_timeout: Duration::from_secs_f64(startup_timeout_s),
                 report,
                 trace,
+                trace_expert_episodes,
+                trace_expert_steps,
             };
             let t0 = Instant::now();
             let reports = serve(&mut s, &cfg, &stop)?;

@@ -114,8 +114,8 @@ pub fn commands(label: &str, trace: &[TraceStep], episode: u64, out: &Path) -> R
     let halves = root.split_evenly((2, 1));
     let n = steps.len().max(2) as f64;
     let series: [(&str, f64, f64, Box<dyn Fn(&TraceStep) -> (f64, f64)>); 2] = [
-        ("v (m/s)", -0.05, 0.25, Box::new(|t: &TraceStep| (t.v.unwrap_or(0.0), t.v_expert))),
-        ("ω (rad/s)", -2.9, 2.9, Box::new(|t: &TraceStep| (t.w.unwrap_or(0.0), t.w_expert))),
+        ("v (m/s)", -0.05, 0.25, Box::new(|t: &TraceStep| (t.v.unwrap_or(0.0), t.v_expert.unwrap_or(f64::NAN)))),
+        ("ω (rad/s)", -2.9, 2.9, Box::new(|t: &TraceStep| (t.w.unwrap_or(0.0), t.w_expert.unwrap_or(f64::NAN)))),
     ];
     for (area, (name, lo, hi, f)) in halves.iter().zip(series) {
         let mut b = ChartBuilder::on(area);

@@ -53,6 +53,11 @@ pub struct ServeConfig {
     /// JSON-lines file receiving one record per step: pose, the command applied and what the
     /// expert would command in the same state (for learned-vs-expert comparisons).
     pub trace: Option<std::path::PathBuf>,
+    /// In the trace, the expert's command is computed on every step of the first this many
+    /// episodes (`None`: all) …
+    pub trace_expert_episodes: Option<u64>,
+    /// … and on the first this many steps of every episode.
+    pub trace_expert_steps: u64,
 }
 
 pub use e2enav::reports::TraceStep;
@@ -107,6 +112,7 @@ pub fn serve(sim: &mut Sim, cfg: &ServeConfig, stop: &AtomicBool) -> Result<Vec<
     let mut seq: u64 = 0;
     let mut reports = Vec::new();
     let mut peer_seen = cfg.controller == Controller::Expert;
+    let mut peer_has_goal = peer_seen;
     let mut ep = cfg.first_episode;
     'episodes: loop {
         if cfg.episodes.is_some_and(|n| ep >= cfg.first_episode + n) || stop.load(Ordering::Relaxed) || cfg.duration.is_some_and(|d| started.elapsed() >= d) {
@@ -142,7 +148,8 @@ pub fn serve(sim: &mut Sim, cfg: &ServeConfig, stop: &AtomicBool) -> Result<Vec<
             // it at once (iceoryx2 delivers history to late joiners only on the next send).
             wire::send(&ports.goal, Goal { stamp_ns: now_stamp, id: goal_id, x: sim.goal.0, y: sim.goal.1, theta: sim.goal.2 })?;
             publish_observation(&ports, &obs, seq, now_stamp)?;
-            let expert_cmd = if cfg.controller == Controller::Expert || trace_file.is_some() { Some(sim.expert_command()) } else { None };
+            let traced_expert = trace_file.is_some() && (cfg.trace_expert_episodes.is_none_or(|k| ep < cfg.first_episode + k) || sim.step < cfg.trace_expert_steps);
+            let expert_cmd = if cfg.controller == Controller::Expert || traced_expert { Some(sim.expert_command()) } else { None };
             let mut cmd_status = None;
             let cmd = match cfg.controller {
                 Controller::Expert => {
@@ -153,7 +160,20 @@ pub fn serve(sim: &mut Sim, cfg: &ServeConfig, stop: &AtomicBool) -> Result<Vec<
                 Controller::External => match cfg.clock {
                     ClockMode::Lockstep => {
                         let timeout = if peer_seen { cfg.lockstep_timeout } else { cfg.startup_timeout };
-                        let c = wait_for_answer(&ports, seq, &obs, now_stamp, timeout, !peer_seen, stop)?;
+                        let mut c = wait_for_answer(&ports, seq, &obs, now_stamp, timeout, !peer_seen, stop)?;
+                        // Start-up handshake: a controller that answers before it has the goal
+                        // (its goal subscription connects on its first receive) gets this step
+                        // again, same state and stamp, so a run's first step is like any other
+                        // and a sharded evaluation equals a serial one.
+                        let mut repeats = 0;
+                        while !peer_has_goal && repeats < 50 && c.is_some_and(|c| c.2 == CommandStatus::NoGoal as u32) {
+                            repeats += 1;
+                            seq += 1;
+                            wire::send(&ports.goal, Goal { stamp_ns: now_stamp, id: goal_id, x: sim.goal.0, y: sim.goal.1, theta: sim.goal.2 })?;
+                            publish_observation(&ports, &obs, seq, now_stamp)?;
+                            c = wait_for_answer(&ports, seq, &obs, now_stamp, timeout, false, stop)?;
+                        }
+                        peer_has_goal |= c.is_some_and(|c| c.2 != CommandStatus::NoGoal as u32);
                         cmd_status = c.map(|c| c.2);
                         let c = c.map(|c| (c.0, c.1));
                         if c.is_none() && !peer_seen {
@@ -181,7 +201,7 @@ pub fn serve(sim: &mut Sim, cfg: &ServeConfig, stop: &AtomicBool) -> Result<Vec<
                     }
                 },
             };
-            if let (Some(f), Some(e)) = (trace_file.as_mut(), expert_cmd) {
+            if let Some(f) = trace_file.as_mut() {
                 let t = TraceStep {
                     episode: sim.episode,
                     step: sim.step,
@@ -191,8 +211,8 @@ pub fn serve(sim: &mut Sim, cfg: &ServeConfig, stop: &AtomicBool) -> Result<Vec<
                     v: cmd.map(|c| c.0),
                     w: cmd.map(|c| c.1),
                     status: if cfg.controller == Controller::Expert { Some(CommandStatus::Expert as u32) } else { cmd_status },
-                    v_expert: e.0,
-                    w_expert: e.1,
+                    v_expert: expert_cmd.map(|e| e.0),
+                    w_expert: expert_cmd.map(|e| e.1),
                     min_range: Sim::min_range(&obs.ranges, &sim.cfg.lidar),
                 };
                 serde_json::to_writer(&mut *f, &t).map_err(|e| ServeError::Report { path: cfg.trace.clone().unwrap_or_default(), source: e.into() })?;

@@ -1,0 +1,106 @@
+//! Why a tick is slower in the real loop than in the back-to-back bench: the CNN-LSTM step
+//! measured after 200 ms of idle (the 5 Hz gap) with and without the remedies the runtime
+//! offers (prewarm run, CPU pinning + SCHED_FIFO). Prints a table of medians and tails.
+//! Run: `cargo bench --bench idle_gap` (about 90 s; FIFO rows need root or CAP_SYS_NICE).
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use e2enav::policy::{CnnLstmPolicy, Policy, StartupStrategy};
+use e2enav::realtime::{self, RealtimeSettings};
+use e2enav::wire::BEAMS;
+
+const PERIOD: Duration = Duration::from_millis(200);
+
+fn scan() -> [f32; BEAMS] {
+    std::array::from_fn(|i| if i % 9 == 0 { f32::INFINITY } else { 0.4 + ((i as f32) * 0.05).sin().abs() * 3.0 })
+}
+
+#[derive(Clone, Copy)]
+enum Gap {
+    None,
+    Sleep,
+    /// Sleep this long instead of the full period (how fast does the penalty appear?).
+    Short(Duration),
+    /// Sleep, then a state-free warm run this long before the real step.
+    Prewarm(Duration),
+    /// Sleep, then busy-wait this long before the real step.
+    Spin(Duration),
+}
+
+fn run(p: &mut CnnLstmPolicy, gap: Gap, n: usize) -> Vec<f64> {
+    let s = scan();
+    let mut out = Vec::with_capacity(n);
+    for k in 0..n {
+        let goal = [1.5, -0.5 + 0.001 * k as f64, 0.7];
+        match gap {
+            Gap::None => {}
+            Gap::Sleep => std::thread::sleep(PERIOD),
+            Gap::Short(d) => std::thread::sleep(d),
+            Gap::Prewarm(lead) => {
+                // As the runtime does it: the warm run starts `lead` before the frame is due.
+                let due = Instant::now() + PERIOD;
+                std::thread::sleep(PERIOD - lead);
+                p.warm().unwrap();
+                std::thread::sleep(due.saturating_duration_since(Instant::now()));
+            }
+            Gap::Spin(lead) => {
+                std::thread::sleep(PERIOD - lead);
+                let t = Instant::now();
+                while t.elapsed() < lead {
+                    std::hint::spin_loop();
+                }
+            }
+        }
+        let t = Instant::now();
+        p.prepare(&s, goal);
+        std::hint::black_box(p.infer().unwrap());
+        out.push(t.elapsed().as_secs_f64() * 1e6);
+    }
+    out.sort_by(f64::total_cmp);
+    out
+}
+
+fn q(v: &[f64], p: f64) -> f64 {
+    v[((v.len() - 1) as f64 * p).round() as usize]
+}
+
+fn main() {
+    let repo = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let mut p = CnnLstmPolicy::load(&repo.join("models/cnn_lstm.json"), StartupStrategy::RepeatFirst, None).unwrap();
+    let n: usize = std::env::var("IDLE_GAP_SAMPLES").ok().and_then(|s| s.parse().ok()).unwrap_or(60);
+    for _ in 0..20 {
+        run(&mut p, Gap::None, 1);
+    }
+    let mut rows: Vec<(String, Vec<f64>)> = Vec::new();
+    let cases = [
+        ("back to back", Gap::None),
+        ("after 0.1 ms sleep", Gap::Short(Duration::from_micros(100))),
+        ("after 1 ms sleep", Gap::Short(Duration::from_millis(1))),
+        ("after 10 ms sleep", Gap::Short(Duration::from_millis(10))),
+        ("after 50 ms sleep", Gap::Short(Duration::from_millis(50))),
+        ("after 200 ms sleep", Gap::Sleep),
+        ("sleep + spin last 5 ms", Gap::Spin(Duration::from_millis(5))),
+        ("sleep + prewarm 10 ms before", Gap::Prewarm(Duration::from_millis(10))),
+        ("sleep + prewarm 4 ms before", Gap::Prewarm(Duration::from_millis(4))),
+    ];
+    for (name, gap) in cases {
+        rows.push((format!("{name}, default sched"), run(&mut p, gap, if matches!(gap, Gap::None) { 500 } else { n })));
+    }
+    let rt = RealtimeSettings { cpu: Some(0), fifo_priority: Some(50), lock_memory: true };
+    match realtime::apply(&rt) {
+        Ok(()) => {
+            for (name, gap) in cases {
+                rows.push((format!("{name}, cpu 0 + FIFO 50 + mlockall"), run(&mut p, gap, if matches!(gap, Gap::None) { 500 } else { n })));
+            }
+        }
+        Err(e) => eprintln!("real-time rows skipped: {e}"),
+    }
+    let base = q(&rows[0].1, 0.5);
+    println!("\nCNN-LSTM ring step (extractor + head), µs, {n} samples per idle row");
+    println!("| condition | median | p90 | p99 | max | median / back-to-back |");
+    println!("|---|---|---|---|---|---|");
+    for (name, v) in &rows {
+        println!("| {name} | {:.0} | {:.0} | {:.0} | {:.0} | {:.2} |", q(v, 0.5), q(v, 0.9), q(v, 0.99), v[v.len() - 1], q(v, 0.5) / base);
+    }
+}

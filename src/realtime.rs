@@ -1,0 +1,79 @@
+//! Real-time setup of the control thread: CPU affinity, `SCHED_FIFO` priority and locked
+//! memory. Plumbing only (it talks to the OS, not to IPC); the loop calls [`apply`] once,
+//! after its helper threads are started so they keep the normal policy.
+
+/// What to ask of the OS for the control thread. The default asks for nothing.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct RealtimeSettings {
+    /// Pin the control thread to this CPU.
+    pub cpu: Option<usize>,
+    /// Run the control thread under `SCHED_FIFO` at this priority (1–99).
+    pub fifo_priority: Option<u8>,
+    /// `mlockall(MCL_CURRENT | MCL_FUTURE)`: no page faults on the hot path.
+    pub lock_memory: bool,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum RealtimeError {
+    #[error("realtime.cpu = {cpu}: sched_setaffinity failed ({source}); this machine has {online} CPUs")]
+    Affinity { cpu: usize, online: usize, source: std::io::Error },
+    #[error("realtime.fifo_priority = {priority}: sched_setscheduler(SCHED_FIFO) failed ({source}); it needs root or CAP_SYS_NICE (set 0 to run without)")]
+    Fifo { priority: u8, source: std::io::Error },
+    #[error("realtime.lock_memory = true: mlockall failed ({source}); it needs CAP_IPC_LOCK or a larger RLIMIT_MEMLOCK")]
+    LockMemory { source: std::io::Error },
+}
+
+fn online_cpus() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
+/// Apply `s` to the calling thread (and, for `lock_memory`, the process).
+pub fn apply(s: &RealtimeSettings) -> Result<(), RealtimeError> {
+    if let Some(cpu) = s.cpu {
+        if cpu >= libc::CPU_SETSIZE as usize {
+            return Err(RealtimeError::Affinity { cpu, online: online_cpus(), source: std::io::Error::from_raw_os_error(libc::EINVAL) });
+        }
+        // SAFETY: cpu_set_t is plain data; CPU_SET is given an index below CPU_SETSIZE (checked
+        // above); pid 0 means the calling thread.
+        let rc = unsafe {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            libc::CPU_SET(cpu, &mut set);
+            libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
+        };
+        if rc != 0 {
+            return Err(RealtimeError::Affinity { cpu, online: online_cpus(), source: std::io::Error::last_os_error() });
+        }
+    }
+    if let Some(priority) = s.fifo_priority {
+        let param = libc::sched_param { sched_priority: i32::from(priority) };
+        // SAFETY: `param` is a valid sched_param; pid 0 means the calling thread.
+        let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
+        if rc != 0 {
+            return Err(RealtimeError::Fifo { priority, source: std::io::Error::last_os_error() });
+        }
+    }
+    if s.lock_memory {
+        // SAFETY: mlockall takes flags only.
+        let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
+        if rc != 0 {
+            return Err(RealtimeError::LockMemory { source: std::io::Error::last_os_error() });
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn nothing_asked_is_a_no_op() {
+        apply(&RealtimeSettings::default()).unwrap();
+    }
+
+    #[test]
+    fn an_absent_cpu_is_a_clear_error() {
+        let e = apply(&RealtimeSettings { cpu: Some(100_000), ..Default::default() }).unwrap_err();
+        assert!(e.to_string().contains("realtime.cpu = 100000"), "{e}");
+    }
+}
