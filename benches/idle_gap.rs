@@ -26,6 +26,8 @@ enum Gap {
     Prewarm(Duration),
     /// Sleep, then busy-wait this long before the real step.
     Spin(Duration),
+    /// Sleep, then one real step that is not timed, then the timed one.
+    Second,
 }
 
 fn run(p: &mut CnnLstmPolicy, gap: Gap, n: usize) -> Vec<f64> {
@@ -43,6 +45,11 @@ fn run(p: &mut CnnLstmPolicy, gap: Gap, n: usize) -> Vec<f64> {
                 std::thread::sleep(PERIOD - lead);
                 p.warm().unwrap();
                 std::thread::sleep(due.saturating_duration_since(Instant::now()));
+            }
+            Gap::Second => {
+                std::thread::sleep(PERIOD);
+                p.prepare(&s, goal);
+                std::hint::black_box(p.infer().unwrap());
             }
             Gap::Spin(lead) => {
                 std::thread::sleep(PERIOD - lead);
@@ -81,20 +88,27 @@ fn main() {
         ("after 50 ms sleep", Gap::Short(Duration::from_millis(50))),
         ("after 200 ms sleep", Gap::Sleep),
         ("sleep + spin last 5 ms", Gap::Spin(Duration::from_millis(5))),
+        ("sleep + spin last 30 ms", Gap::Spin(Duration::from_millis(30))),
         ("sleep + prewarm 10 ms before", Gap::Prewarm(Duration::from_millis(10))),
         ("sleep + prewarm 4 ms before", Gap::Prewarm(Duration::from_millis(4))),
+        ("second step after a 200 ms sleep", Gap::Second),
     ];
     for (name, gap) in cases {
         rows.push((format!("{name}, default sched"), run(&mut p, gap, if matches!(gap, Gap::None) { 500 } else { n })));
     }
-    let rt = RealtimeSettings { cpu: Some(0), fifo_priority: Some(50), lock_memory: true };
-    match realtime::apply(&rt) {
-        Ok(()) => {
-            for (name, gap) in cases {
-                rows.push((format!("{name}, cpu 0 + FIFO 50 + mlockall"), run(&mut p, gap, if matches!(gap, Gap::None) { 500 } else { n })));
+    let layouts = [
+        ("cpu 0 + FIFO 50 + mlockall", RealtimeSettings { cpu: Some(0), fifo_priority: Some(50), lock_memory: true, cpu_dma_latency_us: None }),
+        ("+ cpu_dma_latency 0", RealtimeSettings { cpu: Some(0), fifo_priority: Some(50), lock_memory: true, cpu_dma_latency_us: Some(0) }),
+    ];
+    for (label, rt) in layouts {
+        match realtime::apply(&rt) {
+            Ok(_guard) => {
+                for (name, gap) in cases {
+                    rows.push((format!("{name}, {label}"), run(&mut p, gap, if matches!(gap, Gap::None) { 500 } else { n })));
+                }
             }
+            Err(e) => eprintln!("rows for {label} skipped: {e}"),
         }
-        Err(e) => eprintln!("real-time rows skipped: {e}"),
     }
     let base = q(&rows[0].1, 0.5);
     println!("\nCNN-LSTM ring step (extractor + head), µs, {n} samples per idle row");

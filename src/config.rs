@@ -70,6 +70,8 @@ struct RawRealtime {
     /// SCHED_FIFO priority of the control thread, 1–99; 0 = the normal scheduler.
     fifo_priority: i64,
     lock_memory: bool,
+    /// PM QoS wake-up latency bound in µs while the runtime runs (0 = CPUs poll when idle); -1 = off.
+    cpu_dma_latency_us: i64,
 }
 
 #[derive(Debug, Deserialize)]
@@ -196,6 +198,11 @@ impl Config {
             p @ 1..=99 => Some(p as u8),
             p => return Err(ConfigError::Invalid { path: path.to_path_buf(), key: "realtime.fifo_priority".into(), value: p.to_string(), expected: "0 (normal scheduler) or a SCHED_FIFO priority in [1, 99]".into() }),
         };
+        let cpu_dma_latency_us = match r.cpu_dma_latency_us {
+            -1 => None,
+            us @ 0..=1_000_000 => Some(us as u32),
+            us => return Err(ConfigError::Invalid { path: path.to_path_buf(), key: "realtime.cpu_dma_latency_us".into(), value: us.to_string(), expected: "-1 (off) or a bound in [0, 1000000] µs".into() }),
+        };
         let opt_path = |s: &str| (!s.is_empty()).then(|| base.join(s));
         Ok(Self {
             namespace: raw.namespace,
@@ -213,7 +220,7 @@ impl Config {
             telemetry_summary: opt_path(&raw.telemetry.summary),
             recording: opt_path(&raw.telemetry.recording),
             print_summary: raw.telemetry.print_summary,
-            realtime: crate::realtime::RealtimeSettings { cpu, fifo_priority, lock_memory: r.lock_memory },
+            realtime: crate::realtime::RealtimeSettings { cpu, fifo_priority, lock_memory: r.lock_memory, cpu_dma_latency_us },
         })
     }
 }

@@ -11,6 +11,16 @@ pub struct RealtimeSettings {
     pub fifo_priority: Option<u8>,
     /// `mlockall(MCL_CURRENT | MCL_FUTURE)`: no page faults on the hot path.
     pub lock_memory: bool,
+    /// Hold a PM QoS request on `/dev/cpu_dma_latency` for this many µs while the returned
+    /// [`RealtimeGuard`] lives: idle CPUs stay in states that wake this fast (0 = poll, never
+    /// halt), so the first tick after an idle period runs at full speed.
+    pub cpu_dma_latency_us: Option<u32>,
+}
+
+/// Keeps what [`apply`] asked for that lasts only while a file is open (the PM QoS request).
+#[derive(Debug, Default)]
+pub struct RealtimeGuard {
+    _qos: Option<std::fs::File>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -21,14 +31,18 @@ pub enum RealtimeError {
     Fifo { priority: u8, source: std::io::Error },
     #[error("realtime.lock_memory = true: mlockall failed ({source}); it needs CAP_IPC_LOCK or a larger RLIMIT_MEMLOCK")]
     LockMemory { source: std::io::Error },
+    #[error("realtime.cpu_dma_latency_us = {us}: cannot write /dev/cpu_dma_latency ({source}); it needs root (set -1 to run without)")]
+    DmaLatency { us: u32, source: std::io::Error },
 }
 
 fn online_cpus() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
 }
 
-/// Apply `s` to the calling thread (and, for `lock_memory`, the process).
-pub fn apply(s: &RealtimeSettings) -> Result<(), RealtimeError> {
+/// Apply `s` to the calling thread (and, for `lock_memory`, the process). Keep the guard for
+/// as long as the settings should hold.
+#[must_use = "the PM QoS request ends when the guard is dropped"]
+pub fn apply(s: &RealtimeSettings) -> Result<RealtimeGuard, RealtimeError> {
     if let Some(cpu) = s.cpu {
         if cpu >= libc::CPU_SETSIZE as usize {
             return Err(RealtimeError::Affinity { cpu, online: online_cpus(), source: std::io::Error::from_raw_os_error(libc::EINVAL) });
@@ -59,7 +73,15 @@ pub fn apply(s: &RealtimeSettings) -> Result<(), RealtimeError> {
             return Err(RealtimeError::LockMemory { source: std::io::Error::last_os_error() });
         }
     }
-    Ok(())
+    let mut guard = RealtimeGuard::default();
+    if let Some(us) = s.cpu_dma_latency_us {
+        use std::io::Write;
+        // The kernel reads a binary i32 and keeps the request until the file is closed.
+        let mut f = std::fs::OpenOptions::new().write(true).open("/dev/cpu_dma_latency").map_err(|source| RealtimeError::DmaLatency { us, source })?;
+        f.write_all(&(us.min(i32::MAX as u32) as i32).to_ne_bytes()).map_err(|source| RealtimeError::DmaLatency { us, source })?;
+        guard._qos = Some(f);
+    }
+    Ok(guard)
 }
 
 #[cfg(test)]
@@ -68,7 +90,7 @@ mod tests {
 
     #[test]
     fn nothing_asked_is_a_no_op() {
-        apply(&RealtimeSettings::default()).unwrap();
+        let _guard = apply(&RealtimeSettings::default()).unwrap();
     }
 
     #[test]

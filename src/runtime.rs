@@ -70,7 +70,7 @@ pub fn run(cfg: &Config, stop: &AtomicBool) -> Result<Summary, RuntimeError> {
     let mut telemetry = TelemetrySink::start(cfg.telemetry_records.clone())?;
     let mut recorder = cfg.recording.as_ref().map(|p| crate::record::Recorder::start(p, ns)).transpose()?;
     // After the helper threads exist, so only this thread gets the real-time settings.
-    crate::realtime::apply(&cfg.realtime)?;
+    let _realtime = crate::realtime::apply(&cfg.realtime)?;
     let wall = MonotonicClock;
     let mut ticker = Ticker::new(wall.now_ns(), cfg.period_ns);
     let mut inputs = Inputs::default();

@@ -197,7 +197,7 @@ pub fn soak(sim_bin: &Path, config: &Path, world: &str, duration: Duration, out:
 /// pinned to `cpu`; prints `passes=N` at the end. CPU- and memory-heavy, so it also evicts
 /// the caches the control thread shares with it.
 pub fn stress(cpu: usize, mib: usize, stop: &std::sync::atomic::AtomicBool) -> Result<u64, crate::realtime::RealtimeError> {
-    crate::realtime::apply(&crate::realtime::RealtimeSettings { cpu: Some(cpu), ..Default::default() })?;
+    let _pinned = crate::realtime::apply(&crate::realtime::RealtimeSettings { cpu: Some(cpu), ..Default::default() })?;
     let mut buf = vec![1.0f64; (mib.max(1) << 20) / 8];
     let mut passes = 0u64;
     while !stop.load(std::sync::atomic::Ordering::Relaxed) {

@@ -215,9 +215,7 @@ fn run(cli: Cli) -> Result<()> {
             }
         }
         Cmd::Serve { world, namespace, clock, controller, episodes, first_episode, duration_s, lockstep_timeout_s, startup_timeout_s, report, trace, trace_expert_episodes, trace_expert_steps, cpu, sim } => {
-            if cpu.is_some() {
-                e2enav::realtime::apply(&e2enav::realtime::RealtimeSettings { cpu, ..Default::default() })?;
-            }
+            let _pinned = e2enav::realtime::apply(&e2enav::realtime::RealtimeSettings { cpu, ..Default::default() })?;
             let spec = load_world(&world, &dir)?;
             let mut s = Sim::new(spec, sim.config()?);
             let stop = Arc::new(AtomicBool::new(false));
