@@ -1,0 +1,264 @@
+//! tract (what the runtime ships) against onnxruntime on the same ONNX files, same inputs, same
+//! machine, one thread each, measured interleaved so that machine noise hits both alike; plus the
+//! models' FLOPs (`models/flops.json`, from `models/e2enav_train/flops.py`) against this core's
+//! measured FP32 FMA peak. Prints a table of medians, p99s and ratios.
+//!
+//! onnxruntime is loaded at run time (ort's `load-dynamic`), from `ORT_DYLIB_PATH` or the pip
+//! wheel (`pip install onnxruntime==1.32.0`); without it the bench says so and does nothing.
+//! Run: `cargo bench --bench vs_onnxruntime` (about a minute).
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use e2enav::model::{ModelMeta, OnnxModel};
+use e2enav::policy::{FEATURES, SEQ_LEN};
+use e2enav::wire::BEAMS;
+use ort::session::builder::GraphOptimizationLevel;
+use ort::session::Session;
+use ort::value::TensorRef;
+
+const ROUNDS: usize = 40;
+const PER_ROUND: usize = 25;
+
+/// One model under test: its tract plan, its onnxruntime session, inputs and shapes.
+struct Case {
+    name: &'static str,
+    file: &'static str,
+    tract: OnnxModel,
+    ort: Session,
+    inputs: Vec<(&'static str, Vec<usize>, Vec<f32>)>,
+    out_len: usize,
+}
+
+fn find_onnxruntime() -> Option<PathBuf> {
+    if let Some(p) = std::env::var_os("ORT_DYLIB_PATH") {
+        return Some(PathBuf::from(p));
+    }
+    let out = std::process::Command::new("python3")
+        .args(["-c", "import onnxruntime, os; print(os.path.join(os.path.dirname(onnxruntime.__file__), 'capi'))"])
+        .output()
+        .ok()?;
+    let dir = PathBuf::from(String::from_utf8(out.stdout).ok()?.trim());
+    std::fs::read_dir(&dir).ok()?.filter_map(|e| e.ok()).map(|e| e.path()).find(|p| {
+        p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("libonnxruntime.so"))
+    })
+}
+
+/// Deterministic inputs in the range the normalised features take (z-scores, −1 for no return).
+fn pseudo(n: usize, seed: u32) -> Vec<f32> {
+    let mut x = seed.wrapping_mul(2654435761) | 1;
+    (0..n)
+        .map(|_| {
+            x ^= x << 13;
+            x ^= x >> 17;
+            x ^= x << 5;
+            (x as f32 / u32::MAX as f32) * 3.0 - 1.5
+        })
+        .collect()
+}
+
+fn ort_session(path: &Path, env: &ort::environment::Environment) -> Session {
+    let build = || -> ort::Result<Session> {
+        Session::builder(env)?
+            .with_intra_threads(1)?
+            .with_inter_threads(1)?
+            .with_parallel_execution(false)?
+            .with_intra_op_spinning(false)?
+            .with_optimization_level(GraphOptimizationLevel::Level3)?
+            .commit_from_file(path)
+    };
+    build().unwrap_or_else(|e| panic!("onnxruntime session for {}: {e}", path.display()))
+}
+
+impl Case {
+    fn run_tract(&self, out: &mut [f32]) {
+        let ins: Vec<&[f32]> = self.inputs.iter().map(|(_, _, d)| d.as_slice()).collect();
+        self.tract.run(&ins, out).expect("tract run");
+    }
+
+    fn run_ort(&mut self, out: &mut [f32]) {
+        let values: Vec<(std::borrow::Cow<'_, str>, ort::session::SessionInputValue<'_>)> = self
+            .inputs
+            .iter()
+            .map(|(n, s, d)| ((*n).into(), TensorRef::from_array_view((s.clone(), d.as_slice())).expect("ort tensor").into()))
+            .collect();
+        let outputs = self.ort.run(values).expect("ort run");
+        let (_, data) = outputs[0].try_extract_tensor::<f32>().expect("ort output");
+        out.copy_from_slice(&data[..self.out_len]);
+    }
+}
+
+fn percentile(sorted: &[f64], q: f64) -> f64 {
+    sorted[((sorted.len() as f64 - 1.0) * q).round() as usize]
+}
+
+/// Single-core FP32 FMA peak in GFLOP/s: independent 512-bit (or 256-bit) FMA chains, enough of
+/// them to hide the FMA latency on both ports.
+fn measured_peak_gflops() -> (f64, &'static str) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::*;
+        const ACC: usize = 16;
+        const ITERS: usize = 20_000_000;
+        #[target_feature(enable = "avx512f")]
+        unsafe fn fma512() -> f32 {
+            let mut acc = [_mm512_set1_ps(0.0); ACC];
+            let a = _mm512_set1_ps(0.999_999);
+            let b = _mm512_set1_ps(1e-7);
+            for _ in 0..ITERS {
+                for r in acc.iter_mut() {
+                    *r = _mm512_fmadd_ps(*r, a, b);
+                }
+            }
+            acc.iter().map(|r| _mm512_reduce_add_ps(*r)).sum()
+        }
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn fma256() -> f32 {
+            let mut acc = [_mm256_set1_ps(0.0); ACC];
+            let a = _mm256_set1_ps(0.999_999);
+            let b = _mm256_set1_ps(1e-7);
+            for _ in 0..ITERS {
+                for r in acc.iter_mut() {
+                    *r = _mm256_fmadd_ps(*r, a, b);
+                }
+            }
+            let mut lanes = [0f32; 8];
+            let sum = acc.iter().fold(_mm256_set1_ps(0.0), |s, r| _mm256_add_ps(s, *r));
+            _mm256_storeu_ps(lanes.as_mut_ptr(), sum);
+            lanes.iter().sum()
+        }
+        let (lanes, isa, f): (usize, &str, unsafe fn() -> f32) = if is_x86_feature_detected!("avx512f") {
+            (16, "AVX-512 FMA", fma512)
+        } else if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
+            (8, "AVX2 FMA", fma256)
+        } else {
+            return (f64::NAN, "no FMA");
+        };
+        let mut best = 0.0f64;
+        for _ in 0..3 {
+            let t = Instant::now();
+            // SAFETY: the CPU feature the function is compiled for was detected just above.
+            std::hint::black_box(unsafe { f() });
+            let s = t.elapsed().as_secs_f64();
+            best = best.max((ITERS * ACC * lanes * 2) as f64 / s / 1e9);
+        }
+        (best, isa)
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        (f64::NAN, "not measured on this architecture")
+    }
+}
+
+fn main() {
+    let Some(lib) = find_onnxruntime() else {
+        println!("vs_onnxruntime: onnxruntime not found (set ORT_DYLIB_PATH or `pip install onnxruntime==1.32.0`); nothing measured");
+        return;
+    };
+    let env = ort::init_from(&lib)
+        .unwrap_or_else(|e| panic!("loading {}: {e}", lib.display()))
+        .with_name("e2enav-bench")
+        .build()
+        .unwrap_or_else(|e| panic!("onnxruntime environment: {e}"));
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let flops: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(root.join("models/flops.json")).expect("models/flops.json")).expect("flops.json");
+    let cnn = ModelMeta::load(&root.join("models/cnn.json")).expect("models/cnn.json");
+    let lstm = ModelMeta::load(&root.join("models/cnn_lstm.json")).expect("models/cnn_lstm.json");
+    let frame = |seed| vec![("lidar", vec![1, BEAMS], pseudo(BEAMS, seed)), ("goal", vec![1, 3], pseudo(3, seed + 1))];
+    let mut cases = vec![
+        Case {
+            name: "CNN",
+            file: "cnn.onnx",
+            tract: OnnxModel::load(&cnn, "model", &[("lidar", &[1, BEAMS]), ("goal", &[1, 3])], ("cmd", &[1, 2])).expect("cnn"),
+            ort: ort_session(&cnn.onnx_path("model"), &env),
+            inputs: frame(1),
+            out_len: 2,
+        },
+        Case {
+            name: "CNN-LSTM extractor",
+            file: "cnn_lstm_extractor.onnx",
+            tract: OnnxModel::load(&lstm, "extractor", &[("lidar", &[1, BEAMS]), ("goal", &[1, 3])], ("features", &[1, FEATURES])).expect("extractor"),
+            ort: ort_session(&lstm.onnx_path("extractor"), &env),
+            inputs: frame(3),
+            out_len: FEATURES,
+        },
+        Case {
+            name: "CNN-LSTM head",
+            file: "cnn_lstm_head.onnx",
+            tract: OnnxModel::load(&lstm, "head", &[("features", &[1, SEQ_LEN, FEATURES])], ("cmd", &[1, 2])).expect("head"),
+            ort: ort_session(&lstm.onnx_path("head"), &env),
+            inputs: vec![("features", vec![1, SEQ_LEN, FEATURES], pseudo(SEQ_LEN * FEATURES, 5))],
+            out_len: 2,
+        },
+    ];
+
+    // Same answer first: both engines must agree before their speed means anything.
+    let mut agree = Vec::new();
+    for c in cases.iter_mut() {
+        let (mut a, mut b) = (vec![0f32; c.out_len], vec![0f32; c.out_len]);
+        c.run_tract(&mut a);
+        c.run_ort(&mut b);
+        agree.push(a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0f32, f32::max));
+    }
+
+    let mut times: Vec<[Vec<f64>; 2]> = cases.iter().map(|_| [Vec::new(), Vec::new()]).collect();
+    let mut out = vec![0f32; FEATURES];
+    for _ in 0..PER_ROUND {
+        for c in cases.iter_mut() {
+            c.run_tract(&mut out[..c.out_len]);
+            c.run_ort(&mut out[..c.out_len]);
+        }
+    }
+    for round in 0..ROUNDS {
+        for (c, t) in cases.iter_mut().zip(times.iter_mut()) {
+            // Alternate which engine goes first so neither always inherits the other's cache.
+            for engine in [round % 2, 1 - round % 2] {
+                for _ in 0..PER_ROUND {
+                    let s = Instant::now();
+                    if engine == 0 {
+                        c.run_tract(&mut out[..c.out_len]);
+                    } else {
+                        c.run_ort(&mut out[..c.out_len]);
+                    }
+                    t[engine].push(s.elapsed().as_secs_f64() * 1e3);
+                }
+            }
+        }
+    }
+    let (peak, isa) = measured_peak_gflops();
+
+    println!("\ntract {} vs onnxruntime ({}), one thread each, {} interleaved runs per engine and model", "0.23", lib.display(), ROUNDS * PER_ROUND);
+    println!("single-core FP32 peak, measured ({isa}): {peak:.1} GFLOP/s\n");
+    println!("| model | MFLOP | tract median / p99 (ms) | onnxruntime median / p99 (ms) | tract ÷ ort (median) | tract GFLOP/s (% peak) | ort GFLOP/s (% peak) | max |Δ| output |");
+    println!("|---|---|---|---|---|---|---|---|");
+    let mut medians = Vec::new();
+    for ((c, t), d) in cases.iter().zip(times.iter_mut()).zip(&agree) {
+        let fl = flops[c.file]["flops"].as_f64().unwrap_or(f64::NAN);
+        let mut st = [(0.0, 0.0); 2];
+        for (k, v) in t.iter_mut().enumerate() {
+            v.sort_by(f64::total_cmp);
+            st[k] = (percentile(v, 0.5), percentile(v, 0.99));
+        }
+        medians.push((st[0].0, st[1].0));
+        let gf = |ms: f64| fl / (ms * 1e-3) / 1e9;
+        println!(
+            "| {} | {:.1} | {:.3} / {:.3} | {:.3} / {:.3} | {:.2} | {:.1} ({:.1} %) | {:.1} ({:.1} %) | {:.1e} |",
+            c.name,
+            fl / 1e6,
+            st[0].0,
+            st[0].1,
+            st[1].0,
+            st[1].1,
+            st[0].0 / st[1].0,
+            gf(st[0].0),
+            100.0 * gf(st[0].0) / peak,
+            gf(st[1].0),
+            100.0 * gf(st[1].0) / peak,
+            d
+        );
+    }
+    // The CNN-LSTM's per-tick model time: one extractor run plus one head run (cases 1 and 2).
+    let (tt, to) = (medians[1].0 + medians[2].0, medians[1].1 + medians[2].1);
+    let fl: f64 = cases[1..].iter().filter_map(|c| flops[c.file]["flops"].as_f64()).sum();
+    println!("| CNN-LSTM per tick (extractor + head) | {:.1} | {tt:.3} | {to:.3} | {:.2} | | | |", fl / 1e6, tt / to);
+}
