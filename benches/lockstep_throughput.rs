@@ -1,12 +1,12 @@
 //! Lockstep evaluation throughput per policy: simulated seconds per wall second through the real
 //! processes (sim_bridge + e2enav over iceoryx2), with one sim/runtime pair and with one pair per
 //! CPU (`e2enav eval --parallel`). Drives the release `e2enav` binary and reads its `--json`.
-//! Prints a table. Run: `cargo bench --bench lockstep_throughput` (about two minutes).
+//! Prints a table. Run: `cargo bench --bench lockstep_throughput` (about a minute).
 
 use std::path::Path;
 use std::process::Command;
 
-const EPISODES: &str = "20";
+const EPISODES: &str = "50";
 
 fn main() {
     let exe = env!("CARGO_BIN_EXE_e2enav");

@@ -10,8 +10,12 @@ use std::time::{Duration, Instant};
 use e2enav::wire::{self, CommandStatus, Odometry, VelocityCommand};
 
 fn runtime(ns: &str) -> Reaped {
+    runtime_with(ns, &[])
+}
+
+fn runtime_with(ns: &str, extra: &[&std::ffi::OsStr]) -> Reaped {
     let mut c = Command::new(workspace_bin("e2enav"));
-    c.args(["run", "--config"]).arg(repo().join("config/runtime.toml")).args(["--namespace", ns, "--clock", "realtime", "--policy", "cnn"]);
+    c.args(["run", "--config"]).arg(repo().join("config/runtime.toml")).args(["--namespace", ns, "--clock", "realtime", "--policy", "cnn"]).args(extra);
     c.stdout(Stdio::null()).stderr(Stdio::null());
     Reaped(Some(c.spawn().unwrap()))
 }
@@ -69,10 +73,17 @@ fn runtime_crash_stops_the_robot_and_a_restart_reconnects() {
     let odom = wire::subscriber::<Odometry>(&node, &ns, wire::ODOM).unwrap();
     let cmds = wire::subscriber::<VelocityCommand>(&node, &ns, wire::CMD_VEL).unwrap();
     let _sim = bridge(&ns);
-    let mut rt = runtime(&ns);
+    let dir = temp_dir("rtcrash");
+    let telemetry = dir.join("telemetry.jsonl");
+    let mut rt = runtime_with(&ns, &["--telemetry".as_ref(), telemetry.as_os_str()]);
     assert!(driving(&watch(&cmds, Duration::from_secs(4))));
     rt.child().kill().unwrap();
     rt.child().wait().unwrap();
+    // SIGKILL gives no chance to flush: what was written per tick must be whole and in order.
+    let text = std::fs::read_to_string(&telemetry).unwrap();
+    let ticks: Vec<u64> = text.lines().map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap_or_else(|e| panic!("unreadable line {l:?}: {e}"))["tick"].as_u64().unwrap()).collect();
+    assert!(ticks.len() >= 15, "ticks before the kill are in the file: {}", ticks.len());
+    assert!(ticks.windows(2).all(|w| w[1] == w[0] + 1), "no tick lost in the middle: {ticks:?}");
     // The bridge's command timeout (0.5 s) stops the base: within 1 s the odometry shows v = 0.
     let killed = Instant::now();
     let mut stopped_after = None;

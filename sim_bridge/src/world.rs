@@ -541,6 +541,33 @@ mod tests {
     }
 
     #[test]
+    fn broken_map_files_name_the_file_and_field() {
+        let dir = std::env::temp_dir().join(format!("sim_bridge_badmap_{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let world = dir.join("w.toml");
+        std::fs::write(&world, "name = \"w\"\n[map]\nyaml = \"m.yaml\"\n").unwrap();
+        let yaml = |body: &str| std::fs::write(dir.join("m.yaml"), body).unwrap();
+        let load = || WorldSpec::load(&world).unwrap_err().to_string();
+        // A PGM with a valid header but cut-off pixel data, and plain garbage.
+        std::fs::write(dir.join("cut.pgm"), b"P5\n40 40\n255\n\x00\x00\x00").unwrap();
+        std::fs::write(dir.join("junk.pgm"), b"this is not an image").unwrap();
+        for img in ["cut.pgm", "junk.pgm", "missing.pgm"] {
+            yaml(&format!("image: {img}\nresolution: 0.05\norigin: [0, 0, 0]\noccupied_thresh: 0.65\n"));
+            let e = load();
+            assert!(e.contains("m.yaml") && e.contains("field `image`") && e.contains(img), "{e}");
+        }
+        yaml("image: cut.pgm\nresolution: -0.05\norigin: [0, 0, 0]\noccupied_thresh: 0.65\n");
+        assert!(load().contains("field `resolution`"), "{}", load());
+        yaml("image: cut.pgm\nresolution: 0.05\norigin: [0, .nan, 0]\noccupied_thresh: 0.65\n");
+        assert!(load().contains("field `origin`"), "{}", load());
+        yaml("image: cut.pgm\nresolution: 0.05\norigin: [0, 0, 0]\noccupied_thresh: 7\n");
+        assert!(load().contains("field `occupied_thresh`"), "{}", load());
+        yaml("image: [unclosed\n");
+        assert!(load().contains("bad YAML"), "{}", load());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
     fn ray_cast_in_a_square_room_matches_hand_computed_ranges() {
         // 4 × 4 room, 0.1 m walls centred on the boundary: inner faces at 0.05 and 3.95.
         let spec = parse("name = \"room\"\nsize = [4, 4]\n[[circle]]\ncenter = [3, 2]\nradius = 0.25\n").unwrap();
