@@ -175,6 +175,40 @@ fn sha256_hex(bytes: &[u8]) -> String {
     Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
 }
 
+/// The text of a caught panic.
+fn panic_text(panic: &(dyn std::any::Any + Send)) -> String {
+    panic.downcast_ref::<&str>().map(|s| s.to_string()).or_else(|| panic.downcast_ref::<String>().cloned()).unwrap_or_else(|| "unknown panic".into())
+}
+
+/// Parse `bytes` with tract, check the graph's own input/output names, fix the input shapes and
+/// build the optimised plan.
+fn build_plan(path: &Path, bytes: &[u8], expected_inputs: &[(&str, &[usize])], expected_output: (&str, &[usize])) -> Result<Arc<TypedRunnableModel>, ModelError> {
+    let sig = |what: String, expected: String, found: String| ModelError::Signature { path: path.to_path_buf(), what, expected, found };
+    let onnx_err = |e: TractError| ModelError::Onnx { path: path.to_path_buf(), message: format!("{e:#}") };
+    let mut model = tract_onnx::onnx().model_for_read(&mut &bytes[..]).map_err(onnx_err)?;
+    // And the graph itself must have those names, in that order.
+    let names: Vec<String> = model.input_outlets().map_err(onnx_err)?.iter().map(|o| model.node(o.node).name.clone()).collect();
+    let want: Vec<&str> = expected_inputs.iter().map(|(n, _)| *n).collect();
+    if names != want {
+        return Err(sig("input names".into(), format!("{want:?}"), format!("{names:?}")));
+    }
+    let out_names: Vec<String> = model.output_outlets().map_err(onnx_err)?.iter().map(|o| model.outlet_label(*o).map(str::to_string).unwrap_or_else(|| model.node(o.node).name.clone())).collect();
+    if out_names.len() != 1 || out_names[0] != expected_output.0 {
+        return Err(sig("outputs".into(), format!("[{:?}]", expected_output.0), format!("{out_names:?}")));
+    }
+    for (i, (name, shape)) in expected_inputs.iter().enumerate() {
+        model = model.with_input_fact(i, f32::fact(*shape).into()).map_err(|e| sig(format!("input {name:?}"), format!("f32 {shape:?}"), format!("{e:#}")))?;
+    }
+    let typed = model.into_optimized().map_err(onnx_err)?;
+    let out_fact = typed.output_fact(0).map_err(onnx_err)?.clone();
+    let out_shape: Option<Vec<usize>> = out_fact.shape.as_concrete().map(|s| s.to_vec());
+    if out_shape.as_deref() != Some(expected_output.1) || out_fact.datum_type != f32::datum_type() {
+        return Err(sig(format!("output {:?}", expected_output.0), format!("f32 {:?}", expected_output.1), format!("{:?} {:?}", out_fact.datum_type, out_fact.shape)));
+    }
+    let plan = typed.into_runnable().map_err(onnx_err)?;
+    Ok(plan)
+}
+
 impl OnnxModel {
     /// Load `meta.onnx[role]`: verify the checksum, the input/output names and shapes, and
     /// build an optimised single-threaded plan for batch 1.
@@ -186,7 +220,6 @@ impl OnnxModel {
         if !actual.eq_ignore_ascii_case(&spec.sha256) {
             return Err(ModelError::Checksum { path, meta: meta.path.clone(), expected: spec.sha256.clone(), actual });
         }
-        let sig = |what: String, expected: String, found: String| ModelError::Signature { path: path.clone(), what, expected, found };
         // The metadata must describe the signature this runtime feeds.
         let meta_in: Vec<(&str, &[usize])> = spec.inputs.iter().map(|t| (t.name.as_str(), t.shape.as_slice())).collect();
         if meta_in != expected_inputs {
@@ -196,28 +229,11 @@ impl OnnxModel {
         if meta_out != [expected_output] {
             return Err(ModelError::Meta { path: meta.path.clone(), message: format!("field `onnx.{role}.outputs`: expected {:?}, found {meta_out:?}", [expected_output]) });
         }
-        let onnx_err = |e: TractError| ModelError::Onnx { path: path.clone(), message: format!("{e:#}") };
-        let mut model = tract_onnx::onnx().model_for_read(&mut &bytes[..]).map_err(onnx_err)?;
-        // And the graph itself must have those names, in that order.
-        let names: Vec<String> = model.input_outlets().map_err(onnx_err)?.iter().map(|o| model.node(o.node).name.clone()).collect();
-        let want: Vec<&str> = expected_inputs.iter().map(|(n, _)| *n).collect();
-        if names != want {
-            return Err(sig("input names".into(), format!("{want:?}"), format!("{names:?}")));
-        }
-        let out_names: Vec<String> = model.output_outlets().map_err(onnx_err)?.iter().map(|o| model.outlet_label(*o).map(str::to_string).unwrap_or_else(|| model.node(o.node).name.clone())).collect();
-        if out_names.len() != 1 || out_names[0] != expected_output.0 {
-            return Err(sig("outputs".into(), format!("[{:?}]", expected_output.0), format!("{out_names:?}")));
-        }
-        for (i, (name, shape)) in expected_inputs.iter().enumerate() {
-            model = model.with_input_fact(i, f32::fact(*shape).into()).map_err(|e| sig(format!("input {name:?}"), format!("f32 {shape:?}"), format!("{e:#}")))?;
-        }
-        let typed = model.into_optimized().map_err(onnx_err)?;
-        let out_fact = typed.output_fact(0).map_err(onnx_err)?.clone();
-        let out_shape: Option<Vec<usize>> = out_fact.shape.as_concrete().map(|s| s.to_vec());
-        if out_shape.as_deref() != Some(expected_output.1) || out_fact.datum_type != f32::datum_type() {
-            return Err(sig(format!("output {:?}", expected_output.0), format!("f32 {:?}", expected_output.1), format!("{:?} {:?}", out_fact.datum_type, out_fact.shape)));
-        }
-        let plan = typed.into_runnable().map_err(onnx_err)?;
+        // tract's ONNX front end can panic on malformed graphs (fuzzing found a corrupted
+        // Unsqueeze `axes` that indexes past a shape); a bad file must be an error, not a crash.
+        let plan = std::panic::catch_unwind(|| build_plan(&path, &bytes, expected_inputs, expected_output)).unwrap_or_else(|panic| {
+            Err(ModelError::Onnx { path: path.clone(), message: format!("malformed graph: tract panicked while building the plan: {}", panic_text(&*panic)) })
+        })?;
         Ok(Self {
             path,
             role,
@@ -239,7 +255,10 @@ impl OnnxModel {
         for (data, shape) in inputs.iter().zip(&self.input_shapes) {
             tv.push(Tensor::from_shape(shape, data).map_err(err)?.into_tvalue());
         }
-        let result = self.plan.run(tv).map_err(err)?;
+        let plan = &self.plan;
+        let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(move || plan.run(tv)))
+            .map_err(|panic| ModelError::Run { model: self.role, message: format!("tract panicked: {}", panic_text(&*panic)) })?
+            .map_err(err)?;
         let view = result[0].try_as_plain_ram().map_err(err)?;
         let slice = view.as_slice::<f32>().map_err(err)?;
         if slice.len() != self.output_len || out.len() != self.output_len {

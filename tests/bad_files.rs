@@ -49,6 +49,15 @@ fn model_file_faults_are_named() {
         let e = err(&p);
         assert!(e.contains("cannot be loaded") && e.contains("cnn.onnx"), "{tag}: {e}");
     }
+    // A graph that parses but is malformed: one byte of the CNN's header set to 3 corrupts an
+    // Unsqueeze's axes, and tract 0.23 panics in shape inference (found by tests/fuzz_onnx.rs).
+    // The loader turns the panic into a named error.
+    let mut bad = full.clone();
+    bad[96] = 3;
+    let h = sha(&bad);
+    let p = scratch("unsqueeze", |m| m["onnx"]["model"]["sha256"] = h.clone().into(), Some(&bad));
+    let e = err(&p);
+    assert!(e.contains("cnn.onnx") && e.contains("malformed graph"), "{e}");
     // A real ONNX with other input names and shapes (the CNN-LSTM head) under CNN metadata.
     let head = std::fs::read(repo().join("models/cnn_lstm_head.onnx")).unwrap();
     let h = sha(&head);
