@@ -165,7 +165,7 @@ fn main() {
     let cnn = ModelMeta::load(&root.join("models/cnn.json")).expect("models/cnn.json");
     let lstm = ModelMeta::load(&root.join("models/cnn_lstm.json")).expect("models/cnn_lstm.json");
     let frame = |seed| vec![("lidar", vec![1, BEAMS], pseudo(BEAMS, seed)), ("goal", vec![1, 3], pseudo(3, seed + 1))];
-    let mut cases = vec![
+    let mut cases = [
         Case {
             name: "CNN",
             file: "cnn.onnx",
@@ -227,7 +227,7 @@ fn main() {
     }
     let (peak, isa) = measured_peak_gflops();
 
-    println!("\ntract {} vs onnxruntime ({}), one thread each, {} interleaved runs per engine and model", "0.23", lib.display(), ROUNDS * PER_ROUND);
+    println!("\ntract 0.23 vs onnxruntime ({}), one thread each, {} interleaved runs per engine and model", lib.display(), ROUNDS * PER_ROUND);
     println!("single-core FP32 peak, measured ({isa}): {peak:.1} GFLOP/s\n");
     println!("| model | MFLOP | tract median / p99 (ms) | onnxruntime median / p99 (ms) | tract ÷ ort (median) | tract GFLOP/s (% peak) | ort GFLOP/s (% peak) | max |Δ| output |");
     println!("|---|---|---|---|---|---|---|---|");

@@ -74,7 +74,7 @@ impl NavGrid {
     pub fn cell(&self, p: Vec2) -> Option<(usize, usize)> {
         let c = ((p.x - self.origin.x) / self.resolution).floor();
         let r = ((p.y - self.origin.y) / self.resolution).floor();
-        (c >= 0.0 && r >= 0.0 && (c as usize) < self.width && (r as usize) < self.height).then(|| (c as usize, r as usize))
+        (c >= 0.0 && r >= 0.0 && (c as usize) < self.width && (r as usize) < self.height).then_some((c as usize, r as usize))
     }
 
     pub fn centre(&self, idx: usize) -> Vec2 {
