@@ -133,6 +133,11 @@ fn writer(rx: Receiver<TickRecord>, mut file: Option<&mut std::io::BufWriter<std
             if v >= u64::MAX / 4 {
                 continue;
             }
+            // Before the first scan the watchdog only marks time (its deadline is arbitrary and the
+            // command is `no_goal`); its timer overshoot is not the lateness of a control tick.
+            if name == "wake_lateness" && r.trigger == "watchdog" && r.scan_seq == 0 {
+                continue;
+            }
             h.saturating_record(v.max(1));
         }
         if let Some(i) = CommandStatus::ALL.iter().position(|c| c.name() == r.status) {
@@ -175,5 +180,53 @@ impl Summary {
             out += &format!(" {name}={n}");
         }
         out + "\n"
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn record(tick: u64, trigger: &'static str, scan_seq: u64, lateness_us: u64) -> TickRecord {
+        TickRecord {
+            tick,
+            trigger,
+            deadline_ns: 0,
+            wake_ns: 0,
+            wake_lateness_ns: lateness_us * 1000,
+            scan_seq,
+            scans_skipped: 0,
+            overruns: 0,
+            scan_age_ns: if scan_seq == 0 { u64::MAX / 2 } else { 1000 },
+            odom_age_ns: if scan_seq == 0 { u64::MAX / 2 } else { 1000 },
+            goal_id: 0,
+            invalid_beams: 0,
+            preprocess_ns: 1,
+            inference_ns: 1,
+            guard_ns: 1,
+            compute_ns: 1,
+            scan_to_cmd_ns: 0,
+            policy_v: 0.0,
+            policy_w: 0.0,
+            v: 0.0,
+            w: 0.0,
+            status: "no_goal",
+            source: "none",
+        }
+    }
+
+    #[test]
+    fn start_up_watchdog_ticks_are_not_counted_as_lateness() {
+        let mut sink = TelemetrySink::start(None).unwrap();
+        sink.send(record(1, "watchdog", 0, 7400)); // before any scan: not a control tick's lateness
+        sink.send(record(2, "scan", 1, 90));
+        sink.send(record(3, "watchdog", 1, 5000)); // a scan went missing: counted
+        let s = sink.finish().unwrap();
+        let m = s.metrics.iter().find(|m| m.name == "wake_lateness").unwrap();
+        assert_eq!(m.count, 2);
+        assert!(m.max_us > 4900.0 && m.max_us < 5100.0, "{m:?}");
+        let age = s.metrics.iter().find(|m| m.name == "scan_age").unwrap();
+        assert_eq!(age.count, 2, "ages of inputs that never arrived are skipped");
+        assert_eq!(s.ticks, 3);
     }
 }
