@@ -186,7 +186,7 @@ fn build_plan(path: &Path, bytes: &[u8], expected_inputs: &[(&str, &[usize])], e
     let sig = |what: String, expected: String, found: String| ModelError::Signature { path: path.to_path_buf(), what, expected, found };
     let onnx_err = |e: TractError| ModelError::Onnx { path: path.to_path_buf(), message: format!("{e:#}") };
     let mut model = tract_onnx::onnx().model_for_read(&mut &bytes[..]).map_err(onnx_err)?;
-    // And the graph itself must have those names, in that order.
+    // The graph itself must have the expected names, in that order.
     let names: Vec<String> = model.input_outlets().map_err(onnx_err)?.iter().map(|o| model.node(o.node).name.clone()).collect();
     let want: Vec<&str> = expected_inputs.iter().map(|(n, _)| *n).collect();
     if names != want {
