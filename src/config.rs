@@ -138,6 +138,10 @@ pub struct Config {
     pub recording: Option<PathBuf>,
     pub print_summary: bool,
     pub realtime: crate::realtime::RealtimeSettings,
+    /// Accept model metadata with `"trained": false` (random weights). Only from the command
+    /// line (`--allow-untrained`), never from a config file, so a robot cannot drive on an
+    /// untrained export by accident.
+    pub allow_untrained: bool,
 }
 
 impl Config {
@@ -187,7 +191,8 @@ impl Config {
             dt: 1.0 / rate,
         };
         let r = &raw.realtime;
-        let online = std::thread::available_parallelism().map_or(1, |n| n.get());
+        // The machine's CPUs, not this process's affinity mask: an `isolcpus=` CPU is valid.
+        let online = crate::realtime::present_cpus();
         let cpu = match r.cpu {
             -1 => None,
             c if c >= 0 && (c as usize) < online => Some(c as usize),
@@ -221,6 +226,7 @@ impl Config {
             recording: opt_path(&raw.telemetry.recording),
             print_summary: raw.telemetry.print_summary,
             realtime: crate::realtime::RealtimeSettings { cpu, fifo_priority, lock_memory: r.lock_memory, cpu_dma_latency_us },
+            allow_untrained: false,
         })
     }
 }

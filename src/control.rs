@@ -139,8 +139,10 @@ impl Controller {
                 (o.v, o.w)
             }
             Err(_) => {
+                // The model failed this tick (a tract error, a caught panic): stop, say so,
+                // and try again on the next frame.
                 self.policy_errors += 1;
-                (f64::NAN, f64::NAN)
+                return self.stop(CommandStatus::Fault, r);
             }
         };
         r.policy = Some((pv, pw));

@@ -7,6 +7,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+use std::collections::BTreeMap;
+
 use serde::{Deserialize, Serialize};
 
 pub use crate::reports::{EpisodeReport, TraceStep};
@@ -43,12 +45,17 @@ impl EvalPolicy {
     }
 }
 
-/// Metrics for one (policy, guards, world) cell.
+/// Metrics for one (policy, guards, world) cell, or for a family of worlds merged.
 #[derive(Debug, Clone, Serialize)]
 pub struct Metrics {
     pub policy: String,
     pub guards: bool,
+    /// A world's name, or `family(N)` for N worlds merged (see `worlds`).
     pub world: String,
+    /// The worlds in this cell.
+    pub worlds: Vec<String>,
+    /// The worlds' role (train, tune, test) where all share one; `None` otherwise.
+    pub role: Option<String>,
     pub episodes: usize,
     pub success_rate: f64,
     pub collision_rate: f64,
@@ -56,8 +63,22 @@ pub struct Metrics {
     pub no_progress_rate: f64,
     pub mean_time_to_goal_s: f64,
     pub mean_path_length_m: f64,
+    /// SPL against the any-angle shortest path (see `EpisodeReport::shortest_path_m`).
     pub spl: f64,
+    /// Mean BARN challenge score per episode (see [`barn_score`]).
     pub barn_score: f64,
+    /// Successful episodes whose driven path plus the final distance to the goal is shorter
+    /// than the reference path (must be 0: the reference is a lower bound).
+    pub paths_below_reference: usize,
+    /// Mean ratio of the 8-connected grid path to the any-angle reference (the old SPL bias).
+    pub grid_over_reference: f64,
+    /// Time to goal relative to the expert, on episodes both solved (paired by world and
+    /// episode index); filled when the expert ran on the same episodes.
+    pub time_vs_expert: Option<PairedRatio>,
+    /// Commands the robot received, by status (from the simulator's trace; `none` = no
+    /// command arrived for the step), and their shares.
+    pub status_counts: BTreeMap<String, u64>,
+    pub status_share: BTreeMap<String, f64>,
     /// Mean |Δω| per step (rad/s), lower is smoother.
     pub smoothness_mean_abs_dw: f64,
     pub spun_at_goal: usize,
@@ -93,30 +114,108 @@ pub fn attach_startup_errors(rows: &mut [EpisodeReport], trace: &[TraceStep]) {
     }
 }
 
+/// Top speed of the burger (m/s): the BARN score's OT uses the robot's own top speed.
+pub const V_MAX: f64 = crate::guards::Limits::BURGER.v_max;
+
+/// BARN challenge score of one run (Perille et al. 2020, "Benchmarking Metric Ground
+/// Navigation"; the BARN challenge's definition since Feb 2024, `../shared/REFERENCE.md`):
+/// `success · OT / clip(AT, 2·OT, 8·OT)`, with OT = the reference path length / the robot's top
+/// speed and AT the time from the robot's first motion to the end. A success scores between
+/// 1/8 and 1/2.
+pub fn barn_score(r: &EpisodeReport, v_max: f64) -> f64 {
+    if r.outcome != "success" {
+        return 0.0;
+    }
+    let ot = r.shortest_path_m / v_max;
+    if !(ot > 0.0) {
+        return 0.0;
+    }
+    let at = r.sim_time_s - r.first_motion_s.unwrap_or(0.0);
+    ot / at.clamp(2.0 * ot, 8.0 * ot)
+}
+
+/// A successful episode whose driven path, closed by the straight line from its end pose to
+/// the goal, is shorter than the reference path (1 cm slack): a reference that is not a
+/// lower bound.
+pub fn below_reference(r: &EpisodeReport) -> bool {
+    let gap = (r.final_pose[0] - r.goal[0]).hypot(r.final_pose[1] - r.goal[1]);
+    r.outcome == "success" && r.path_length_m + gap < r.shortest_path_m - 0.01
+}
+
+/// Median of paired ratios with a distribution-free 95 % interval (order statistics of the
+/// binomial(n, ½) sign test, normal approximation).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct PairedRatio {
+    pub pairs: usize,
+    pub median: f64,
+    pub ci95: [f64; 2],
+}
+
+impl PairedRatio {
+    pub fn from_ratios(mut x: Vec<f64>) -> Option<Self> {
+        x.retain(|v| v.is_finite());
+        if x.is_empty() {
+            return None;
+        }
+        x.sort_by(f64::total_cmp);
+        let n = x.len();
+        let median = if n % 2 == 1 { x[n / 2] } else { 0.5 * (x[n / 2 - 1] + x[n / 2]) };
+        // Ranks (1-based) j = ⌊(n − 1.96√n)/2⌋ and k = ⌈1 + (n + 1.96√n)/2⌉, clamped.
+        let h = 1.96 * (n as f64).sqrt();
+        let j = (((n as f64 - h) / 2.0).floor() as i64).clamp(1, n as i64) as usize;
+        let k = ((1.0 + (n as f64 + h) / 2.0).ceil() as i64).clamp(1, n as i64) as usize;
+        Some(Self { pairs: n, median, ci95: [x[j - 1], x[k - 1]] })
+    }
+}
+
+/// Time to goal of `rows` over the expert's (`expert`), on the (world, episode) pairs both
+/// solved.
+pub fn paired_time_ratio(rows: &[EpisodeReport], expert: &[EpisodeReport]) -> Option<PairedRatio> {
+    let solved: BTreeMap<(&str, u64), f64> = expert.iter().filter(|r| r.outcome == "success").map(|r| ((r.world.as_str(), r.episode), r.sim_time_s)).collect();
+    let ratios = rows.iter().filter(|r| r.outcome == "success").filter_map(|r| solved.get(&(r.world.as_str(), r.episode)).map(|t| r.sim_time_s / t)).collect();
+    PairedRatio::from_ratios(ratios)
+}
+
+/// Commands by status over trace steps (`none`: no command arrived for that step).
+pub fn status_counts(trace: &[TraceStep]) -> BTreeMap<String, u64> {
+    let mut m = BTreeMap::new();
+    for t in trace {
+        let name = match t.status {
+            None => "none".to_string(),
+            Some(c) => crate::wire::CommandStatus::from_code(c).map_or_else(|| format!("code_{c}"), |s| s.name().to_string()),
+        };
+        *m.entry(name).or_insert(0) += 1;
+    }
+    m
+}
+
+fn shares(counts: &BTreeMap<String, u64>) -> BTreeMap<String, f64> {
+    let n = counts.values().sum::<u64>().max(1) as f64;
+    counts.iter().map(|(k, v)| (k.clone(), *v as f64 / n)).collect()
+}
+
 /// Metrics over episode rows (definitions in `../shared/REFERENCE.md`).
-pub fn metrics(policy: &str, guards: bool, world: &str, rows: Vec<EpisodeReport>, wall_s: f64) -> Metrics {
+pub fn metrics(policy: &str, guards: bool, world: &str, rows: Vec<EpisodeReport>, status_counts: BTreeMap<String, u64>, wall_s: f64) -> Metrics {
     let s = crate::reports::summarize(&rows);
     let n = rows.len().max(1) as f64;
-    // BARN: success × OT / clip(AT, 2·OT, 8·OT), OT = shortest path / 2 m/s.
-    let barn = rows
-        .iter()
-        .filter(|r| r.outcome == "success")
-        .map(|r| {
-            let ot = r.shortest_path_m / 2.0;
-            if ot <= 0.0 {
-                0.0
-            } else {
-                ot / r.sim_time_s.clamp(2.0 * ot, 8.0 * ot)
-            }
-        })
-        .sum::<f64>()
-        / n;
+    let barn = rows.iter().map(|r| barn_score(r, V_MAX)).sum::<f64>() / n;
     let steps: u64 = rows.iter().map(|r| r.steps).sum();
     let sim_s: f64 = rows.iter().map(|r| r.sim_time_s).sum();
+    let mut worlds: Vec<String> = rows.iter().map(|r| r.world.clone()).collect();
+    worlds.sort();
+    worlds.dedup();
+    if worlds.is_empty() {
+        worlds.push(world.to_string());
+    }
+    let roles: Vec<Option<&str>> = worlds.iter().map(|w| crate::world_roles::role(w)).collect();
+    let role = roles.first().copied().flatten().filter(|r| roles.iter().all(|x| *x == Some(*r))).map(str::to_string);
+    let with_grid: Vec<&EpisodeReport> = rows.iter().filter(|r| r.grid_path_m > 0.0 && r.shortest_path_m > 0.0).collect();
     Metrics {
         policy: policy.into(),
         guards,
         world: world.into(),
+        worlds,
+        role,
         episodes: s.episodes,
         success_rate: s.success_rate,
         collision_rate: s.collision_rate,
@@ -126,6 +225,11 @@ pub fn metrics(policy: &str, guards: bool, world: &str, rows: Vec<EpisodeReport>
         mean_path_length_m: s.mean_path_length_m,
         spl: s.spl,
         barn_score: barn,
+        paths_below_reference: rows.iter().filter(|r| below_reference(r)).count(),
+        grid_over_reference: with_grid.iter().map(|r| r.grid_path_m / r.shortest_path_m).sum::<f64>() / with_grid.len().max(1) as f64,
+        time_vs_expert: None,
+        status_share: shares(&status_counts),
+        status_counts,
         smoothness_mean_abs_dw: rows.iter().map(|r| r.sum_abs_dw).sum::<f64>() / steps.max(1) as f64,
         spun_at_goal: s.spun_at_goal,
         startup_errors: rows.iter().map(|r| r.startup_errors as u64).sum(),
@@ -136,19 +240,44 @@ pub fn metrics(policy: &str, guards: bool, world: &str, rows: Vec<EpisodeReport>
     }
 }
 
+/// One cell over several worlds: the rows and command counts of `cells` merged.
+pub fn merge(cells: &[&Metrics]) -> Option<Metrics> {
+    let first = cells.first()?;
+    let rows: Vec<EpisodeReport> = cells.iter().flat_map(|m| m.rows.iter().cloned()).collect();
+    let mut counts = BTreeMap::new();
+    for m in cells {
+        for (k, v) in &m.status_counts {
+            *counts.entry(k.clone()).or_insert(0) += v;
+        }
+    }
+    let wall = cells.iter().map(|m| m.wall_s).sum();
+    Some(metrics(&first.policy, first.guards, &format!("family({})", cells.len()), rows, counts, wall))
+}
+
+/// Fill `time_vs_expert` of every learned cell from the expert cell over the same worlds.
+pub fn pair_with_expert(cells: &mut [Metrics]) {
+    let experts: Vec<(Vec<String>, Vec<EpisodeReport>)> = cells.iter().filter(|m| m.policy == "expert").map(|m| (m.worlds.clone(), m.rows.clone())).collect();
+    for m in cells.iter_mut() {
+        if let Some((_, rows)) = experts.iter().find(|(w, _)| *w == m.worlds) {
+            m.time_vs_expert = paired_time_ratio(&m.rows, rows);
+        }
+    }
+}
+
 /// Header and row of the printed table.
 pub fn table_header() -> String {
     format!(
-        "{:<9} {:<6} {:<7} {:>4} {:>7} {:>7} {:>7} {:>7} {:>7} {:>6} {:>6} {:>7} {:>5} {:>8} {:>7}",
-        "policy", "guards", "world", "eps", "success", "collide", "timeout", "noprog", "t_goal", "spl", "barn", "|dw|", "spun", "start_er", "×rt"
+        "{:<9} {:<6} {:<14} {:>4} {:>7} {:>7} {:>7} {:>7} {:>7} {:>20} {:>6} {:>6} {:>7} {:>5} {:>8} {:>6}",
+        "policy", "guards", "world", "eps", "success", "collide", "timeout", "noprog", "t_goal", "t/t_expert [95% CI]", "spl", "barn", "|dw|", "spun", "start_er", "×rt"
     )
 }
 
 pub fn table_row(m: &Metrics) -> String {
+    let ratio = m.time_vs_expert.as_ref().map_or("-".to_string(), |r| format!("{:.3} [{:.3}, {:.3}]", r.median, r.ci95[0], r.ci95[1]));
     format!(
-        "{:<9} {:<6} {:<7} {:>4} {:>7.3} {:>7.3} {:>7.3} {:>7.3} {:>7.2} {:>6.3} {:>6.3} {:>7.3} {:>5} {:>8} {:>7.0}",
+        "{:<9} {:<6} {:<14} {:>4} {:>7.3} {:>7.3} {:>7.3} {:>7.3} {:>7.2} {:>20} {:>6.3} {:>6.3} {:>7.3} {:>5} {:>8} {:>6.0}",
         m.policy,
-        if m.guards { "on" } else { "off" },
+        if m.policy == "expert" { "-" } else if m.guards { "on" } else { "off" },
         m.world,
         m.episodes,
         m.success_rate,
@@ -156,6 +285,7 @@ pub fn table_row(m: &Metrics) -> String {
         m.timeout_rate,
         m.no_progress_rate,
         m.mean_time_to_goal_s,
+        ratio,
         m.spl,
         m.barn_score,
         m.smoothness_mean_abs_dw,
@@ -163,6 +293,52 @@ pub fn table_row(m: &Metrics) -> String {
         m.startup_errors,
         m.speedup
     )
+}
+
+/// Guards off and on side by side per policy and world: what the policy does on its own, and
+/// what the guards add.
+pub fn guards_table(cells: &[Metrics]) -> String {
+    let mut s = format!("{:<9} {:<14} {:>13} {:>13} {:>15} {:>15} {:>13} {:>13}\n", "policy", "world", "success off", "success on", "collision off", "collision on", "spun off", "spun on");
+    let mut seen = Vec::new();
+    for m in cells.iter().filter(|m| m.policy != "expert") {
+        if seen.contains(&(&m.policy, &m.world)) {
+            continue;
+        }
+        seen.push((&m.policy, &m.world));
+        let find = |g: bool| cells.iter().find(|c| c.policy == m.policy && c.world == m.world && c.guards == g);
+        let f = |g: bool, k: fn(&Metrics) -> String| find(g).map_or("-".to_string(), k);
+        s += &format!(
+            "{:<9} {:<14} {:>13} {:>13} {:>15} {:>15} {:>13} {:>13}\n",
+            m.policy,
+            m.world,
+            f(false, |c| format!("{:.3}", c.success_rate)),
+            f(true, |c| format!("{:.3}", c.success_rate)),
+            f(false, |c| format!("{:.3}", c.collision_rate)),
+            f(true, |c| format!("{:.3}", c.collision_rate)),
+            f(false, |c| c.spun_at_goal.to_string()),
+            f(true, |c| c.spun_at_goal.to_string()),
+        );
+    }
+    s
+}
+
+/// Share of commands by status, one row per cell.
+pub fn status_table(cells: &[Metrics]) -> String {
+    let names: Vec<&str> = crate::wire::CommandStatus::ALL.iter().map(|c| c.name()).chain(["none"]).collect();
+    let used: Vec<&str> = names.into_iter().filter(|n| cells.iter().any(|m| m.status_counts.get(*n).is_some_and(|v| *v > 0))).collect();
+    let mut s = format!("{:<9} {:<6} {:<14}", "policy", "guards", "world");
+    for n in &used {
+        s += &format!(" {n:>14}");
+    }
+    s += "\n";
+    for m in cells {
+        s += &format!("{:<9} {:<6} {:<14}", m.policy, if m.policy == "expert" { "-" } else if m.guards { "on" } else { "off" }, m.world);
+        for n in &used {
+            s += &format!(" {:>14.4}", m.status_share.get(*n).copied().unwrap_or(0.0));
+        }
+        s += "\n";
+    }
+    s
 }
 
 /// The `sim_bridge` binary: next to this executable, else built with the cargo that runs us.
@@ -199,12 +375,34 @@ impl Drop for Reaped {
     }
 }
 
+/// The name a world goes by in file names, namespaces and tables: the `name` field of a
+/// world file given by path (`some/dir/w.toml`), else the name itself.
+pub fn world_name(world: &str) -> Result<String, EvalError> {
+    let p = Path::new(world);
+    if !(p.extension().is_some_and(|e| e == "toml") || p.is_file()) {
+        return Ok(world.to_string());
+    }
+    #[derive(Deserialize)]
+    struct Named {
+        name: String,
+    }
+    let text = std::fs::read_to_string(p).map_err(|e| EvalError::Read { path: p.to_path_buf(), message: e.to_string() })?;
+    let named: Named = toml::from_str(&text).map_err(|e| EvalError::Read { path: p.to_path_buf(), message: format!("expected a world file with a `name`: {e}") })?;
+    if named.name.is_empty() || !named.name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
+        return Err(EvalError::Read { path: p.to_path_buf(), message: format!("world name {:?} must be non-empty ASCII letters, digits, '_' or '-' (it names output files)", named.name) });
+    }
+    Ok(named.name)
+}
+
 /// What to run.
 #[derive(Debug, Clone)]
 pub struct EvalJob {
     pub policy: EvalPolicy,
     pub guards: bool,
+    /// A world's name (looked up in `worlds_dir`) or the path of a world file.
     pub world: String,
+    /// Where sim_bridge looks up world names (`--worlds-dir`; default: its own, or `$E2ENAV_WORLDS`).
+    pub worlds_dir: Option<PathBuf>,
     pub episodes: u64,
     pub seed: u64,
     pub config: PathBuf,
@@ -221,7 +419,8 @@ pub struct EvalJob {
 /// (seed, index) and the runtime resets on each new goal, so the merged rows equal a serial
 /// run's (`tests/closed_loop.rs` checks it); only the wall time changes.
 pub fn run_job(job: &EvalJob, sim_bin: &Path, on_episode: &(dyn Fn(u64) + Sync)) -> Result<Metrics, EvalError> {
-    let tag = format!("{}_{}_{}", job.policy.name(), if job.guards { "guarded" } else { "raw" }, job.world);
+    let world = world_name(&job.world)?;
+    let tag = format!("{}_{}_{}", job.policy.name(), if job.guards { "guarded" } else { "raw" }, world);
     std::fs::create_dir_all(&job.out_dir).map_err(|e| EvalError::Read { path: job.out_dir.clone(), message: e.to_string() })?;
     let report = job.out_dir.join(format!("{tag}.episodes.jsonl"));
     let trace = job.out_dir.join(format!("{tag}.trace.jsonl"));
@@ -255,7 +454,7 @@ pub fn run_job(job: &EvalJob, sim_bin: &Path, on_episode: &(dyn Fn(u64) + Sync))
         write_jsonl(&trace, &steps)?;
     }
     attach_startup_errors(&mut rows, &steps);
-    Ok(metrics(job.policy.name(), job.guards, &job.world, rows, wall))
+    Ok(metrics(job.policy.name(), job.guards, &world, rows, status_counts(&steps), wall))
 }
 
 fn write_jsonl<T: Serialize>(path: &Path, items: &[T]) -> Result<(), EvalError> {
@@ -276,7 +475,7 @@ fn run_shard(job: &EvalJob, sim_bin: &Path, name: &str, first: u64, count: u64, 
     for p in [&report, &trace] {
         let _ = std::fs::remove_file(p);
     }
-    let ns = format!("eval{}_{}", std::process::id(), name.replace(['-', '.'], "_"));
+    let ns = format!("eval{}_{}", std::process::id(), name.replace(|c: char| !c.is_ascii_alphanumeric(), "_"));
     let runtime = match job.policy {
         EvalPolicy::Expert => None,
         p => {
@@ -298,6 +497,9 @@ fn run_shard(job: &EvalJob, sim_bin: &Path, name: &str, first: u64, count: u64, 
         }
     };
     let mut sim = Command::new(sim_bin);
+    if let Some(d) = &job.worlds_dir {
+        sim.arg("--worlds-dir").arg(d);
+    }
     sim.args(["serve", "--world", &job.world, "--clock", "lockstep", "--namespace", &ns, "--seed", &job.seed.to_string(), "--first-episode", &first.to_string(), "--episodes", &count.to_string()]);
     sim.args(["--controller", if job.policy == EvalPolicy::Expert { "expert" } else { "external" }]);
     sim.arg("--report").arg(&report).arg("--trace").arg(&trace);
@@ -380,6 +582,8 @@ mod tests {
             sim_time_s: t,
             path_length_m: p,
             shortest_path_m: l,
+            grid_path_m: l * 1.05,
+            first_motion_s: Some(0.0),
             start: [0.0; 3],
             goal: [0.0; 3],
             final_pose: [0.0; 3],
@@ -395,15 +599,68 @@ mod tests {
     #[test]
     fn metric_definitions() {
         let rows = vec![row("success", 20.0, 2.5, 2.0), row("collision", 5.0, 1.0, 2.0)];
-        let m = metrics("cnn", true, "w", rows, 1.0);
+        let m = metrics("cnn", true, "w", rows, BTreeMap::new(), 1.0);
         assert_eq!(m.success_rate, 0.5);
         assert_eq!(m.collision_rate, 0.5);
         // SPL = (1/N) Σ S·l/max(p, l) = 0.5 · 2/2.5.
         assert!((m.spl - 0.4).abs() < 1e-12);
-        // BARN: OT = 1 s, AT = 20 s clipped to 8 s → 1/8, averaged over 2 → 1/16.
-        assert!((m.barn_score - 0.0625).abs() < 1e-12);
+        // BARN: OT = 2 m / 0.22 m/s = 9.09 s; AT = 20 s lies between 2·OT and 8·OT, so the
+        // success scores OT/AT = 0.4545, averaged over 2 → 0.2273.
+        let ot = 2.0 / 0.22;
+        assert!((m.barn_score - 0.5 * ot / 20.0).abs() < 1e-12, "{}", m.barn_score);
         assert!((m.smoothness_mean_abs_dw - 0.1).abs() < 1e-12);
         assert!((m.mean_time_to_goal_s - 20.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn barn_score_follows_the_challenge_definition() {
+        // OT = 1.1 m / 0.22 m/s = 5 s. AT counts from the first motion.
+        let mut r = row("success", 16.0, 1.2, 1.1);
+        r.first_motion_s = Some(1.0);
+        assert!((barn_score(&r, 0.22) - 5.0 / 15.0).abs() < 1e-12, "between the clips: OT/AT");
+        r.sim_time_s = 6.0; // AT = 5 s < 2·OT: clipped to 10 s
+        assert!((barn_score(&r, 0.22) - 0.5).abs() < 1e-12);
+        r.sim_time_s = 100.0; // AT > 8·OT: clipped to 40 s
+        assert!((barn_score(&r, 0.22) - 0.125).abs() < 1e-12);
+        assert_eq!(barn_score(&row("collision", 16.0, 1.2, 1.1), 0.22), 0.0);
+    }
+
+    #[test]
+    fn paired_ratio_uses_episodes_both_solved() {
+        let mk = |ep: u64, outcome: &str, t: f64| EpisodeReport { episode: ep, ..row(outcome, t, 1.0, 1.0) };
+        let expert: Vec<EpisodeReport> = (0..5).map(|e| mk(e, if e == 4 { "timeout" } else { "success" }, 10.0)).collect();
+        let learned = vec![mk(0, "success", 9.0), mk(1, "success", 11.0), mk(2, "collision", 3.0), mk(3, "success", 12.0), mk(4, "success", 5.0)];
+        let r = paired_time_ratio(&learned, &expert).unwrap();
+        assert_eq!(r.pairs, 3, "episode 2 failed for the policy, 4 for the expert");
+        assert!((r.median - 1.1).abs() < 1e-12);
+        assert!(r.ci95[0] <= r.median && r.median <= r.ci95[1]);
+        // A larger sample: the interval narrows around the median and holds it.
+        let many = PairedRatio::from_ratios((0..401).map(|i| 0.8 + 0.001 * i as f64).collect()).unwrap();
+        assert!((many.median - 1.0).abs() < 1e-9);
+        assert!(many.ci95[0] > 0.95 && many.ci95[1] < 1.05 && many.ci95[0] < 1.0 && many.ci95[1] > 1.0, "{many:?}");
+        assert!(PairedRatio::from_ratios(vec![]).is_none());
+    }
+
+    #[test]
+    fn status_shares_count_every_step() {
+        let mk = |s: Option<u32>| TraceStep { episode: 0, step: 0, x: 0.0, y: 0.0, theta: 0.0, v: None, w: None, status: s, v_expert: None, w_expert: None, min_range: 1.0 };
+        let c = status_counts(&[mk(Some(0)), mk(Some(0)), mk(Some(11)), mk(None)]);
+        assert_eq!(c.get("policy"), Some(&2));
+        assert_eq!(c.get("escape"), Some(&1));
+        assert_eq!(c.get("none"), Some(&1));
+        assert!((shares(&c)["policy"] - 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_world_file_goes_by_its_name() {
+        let d = std::env::temp_dir().join(format!("e2enav_world_name_{}", std::process::id()));
+        std::fs::create_dir_all(d.join("some/dir")).unwrap();
+        let f = d.join("some/dir/w.toml");
+        std::fs::write(&f, "name = \"my_world\"\nsize = [4, 4]\n").unwrap();
+        assert_eq!(world_name(f.to_str().unwrap()).unwrap(), "my_world");
+        assert_eq!(world_name("eval2").unwrap(), "eval2");
+        std::fs::write(&f, "name = \"a/b\"\n").unwrap();
+        assert!(world_name(f.to_str().unwrap()).unwrap_err().to_string().contains("must be non-empty"));
     }
 
     #[test]

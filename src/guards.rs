@@ -10,6 +10,8 @@
 //!    travel (up to the stop distance ahead, footprint radius + margin to each side), or touching
 //!    the footprint's front half, → no translation towards it (`CollisionStop`); turning in place
 //!    stays allowed (the footprint is round). Braking is always allowed, so this comes after 3.
+//!    If the policy then barely turns, the guard turns in place towards the freer side
+//!    (`Escape`, its own status so evaluations show how often the guard, not the policy, steered).
 //!
 //! Stale or invalid input is handled before the policy runs (see `control`). Pure: no clock.
 
@@ -169,13 +171,14 @@ impl GuardState {
         if cfg.enabled && v.abs() > 1e-6 && self.obstacle_ahead(cfg, input, v > 0.0) {
             v = 0.0;
             status = CommandStatus::CollisionStop;
-            if w.abs() < cfg.escape_w / 2.0 {
+            if w.abs() < cfg.escape_w / 2.0 && cfg.escape_w > 0.0 {
                 if self.escape_sign == 0.0 {
                     self.escape_sign = self.freer_side(input);
                 }
                 w = self.escape_sign * cfg.escape_w.min(l.w_max);
+                status = CommandStatus::Escape;
             }
-        } else if status != CommandStatus::CollisionStop {
+        } else {
             self.escape_sign = 0.0;
         }
         // Final invariant: finite and inside the limits, whatever happened above.
@@ -333,24 +336,27 @@ mod tests {
         }
         let mut g2 = GuardState::default();
         let out = g2.apply(&cfg, 0.2, 0.0, &input([2.0, 0.0, 0.0], &r));
-        assert_eq!((out.v, out.status), (0.0, CommandStatus::CollisionStop));
+        assert_eq!((out.v, out.status), (0.0, CommandStatus::Escape));
         assert!(out.w < 0.0 && (out.w.abs() - cfg.escape_w).abs() < 1e-9, "{out:?}");
         // Same distance but at 90°: not in the direction of travel.
         let mut r = free();
         r[90] = 0.15;
         r[60] = 0.4; // 0.2 m ahead but 0.35 m to the side: outside the corridor
         let out = g.apply(&cfg, 0.2, 0.0, &input([2.0, 0.0, 0.0], &r));
-        assert_ne!(out.status, CommandStatus::CollisionStop);
+        assert!(!matches!(out.status, CommandStatus::CollisionStop | CommandStatus::Escape), "{out:?}");
         // 50° to the side at 0.14 m touches the footprint when driving on.
         let mut r = free();
         r[50] = 0.14;
         let out = g.apply(&cfg, 0.2, 0.0, &input([2.0, 0.0, 0.0], &r));
-        assert_eq!(out.status, CommandStatus::CollisionStop);
+        assert_eq!((out.v, out.status), (0.0, CommandStatus::Escape), "blocked, and the policy does not turn: escape");
+        // Blocked while the policy turns: a plain collision stop, the policy's turn kept.
+        let out = g.apply(&cfg, 0.2, -0.8, &input([2.0, 0.0, 0.0], &r));
+        assert_eq!((out.v, out.status), (0.0, CommandStatus::CollisionStop));
         // Readings below range_min are not returns (the sensor's blind zone).
         let mut r = free();
         r[0] = 0.05;
         let out = g.apply(&cfg, 0.2, 0.0, &input([2.0, 0.0, 0.0], &r));
-        assert_ne!(out.status, CommandStatus::CollisionStop);
+        assert!(!matches!(out.status, CommandStatus::CollisionStop | CommandStatus::Escape), "{out:?}");
         // Disabled guards: passes (limits still apply).
         let off = GuardConfig { enabled: false, ..cfg };
         let mut r = free();

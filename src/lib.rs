@@ -11,6 +11,7 @@ pub mod alloc_probe;
 pub mod realtime;
 pub mod reports;
 pub mod wire;
+pub mod world_roles;
 
 #[cfg(feature = "runtime")]
 pub mod clock;

@@ -56,6 +56,9 @@ struct Overrides {
     /// mlockall the process (realtime.lock_memory).
     #[arg(long)]
     lock_memory: bool,
+    /// Accept models whose metadata says `"trained": false` (random weights; tests only).
+    #[arg(long)]
+    allow_untrained: bool,
 }
 
 impl Overrides {
@@ -94,6 +97,7 @@ impl Overrides {
             c.realtime.fifo_priority = self.fifo_priority;
         }
         c.realtime.lock_memory |= self.lock_memory;
+        c.allow_untrained |= self.allow_untrained;
         c
     }
 }
@@ -107,8 +111,13 @@ struct EvalArgs {
     /// Guard settings to run each learned policy with.
     #[arg(long, value_enum, value_delimiter = ',', default_values_t = [GuardSetting::On])]
     guards: Vec<GuardSetting>,
+    /// World names, world files (`some/dir/w.toml`) or roles (`tune`, `test`, `train`: every
+    /// world of that role). With several worlds each cell also gets a merged `family(N)` row.
     #[arg(long, value_delimiter = ',', default_value = "eval2")]
     worlds: Vec<String>,
+    /// Where world names are looked up (default: `$E2ENAV_WORLDS`, else the checkout's config/worlds).
+    #[arg(long)]
+    worlds_dir: Option<PathBuf>,
     #[arg(long, default_value_t = 10)]
     episodes: u64,
     #[arg(long, default_value_t = 1)]
@@ -147,6 +156,7 @@ struct SoakArgs {
     policy: PolicyKind,
     #[arg(long, default_value = "runs/soak")]
     out: PathBuf,
+    /// Ticks whose compute took longer than the whole 200 ms period.
     #[arg(long, default_value_t = 0)]
     max_overruns: u64,
     #[arg(long, default_value_t = 3000.0)]
@@ -157,8 +167,23 @@ struct SoakArgs {
     max_compute_p99_us: f64,
     #[arg(long, default_value_t = 4096)]
     max_rss_growth_kib: u64,
-    #[arg(long, default_value_t = 1.0)]
+    /// Collisions per episode allowed (0: any collision fails).
+    #[arg(long, default_value_t = 0.0)]
     max_collision_rate: f64,
+    /// Success rate required over the soak's episodes.
+    #[arg(long, default_value_t = 0.95)]
+    min_success: f64,
+    /// A command later than this after its scan counts as a late command.
+    #[arg(long, default_value_t = 50.0)]
+    max_scan_to_cmd_ms: f64,
+    #[arg(long, default_value_t = 0)]
+    max_late_commands: u64,
+    /// Scans the runtime never saw (sequence gaps).
+    #[arg(long, default_value_t = 0)]
+    max_scans_skipped: u64,
+    /// Simulator steps that ran without a command.
+    #[arg(long, default_value_t = 0)]
+    max_missed_commands: u64,
     /// Runtime: pin the control thread to this CPU.
     #[arg(long)]
     cpu: Option<usize>,
@@ -213,12 +238,13 @@ enum Cmd {
 fn eval(a: EvalArgs) -> Result<()> {
     let sim_bin = e2enav::eval::sim_bridge_binary()?;
     let parallel = if a.parallel == 0 { std::thread::available_parallelism().map_or(1, |n| n.get() as u64) } else { a.parallel };
+    let worlds = e2enav::world_roles::expand(&a.worlds);
     let mut jobs = Vec::new();
-    for world in &a.worlds {
+    for world in &worlds {
         for &p in &a.policies {
             let settings: Vec<bool> = if p == EvalPolicy::Expert { vec![true] } else { a.guards.iter().map(|g| *g == GuardSetting::On).collect() };
             for guards in settings {
-                jobs.push(EvalJob { policy: p, guards, world: world.clone(), episodes: a.episodes, seed: a.seed, config: a.config.clone(), startup: a.startup, out_dir: a.out.clone(), parallel });
+                jobs.push(EvalJob { policy: p, guards, world: world.clone(), worlds_dir: a.worlds_dir.clone(), episodes: a.episodes, seed: a.seed, config: a.config.clone(), startup: a.startup, out_dir: a.out.clone(), parallel });
             }
         }
     }
@@ -231,17 +257,42 @@ fn eval(a: EvalArgs) -> Result<()> {
         all.push(m);
     }
     bar.finish_and_clear();
+    let per_world = all.len();
+    if worlds.len() > 1 {
+        // One merged row per (policy, guards) over all worlds.
+        let mut cells: Vec<(String, bool)> = Vec::new();
+        for m in &all {
+            if !cells.contains(&(m.policy.clone(), m.guards)) {
+                cells.push((m.policy.clone(), m.guards));
+            }
+        }
+        for (p, g) in cells {
+            let mine: Vec<&e2enav::eval::Metrics> = all[..per_world].iter().filter(|m| m.policy == p && m.guards == g).collect();
+            all.extend(e2enav::eval::merge(&mine));
+        }
+    }
+    e2enav::eval::pair_with_expert(&mut all);
     println!("{}", e2enav::eval::table_header());
     for m in &all {
         println!("{}", e2enav::eval::table_row(m));
     }
+    println!("\nguards off and on (the policy alone, and with the guards):\n{}", e2enav::eval::guards_table(&all));
+    println!("share of commands by status (from the simulator's trace):\n{}", e2enav::eval::status_table(&all));
+    let below: usize = all[..per_world].iter().map(|m| m.paths_below_reference).sum();
+    if below > 0 {
+        eprintln!("warning: {below} successful episodes drove less than their reference path (the SPL reference is not a lower bound there)");
+    }
     // Plots and the learned-vs-expert command tables, per world.
-    for world in &a.worlds {
-        let mine: Vec<&e2enav::eval::Metrics> = all.iter().filter(|m| &m.world == world).collect();
+    for world_arg in &worlds {
+        let world = &e2enav::eval::world_name(world_arg)?;
+        let mine: Vec<&e2enav::eval::Metrics> = all[..per_world].iter().filter(|m| &m.world == world).collect();
         let eps: Vec<String> = (0..a.episodes.min(6)).map(|e| e.to_string()).collect();
         let png = a.out.join(format!("trajectories_{world}.png"));
         let mut cmd = std::process::Command::new(&sim_bin);
-        cmd.args(["plot", "--world", world, "--seed", &a.seed.to_string(), "--episodes", &eps.join(","), "--out"]).arg(&png);
+        if let Some(d) = &a.worlds_dir {
+            cmd.arg("--worlds-dir").arg(d);
+        }
+        cmd.args(["plot", "--world", world_arg, "--seed", &a.seed.to_string(), "--episodes", &eps.join(","), "--out"]).arg(&png);
         let mut last_learned = None;
         for m in &mine {
             let tag = format!("{}_{}_{world}", m.policy, if m.guards { "guarded" } else { "raw" });
@@ -257,7 +308,9 @@ fn eval(a: EvalArgs) -> Result<()> {
             let trace: Vec<e2enav::eval::TraceStep> = e2enav::eval::read_jsonl(&a.out.join(format!("{tag}.trace.jsonl")))?;
             let table = e2enav::eval::command_table(tag, &trace, 0, 25);
             std::fs::write(a.out.join(format!("commands_{tag}.md")), &table)?;
-            println!("\n{table}");
+            if worlds.len() == 1 {
+                println!("\n{table}");
+            }
         }
         let out = cmd.stdout(std::process::Stdio::null()).status().context("running sim_bridge plot")?;
         if out.success() {
@@ -281,6 +334,11 @@ fn soak(a: SoakArgs) -> Result<()> {
         max_compute_p99_us: a.max_compute_p99_us,
         max_rss_growth_kib: a.max_rss_growth_kib,
         max_collision_rate: a.max_collision_rate,
+        min_success: a.min_success,
+        max_scan_to_cmd_ms: a.max_scan_to_cmd_ms,
+        max_late_commands: a.max_late_commands,
+        max_scans_skipped: a.max_scans_skipped,
+        max_missed_commands: a.max_missed_commands,
     };
     let bar = ProgressBar::new(a.duration.as_secs());
     bar.set_style(ProgressStyle::with_template("soak [{bar:40}] {pos}/{len} s").expect("valid template").progress_chars("=> "));
@@ -308,6 +366,7 @@ fn soak(a: SoakArgs) -> Result<()> {
     if let Some(c) = r.layout.stress_cpu {
         println!("load: {} MiB streamed on CPU {c}, {} passes", r.layout.stress_mib, r.stress_passes);
     }
+    println!("ticks {} ({} scan-triggered), period overruns {}, late commands (> {} ms after the scan) {}, scans skipped {}, missed commands {}", r.telemetry.ticks, r.telemetry.scan_ticks, r.telemetry.overruns, r.limits.max_scan_to_cmd_ms, r.late_commands, r.telemetry.scans_skipped, r.missed_commands);
     println!("runtime RSS: first {first} KiB, max {max} KiB, growth after warm-up {} KiB ({} samples)", r.rss_growth_kib, r.rss_kib.len());
     let path = a.out.join("soak.json");
     std::fs::write(&path, serde_json::to_string_pretty(&r)?).with_context(|| format!("writing {}", path.display()))?;

@@ -27,6 +27,8 @@ pub enum ModelError {
     Signature { path: PathBuf, what: String, expected: String, found: String },
     #[error("inference failed in {model}: {message}")]
     Run { model: &'static str, message: String },
+    #[error("model metadata {path} says \"trained\": false (random weights); refusing to drive with it (pass --allow-untrained for tests)")]
+    Untrained { path: PathBuf },
 }
 
 #[derive(Debug, Clone, Deserialize)]

@@ -35,8 +35,34 @@ pub enum RealtimeError {
     DmaLatency { us: u32, source: std::io::Error },
 }
 
+/// The CPUs this machine has (`/sys/devices/system/cpu/present`), not the ones this process
+/// may run on: a CPU isolated with `isolcpus=` is outside the default affinity mask, yet it is
+/// exactly the CPU a control thread should be pinned to.
+pub fn present_cpus() -> usize {
+    std::fs::read_to_string("/sys/devices/system/cpu/present").ok().and_then(|s| parse_cpu_list(&s)).unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+}
+
+/// Count of a kernel CPU list such as `0-3,6,8-9` (highest index + 1).
+pub fn parse_cpu_list(s: &str) -> Option<usize> {
+    let mut max = None;
+    for part in s.trim().split(',') {
+        let hi = match part.split_once('-') {
+            Some((a, b)) => {
+                let (a, b): (usize, usize) = (a.parse().ok()?, b.parse().ok()?);
+                if a > b {
+                    return None;
+                }
+                b
+            }
+            None => part.parse().ok()?,
+        };
+        max = Some(max.map_or(hi, |m: usize| m.max(hi)));
+    }
+    max.map(|m| m + 1)
+}
+
 fn online_cpus() -> usize {
-    std::thread::available_parallelism().map_or(1, |n| n.get())
+    present_cpus()
 }
 
 /// Apply `s` to the calling thread (and, for `lock_memory`, the process). Keep the guard for
@@ -91,6 +117,17 @@ mod tests {
     #[test]
     fn nothing_asked_is_a_no_op() {
         let _guard = apply(&RealtimeSettings::default()).unwrap();
+    }
+
+    #[test]
+    fn cpu_lists_count_the_highest_index() {
+        assert_eq!(parse_cpu_list("0-1\n"), Some(2));
+        assert_eq!(parse_cpu_list("0-3,6,8-9"), Some(10));
+        assert_eq!(parse_cpu_list("0"), Some(1));
+        assert_eq!(parse_cpu_list("3-1"), None);
+        assert_eq!(parse_cpu_list("x"), None);
+        // At least the CPUs this process may use.
+        assert!(present_cpus() >= std::thread::available_parallelism().unwrap().get());
     }
 
     #[test]

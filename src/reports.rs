@@ -13,7 +13,15 @@ pub struct EpisodeReport {
     pub steps: u64,
     pub sim_time_s: f64,
     pub path_length_m: f64,
+    /// Any-angle (Theta*) shortest path from start to goal for the footprint (m): the
+    /// reference of SPL and of the BARN score.
     pub shortest_path_m: f64,
+    /// 8-connected grid (A*) path length (m), for comparison: up to 8 % longer.
+    #[serde(default)]
+    pub grid_path_m: f64,
+    /// Simulated time of the robot's first motion (s); `None` if it never moved.
+    #[serde(default)]
+    pub first_motion_s: Option<f64>,
     pub start: [f64; 3],
     pub goal: [f64; 3],
     pub final_pose: [f64; 3],

@@ -16,6 +16,14 @@ use crate::wire::{self, CommandStatus, Goal, LaserScan, Odometry, VelocityComman
 pub enum RuntimeError {
     #[error(transparent)]
     Wire(#[from] WireError),
+    /// A port failed while the loop ran: names the service; the zero `fault` command went out.
+    #[error("service {service}: {what} failed")]
+    Port {
+        service: String,
+        what: &'static str,
+        #[source]
+        source: WireError,
+    },
     #[error(transparent)]
     Model(#[from] ModelError),
     #[error("telemetry: {0}")]
@@ -26,8 +34,23 @@ pub enum RuntimeError {
     Realtime(#[from] crate::realtime::RealtimeError),
 }
 
-/// Load the configured policy (tract plans built here, once).
+/// Load the configured policy (tract plans built here, once). Metadata of an untrained
+/// export is refused unless `cfg.allow_untrained`.
 pub fn load_policy(cfg: &Config) -> Result<(Box<dyn Policy>, ScanGeometry), ModelError> {
+    if !cfg.allow_untrained {
+        let mut metas = vec![match cfg.policy {
+            PolicyKind::Cnn => &cfg.cnn_model,
+            PolicyKind::CnnLstm => &cfg.cnn_lstm_model,
+        }];
+        if cfg.policy == PolicyKind::CnnLstm && cfg.startup == crate::policy::StartupStrategy::CnnFallback {
+            metas.push(&cfg.cnn_model);
+        }
+        for m in metas {
+            if !crate::model::ModelMeta::load(m)?.trained {
+                return Err(ModelError::Untrained { path: m.clone() });
+            }
+        }
+    }
     match cfg.policy {
         PolicyKind::Cnn => {
             let p = CnnPolicy::load(&cfg.cnn_model)?;
@@ -42,7 +65,20 @@ pub fn load_policy(cfg: &Config) -> Result<(Box<dyn Policy>, ScanGeometry), Mode
     }
 }
 
-struct Ports {
+/// What the loop needs from the outside world: the iceoryx2 ports in production
+/// ([`IpcPorts`]), a scripted fake in the loop's unit tests.
+pub trait LoopPorts {
+    /// Block until a scan is announced or `timeout` passes; true when one was announced.
+    fn wait_scan(&mut self, timeout: Duration) -> Result<bool, RuntimeError>;
+    /// Take the newest samples into `inputs` (older ones stay where nothing new arrived).
+    fn receive(&mut self, inputs: &mut Inputs) -> Result<(), RuntimeError>;
+    /// Publish a command and wake the peer.
+    fn publish(&mut self, cmd: VelocityCommand) -> Result<(), RuntimeError>;
+}
+
+/// The runtime's iceoryx2 ports on one namespace.
+pub struct IpcPorts {
+    ns: String,
     scan: iceoryx2::port::subscriber::Subscriber<wire::Ipc, LaserScan, ()>,
     odom: iceoryx2::port::subscriber::Subscriber<wire::Ipc, Odometry, ()>,
     goal: iceoryx2::port::subscriber::Subscriber<wire::Ipc, Goal, ()>,
@@ -51,63 +87,135 @@ struct Ports {
     cmd_ready: iceoryx2::port::notifier::Notifier<wire::Ipc>,
 }
 
-/// Run until `stop` is set. On exit a zero command (`Shutdown`) is published and telemetry
-/// flushed.
+impl IpcPorts {
+    pub fn open(node: &iceoryx2::node::Node<wire::Ipc>, ns: &str) -> Result<Self, WireError> {
+        Ok(Self {
+            ns: ns.to_string(),
+            scan: wire::subscriber(node, ns, wire::SCAN)?,
+            odom: wire::subscriber(node, ns, wire::ODOM)?,
+            goal: wire::subscriber(node, ns, wire::GOAL)?,
+            cmd: wire::publisher(node, ns, wire::CMD_VEL)?,
+            scan_ready: wire::listener(node, ns, wire::SCAN_EVENT)?,
+            cmd_ready: wire::notifier(node, ns, wire::CMD_EVENT)?,
+        })
+    }
+
+    /// Only on the error path: naming the service allocates.
+    fn err(&self, suffix: &str, what: &'static str, source: WireError) -> RuntimeError {
+        RuntimeError::Port { service: wire::service_name(&self.ns, suffix), what, source }
+    }
+}
+
+impl LoopPorts for IpcPorts {
+    // iceoryx2 0.10 allocates inside its own calls (the listener's wait, each received
+    // sample, each loan): `alloc_probe` sections attribute those to it, so the allocation
+    // test can tell them from the runtime's own.
+    fn wait_scan(&mut self, timeout: Duration) -> Result<bool, RuntimeError> {
+        let r = {
+            let _ipc = crate::alloc_probe::Section::enter(crate::alloc_probe::Owner::Ipc);
+            wire::wait_event(&self.scan_ready, timeout)
+        };
+        r.map_err(|e| self.err(wire::SCAN_EVENT, "waiting", e))
+    }
+
+    fn receive(&mut self, inputs: &mut Inputs) -> Result<(), RuntimeError> {
+        let (scan, odom, goal) = {
+            let _ipc = crate::alloc_probe::Section::enter(crate::alloc_probe::Owner::Ipc);
+            (wire::receive_latest(&self.scan), wire::receive_latest(&self.odom), wire::receive_latest(&self.goal))
+        };
+        if let Some(s) = scan.map_err(|e| self.err(wire::SCAN.suffix, "receive", e))? {
+            inputs.scan = Some(s);
+        }
+        if let Some(o) = odom.map_err(|e| self.err(wire::ODOM.suffix, "receive", e))? {
+            inputs.odom = Some(o);
+        }
+        if let Some(g) = goal.map_err(|e| self.err(wire::GOAL.suffix, "receive", e))? {
+            inputs.goal = Some(g);
+        }
+        Ok(())
+    }
+
+    fn publish(&mut self, cmd: VelocityCommand) -> Result<(), RuntimeError> {
+        let _ipc = crate::alloc_probe::Section::enter(crate::alloc_probe::Owner::Ipc);
+        let sent = wire::send(&self.cmd, cmd);
+        // A lost wake-up only costs the peer its own poll interval; the command is out.
+        let _ = self.cmd_ready.notify();
+        drop(_ipc);
+        sent.map_err(|e| self.err(wire::CMD_VEL.suffix, "send", e))
+    }
+}
+
+/// Run until `stop` is set. On exit a zero command is published (`Shutdown`, or `Fault`
+/// when an error ended the loop) and telemetry flushed.
 pub fn run(cfg: &Config, stop: &AtomicBool) -> Result<Summary, RuntimeError> {
     let (policy, geometry) = load_policy(cfg)?;
     let mut controller = Controller::new(policy, cfg.guards, cfg.stale_timeout_ns, cfg.max_goal_distance_m, geometry);
     let node = wire::create_node(&format!("e2enav_{}", std::process::id()))?;
     let ns = cfg.namespace.as_str();
     let _owner = wire::claim_namespace(&node, ns)?;
-    let ports = Ports {
-        scan: wire::subscriber(&node, ns, wire::SCAN)?,
-        odom: wire::subscriber(&node, ns, wire::ODOM)?,
-        goal: wire::subscriber(&node, ns, wire::GOAL)?,
-        cmd: wire::publisher(&node, ns, wire::CMD_VEL)?,
-        scan_ready: wire::listener(&node, ns, wire::SCAN_EVENT)?,
-        cmd_ready: wire::notifier(&node, ns, wire::CMD_EVENT)?,
-    };
-    let mut telemetry = TelemetrySink::start(cfg.telemetry_records.clone())?;
-    let mut recorder = cfg.recording.as_ref().map(|p| crate::record::Recorder::start(p, ns)).transpose()?;
+    let mut ports = IpcPorts::open(&node, ns)?;
+    let telemetry = TelemetrySink::start(cfg.telemetry_records.clone())?;
+    let recorder = cfg.recording.as_ref().map(|p| crate::record::Recorder::start(p, ns)).transpose()?;
     // After the helper threads exist, so only this thread gets the real-time settings.
     let _realtime = crate::realtime::apply(&cfg.realtime)?;
-    let wall = MonotonicClock;
+    run_with_ports(cfg, &mut controller, &mut ports, &MonotonicClock, stop, telemetry, recorder)
+}
+
+/// The loop over any [`LoopPorts`], then the last command: zero with `Shutdown` after a
+/// stop, zero with `Fault` when an error ended the loop (the error is returned, its source
+/// chain kept).
+pub fn run_with_ports(cfg: &Config, controller: &mut Controller, ports: &mut dyn LoopPorts, wall: &dyn Clock, stop: &AtomicBool, mut telemetry: TelemetrySink, mut recorder: Option<crate::record::Recorder>) -> Result<Summary, RuntimeError> {
+    let mut state = LoopState::default();
+    let result = control_loop(cfg, controller, ports, wall, stop, &mut telemetry, recorder.as_mut(), &mut state);
+    state.cmd_seq += 1;
+    let stamp = match cfg.clock {
+        ClockKind::Realtime => wall.now_ns(),
+        ClockKind::Lockstep => state.inputs.scan.map_or(0, |s| s.stamp_ns),
+    };
+    let status = if result.is_ok() { CommandStatus::Shutdown } else { CommandStatus::Fault };
+    let last = ports.publish(VelocityCommand { stamp_ns: stamp, seq: state.cmd_seq, scan_seq: 0, v: 0.0, w: 0.0, status: status as u32, _reserved: 0 });
+    let summary = telemetry.finish();
+    let recorded = recorder.map(|r| r.finish()).transpose();
+    // The loop's own error first: it is why the robot stopped.
+    result?;
+    last?;
+    recorded?;
+    Ok(summary?)
+}
+
+/// What the loop carries from tick to tick (kept outside it, so the last command after an
+/// error still has the newest stamp and sequence number).
+#[derive(Debug, Default)]
+struct LoopState {
+    inputs: Inputs,
+    cmd_seq: u64,
+}
+
+#[allow(clippy::too_many_arguments)]
+fn control_loop(cfg: &Config, controller: &mut Controller, ports: &mut dyn LoopPorts, wall: &dyn Clock, stop: &AtomicBool, telemetry: &mut TelemetrySink, mut recorder: Option<&mut crate::record::Recorder>, state: &mut LoopState) -> Result<(), RuntimeError> {
     let mut ticker = Ticker::new(wall.now_ns(), cfg.period_ns);
-    let mut inputs = Inputs::default();
     let mut last_scan_seq = 0u64;
     let mut last_scan_wall = 0u64;
-    let mut cmd_seq = 0u64;
     let mut tick_no = 0u64;
     while !stop.load(Ordering::Relaxed) {
         // Wait for a scan or the deadline, whichever comes first.
         let deadline = ticker.next_deadline();
         let now = wall.now_ns();
-        let scan_event = if deadline > now {
+        if deadline > now {
             match cfg.trigger {
-                Trigger::Scan => wire::wait_event(&ports.scan_ready, Duration::from_nanos((deadline - now).min(50_000_000)))?,
-                Trigger::Deadline => {
-                    std::thread::sleep(Duration::from_nanos(deadline - now));
-                    false
+                Trigger::Scan => {
+                    ports.wait_scan(Duration::from_nanos((deadline - now).min(50_000_000)))?;
                 }
+                Trigger::Deadline => std::thread::sleep(Duration::from_nanos(deadline - now)),
             }
-        } else {
-            false
-        };
+        }
         let wake = wall.now_ns();
-        if let Some(s) = wire::receive_latest(&ports.scan)? {
-            inputs.scan = Some(s);
-        }
-        if let Some(o) = wire::receive_latest(&ports.odom)? {
-            inputs.odom = Some(o);
-        }
-        if let Some(g) = wire::receive_latest(&ports.goal)? {
-            inputs.goal = Some(g);
-        }
+        ports.receive(&mut state.inputs)?;
+        let inputs = state.inputs;
         let new_scan = inputs.scan.is_some_and(|s| s.seq != last_scan_seq);
         let due = wake >= ticker.next_deadline();
         let (trigger, deadline_ns, lateness) = match cfg.trigger {
             Trigger::Scan if new_scan => {
-                let _ = scan_event;
                 // Watchdog one and a half periods after this scan: tolerates scan jitter.
                 ticker.realign(wake + cfg.period_ns / 2);
                 let lateness = match cfg.clock {
@@ -140,18 +248,19 @@ pub fn run(cfg: &Config, stop: &AtomicBool) -> Result<Summary, RuntimeError> {
             ClockKind::Realtime => wake,
             ClockKind::Lockstep => inputs.scan.map_or(0, |s| s.stamp_ns) + wake.saturating_sub(last_scan_wall),
         };
-        let r = controller.tick(now, &inputs, &wall);
-        cmd_seq += 1;
-        let answered = if r.status == CommandStatus::Stale { 0 } else { r.scan_seq };
-        let cmd = VelocityCommand { stamp_ns: now, seq: cmd_seq, scan_seq: answered, v: r.v, w: r.w, status: r.status as u32, _reserved: 0 };
-        wire::send(&ports.cmd, cmd)?;
-        let _ = ports.cmd_ready.notify();
+        let r = controller.tick(now, &inputs, wall);
+        state.cmd_seq += 1;
+        // A command answers the scan that triggered its tick, whatever its status (a client
+        // waiting for that seq gets its answer); a watchdog's stale command answers none.
+        let answered = if new_scan || r.status != CommandStatus::Stale { r.scan_seq } else { 0 };
+        let cmd = VelocityCommand { stamp_ns: now, seq: state.cmd_seq, scan_seq: answered, v: r.v, w: r.w, status: r.status as u32, _reserved: 0 };
+        ports.publish(cmd)?;
         let done = wall.now_ns();
         if new_scan && done > wake + cfg.period_ns {
             ticker.overruns += 1;
         }
         tick_no += 1;
-        if let Some(rec) = recorder.as_mut() {
+        if let Some(rec) = recorder.as_deref_mut() {
             rec.send(crate::record::TickSample { tick: tick_no, now_ns: now, inputs, cmd });
         }
         telemetry.send(TickRecord {
@@ -188,17 +297,125 @@ pub fn run(cfg: &Config, stop: &AtomicBool) -> Result<Summary, RuntimeError> {
             },
         });
     }
-    // Shutdown: leave the robot stopped.
-    cmd_seq += 1;
-    let stamp = match cfg.clock {
-        ClockKind::Realtime => wall.now_ns(),
-        ClockKind::Lockstep => inputs.scan.map_or(0, |s| s.stamp_ns),
-    };
-    wire::send(&ports.cmd, VelocityCommand { stamp_ns: stamp, seq: cmd_seq, scan_seq: 0, v: 0.0, w: 0.0, status: CommandStatus::Shutdown as u32, _reserved: 0 })?;
-    let _ = ports.cmd_ready.notify();
-    let summary = telemetry.finish()?;
-    if let Some(rec) = recorder {
-        rec.finish()?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::policy::{PolicyOutput, Source};
+    use crate::wire::BEAMS;
+
+    /// A constant policy: the loop's logic, not a model, is under test here.
+    struct Constant;
+    impl Policy for Constant {
+        fn name(&self) -> &'static str {
+            "constant"
+        }
+        fn reset(&mut self) {}
+        fn prepare(&mut self, _: &[f32; BEAMS], _: [f64; 3]) {}
+        fn infer(&mut self) -> Result<PolicyOutput, ModelError> {
+            Ok(PolicyOutput { v: 0.1, w: 0.0, source: Source::Cnn })
+        }
     }
-    Ok(summary)
+
+    /// Scripted ports: a fresh scan on every receive until `fail_at`, where receiving fails.
+    struct Scripted {
+        receives: u64,
+        fail_at: u64,
+        published: Vec<VelocityCommand>,
+    }
+    impl LoopPorts for Scripted {
+        fn wait_scan(&mut self, _: Duration) -> Result<bool, RuntimeError> {
+            Ok(true)
+        }
+        fn receive(&mut self, inputs: &mut Inputs) -> Result<(), RuntimeError> {
+            self.receives += 1;
+            if self.receives == self.fail_at {
+                let source = WireError::Contended { name: "robot0/scan".into(), attempts: 99 };
+                return Err(RuntimeError::Port { service: "robot0/scan".into(), what: "receive", source });
+            }
+            let t = self.receives * 200_000_000;
+            let mut scan = LaserScan { seq: self.receives, stamp_ns: t, ..LaserScan::default() };
+            scan.ranges = [2.0; BEAMS];
+            inputs.scan = Some(scan);
+            inputs.odom = Some(Odometry { stamp_ns: t, seq: self.receives, ..Odometry::default() });
+            inputs.goal = Some(Goal { stamp_ns: 0, id: 1, x: 2.0, y: 0.0, theta: 0.0 });
+            Ok(())
+        }
+        fn publish(&mut self, cmd: VelocityCommand) -> Result<(), RuntimeError> {
+            self.published.push(cmd);
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn an_error_that_ends_the_loop_leaves_a_zero_fault_command() {
+        let mut cfg = Config::load(&crate::config::default_config_path()).unwrap();
+        cfg.clock = ClockKind::Lockstep;
+        cfg.trigger = Trigger::Scan;
+        let geometry = ScanGeometry { angle_min: 0.0, angle_increment: core::f32::consts::TAU / BEAMS as f32 };
+        let mut controller = Controller::new(Box::new(Constant), cfg.guards, cfg.stale_timeout_ns, cfg.max_goal_distance_m, geometry);
+        let mut ports = Scripted { receives: 0, fail_at: 5, published: Vec::new() };
+        let stop = AtomicBool::new(false);
+        let telemetry = TelemetrySink::start(None).unwrap();
+        let err = run_with_ports(&cfg, &mut controller, &mut ports, &MonotonicClock, &stop, telemetry, None).unwrap_err();
+        // The error names the service and keeps its source.
+        assert!(err.to_string().contains("robot0/scan") && err.to_string().contains("receive"), "{err}");
+        let source = std::error::Error::source(&err).expect("the wire error is kept as the source");
+        assert!(source.to_string().contains("99 attempts"), "{source}");
+        // Four ticks drove, then the last command: zero, status fault, with the next sequence number.
+        assert_eq!(ports.published.len(), 5, "{:?}", ports.published);
+        assert!(ports.published[..4].iter().all(|c| c.v > 0.0 && c.status != CommandStatus::Fault as u32));
+        let last = ports.published[4];
+        assert_eq!((last.v, last.w, last.status, last.seq), (0.0, 0.0, CommandStatus::Fault as u32, 5));
+    }
+
+    #[test]
+    fn a_stop_leaves_a_zero_shutdown_command() {
+        let cfg = Config::load(&crate::config::default_config_path()).unwrap();
+        let geometry = ScanGeometry { angle_min: 0.0, angle_increment: core::f32::consts::TAU / BEAMS as f32 };
+        let mut controller = Controller::new(Box::new(Constant), cfg.guards, cfg.stale_timeout_ns, cfg.max_goal_distance_m, geometry);
+        let mut ports = Scripted { receives: 0, fail_at: u64::MAX, published: Vec::new() };
+        let stop = AtomicBool::new(true);
+        run_with_ports(&cfg, &mut controller, &mut ports, &MonotonicClock, &stop, TelemetrySink::start(None).unwrap(), None).unwrap();
+        assert_eq!(ports.published.len(), 1);
+        assert_eq!(ports.published[0].status, CommandStatus::Shutdown as u32);
+    }
+
+    #[test]
+    fn a_stale_command_answering_a_scan_keeps_its_seq() {
+        // Lockstep: the scan's stamp is the time base, so make odometry old instead.
+        struct OldOdom(u64, Vec<VelocityCommand>);
+        impl LoopPorts for OldOdom {
+            fn wait_scan(&mut self, _: Duration) -> Result<bool, RuntimeError> {
+                Ok(true)
+            }
+            fn receive(&mut self, inputs: &mut Inputs) -> Result<(), RuntimeError> {
+                self.0 += 1;
+                let t = 10_000_000_000 + self.0 * 200_000_000;
+                inputs.scan = Some(LaserScan { seq: 40 + self.0, stamp_ns: t, ranges: [2.0; BEAMS], ..LaserScan::default() });
+                inputs.odom = Some(Odometry { stamp_ns: 1, ..Odometry::default() });
+                inputs.goal = Some(Goal { stamp_ns: 0, id: 1, x: 2.0, y: 0.0, theta: 0.0 });
+                Ok(())
+            }
+            fn publish(&mut self, cmd: VelocityCommand) -> Result<(), RuntimeError> {
+                self.1.push(cmd);
+                if self.1.len() >= 3 {
+                    return Err(RuntimeError::Port { service: "test".into(), what: "send", source: WireError::Contended { name: "test".into(), attempts: 1 } });
+                }
+                Ok(())
+            }
+        }
+        let mut cfg = Config::load(&crate::config::default_config_path()).unwrap();
+        cfg.clock = ClockKind::Lockstep;
+        let geometry = ScanGeometry { angle_min: 0.0, angle_increment: core::f32::consts::TAU / BEAMS as f32 };
+        let mut controller = Controller::new(Box::new(Constant), cfg.guards, cfg.stale_timeout_ns, cfg.max_goal_distance_m, geometry);
+        let mut ports = OldOdom(0, Vec::new());
+        let stop = AtomicBool::new(false);
+        assert!(run_with_ports(&cfg, &mut controller, &mut ports, &MonotonicClock, &stop, TelemetrySink::start(None).unwrap(), None).is_err());
+        let first = ports.1[0];
+        assert_eq!(first.status, CommandStatus::Stale as u32);
+        assert_eq!(first.scan_seq, 41, "the stale command answers the scan that triggered it");
+    }
 }

@@ -13,13 +13,126 @@ use crate::telemetry::Summary;
 
 #[derive(Debug, Clone, Serialize)]
 pub struct SoakLimits {
+    /// Ticks whose compute took longer than the whole 200 ms period.
     pub max_overruns: u64,
     pub max_scan_to_cmd_p99_us: f64,
     pub max_wake_lateness_p99_us: f64,
     pub max_compute_p99_us: f64,
     /// RSS growth allowed between the end of the first minute (or the first 25 %) and the end.
     pub max_rss_growth_kib: u64,
+    /// Collisions per episode allowed (default 0: any collision fails).
     pub max_collision_rate: f64,
+    /// Success rate required over the soak's episodes.
+    pub min_success: f64,
+    /// A command published later than this after its scan's stamp is a late command.
+    pub max_scan_to_cmd_ms: f64,
+    pub max_late_commands: u64,
+    /// Scans the runtime never saw (sequence gaps) and steps the simulator ran without a
+    /// command, over the whole soak.
+    pub max_scans_skipped: u64,
+    pub max_missed_commands: u64,
+}
+
+impl Default for SoakLimits {
+    fn default() -> Self {
+        Self {
+            max_overruns: 0,
+            max_scan_to_cmd_p99_us: 3000.0,
+            max_wake_lateness_p99_us: 3000.0,
+            max_compute_p99_us: 5000.0,
+            max_rss_growth_kib: 4096,
+            max_collision_rate: 0.0,
+            min_success: 0.95,
+            max_scan_to_cmd_ms: 50.0,
+            max_late_commands: 0,
+            max_scans_skipped: 0,
+            max_missed_commands: 0,
+        }
+    }
+}
+
+/// What a soak measured, as the verdict needs it. `None` where a measurement is missing (no
+/// episode file, no telemetry summary, a metric absent): missing counts as failure, never as 0.
+#[derive(Debug, Clone, Default)]
+pub struct SoakMeasured {
+    pub episodes: Option<Vec<EpisodeReport>>,
+    pub telemetry: Option<Summary>,
+    /// Scan-triggered ticks whose command went out later than the limit after the scan.
+    pub late_commands: Option<u64>,
+    pub rss_growth_kib: Option<i64>,
+}
+
+/// The verdict: every failed limit, each with a named reason (empty = pass).
+pub fn verdict(m: &SoakMeasured, limits: &SoakLimits) -> Vec<String> {
+    let mut f = Vec::new();
+    match &m.episodes {
+        None => f.push("no episode report (the simulator wrote none)".to_string()),
+        Some(rows) if rows.is_empty() => f.push("no episodes finished".to_string()),
+        Some(rows) => {
+            let n = rows.len() as f64;
+            let rate = |o: &str| rows.iter().filter(|r| r.outcome == o).count() as f64 / n;
+            if rate("collision") > limits.max_collision_rate {
+                f.push(format!("collision rate {:.3} > {:.3} ({} of {} episodes)", rate("collision"), limits.max_collision_rate, rows.iter().filter(|r| r.outcome == "collision").count(), rows.len()));
+            }
+            if rate("success") < limits.min_success {
+                f.push(format!("success rate {:.3} < {:.3} ({} of {} episodes)", rate("success"), limits.min_success, rows.iter().filter(|r| r.outcome == "success").count(), rows.len()));
+            }
+            let missed: u64 = rows.iter().map(|r| u64::from(r.missed_commands)).sum();
+            if missed > limits.max_missed_commands {
+                f.push(format!("missed commands {missed} > {} (simulator steps without a command)", limits.max_missed_commands));
+            }
+        }
+    }
+    match &m.telemetry {
+        None => f.push("no runtime telemetry summary".to_string()),
+        Some(t) => {
+            if t.scan_ticks == 0 {
+                f.push(format!("no scan-triggered ticks ({} ticks, all watchdog: no scan arrived)", t.ticks));
+            }
+            if t.overruns > limits.max_overruns {
+                f.push(format!("period overruns {} > {}", t.overruns, limits.max_overruns));
+            }
+            if t.scans_skipped > limits.max_scans_skipped {
+                f.push(format!("scans skipped {} > {}", t.scans_skipped, limits.max_scans_skipped));
+            }
+            for (name, lim) in [("scan_to_cmd", limits.max_scan_to_cmd_p99_us), ("wake_lateness", limits.max_wake_lateness_p99_us), ("compute", limits.max_compute_p99_us)] {
+                match t.metrics.iter().find(|x| x.name == name && x.count > 0) {
+                    None => f.push(format!("metric {name} missing from the runtime summary (nothing measured)")),
+                    Some(x) if x.p99_us > lim => f.push(format!("{name} p99 {:.1} µs > {lim:.1} µs", x.p99_us)),
+                    Some(_) => {}
+                }
+            }
+            if t.dropped_records > 0 {
+                f.push(format!("{} telemetry records dropped", t.dropped_records));
+            }
+        }
+    }
+    match m.late_commands {
+        None => f.push("late commands not measured (no telemetry records)".to_string()),
+        Some(n) if n > limits.max_late_commands => f.push(format!("late commands {n} > {} (published more than {} ms after their scan)", limits.max_late_commands, limits.max_scan_to_cmd_ms)),
+        Some(_) => {}
+    }
+    match m.rss_growth_kib {
+        None => f.push("runtime RSS not sampled".to_string()),
+        Some(g) if g > limits.max_rss_growth_kib as i64 => f.push(format!("RSS grew {g} KiB > {} KiB", limits.max_rss_growth_kib)),
+        Some(_) => {}
+    }
+    f
+}
+
+/// Scan-triggered ticks in a telemetry JSON-lines file whose command went out more than
+/// `limit_ms` after the scan's stamp.
+pub fn count_late_commands(telemetry: &Path, limit_ms: f64) -> Option<u64> {
+    let text = std::fs::read_to_string(telemetry).ok()?;
+    let limit_ns = (limit_ms * 1e6) as u64;
+    let mut late = 0;
+    for line in text.lines() {
+        let v: serde_json::Value = serde_json::from_str(line).ok()?;
+        if v["trigger"] == "scan" && v["scan_to_cmd_ns"].as_u64().is_some_and(|ns| ns > limit_ns) {
+            late += 1;
+        }
+    }
+    Some(late)
 }
 
 /// Where the processes run, and the load beside them.
@@ -48,6 +161,10 @@ pub struct SoakReport {
     pub layout: SoakLayout,
     /// Passes the load made over its working set (0 without a load).
     pub stress_passes: u64,
+    /// Scan-triggered commands later than `limits.max_scan_to_cmd_ms` after their scan.
+    pub late_commands: u64,
+    /// Simulator steps without a command, over all episodes.
+    pub missed_commands: u64,
     pub failures: Vec<String>,
     pub pass: bool,
 }
@@ -124,9 +241,13 @@ pub fn soak(sim_bin: &Path, config: &Path, world: &str, duration: Duration, out:
         }
         std::thread::sleep(Duration::from_millis(100));
     };
-    if !status.success() {
-        return Err(EvalError::Failed { what: "sim_bridge (soak)".into(), detail: status.to_string() });
-    }
+    let sim_failed = (!status.success()).then(|| {
+        let mut err = String::new();
+        if let Some(mut e) = sim.0.stderr.take() {
+            let _ = std::io::Read::read_to_string(&mut e, &mut err);
+        }
+        format!("the simulator exited with {status}: {}", err.trim())
+    });
     // SAFETY: signalling our own child by pid.
     unsafe { libc::kill(rt.0.id() as i32, libc::SIGINT) };
     let until = Instant::now() + Duration::from_secs(15);
@@ -142,11 +263,10 @@ pub fn soak(sim_bin: &Path, config: &Path, world: &str, duration: Duration, out:
         stress_passes = std::fs::read_to_string(&stress_log).ok().and_then(|t| t.split_whitespace().find_map(|w| w.strip_prefix("passes=").and_then(|n| n.parse().ok()))).unwrap_or(0);
     }
     drop(stress);
-    let text = std::fs::read_to_string(&summary).map_err(|e| EvalError::Read { path: summary.clone(), message: e.to_string() })?;
-    let telemetry: Summary = serde_json::from_str(&text).map_err(|e| EvalError::Read { path: summary.clone(), message: e.to_string() })?;
-    let rows: Vec<EpisodeReport> = read_jsonl(&report).unwrap_or_default();
+    let telemetry_summary: Option<Summary> = std::fs::read_to_string(&summary).ok().and_then(|t| serde_json::from_str(&t).ok());
+    let rows: Option<Vec<EpisodeReport>> = if report.is_file() { read_jsonl(&report).ok() } else { None };
     let mut outcomes: Vec<(String, usize)> = Vec::new();
-    for r in &rows {
+    for r in rows.iter().flatten() {
         match outcomes.iter_mut().find(|(o, _)| *o == r.outcome) {
             Some((_, n)) => *n += 1,
             None => outcomes.push((r.outcome.clone(), 1)),
@@ -154,29 +274,14 @@ pub fn soak(sim_bin: &Path, config: &Path, world: &str, duration: Duration, out:
     }
     // Memory: compare the end with the sample after warm-up (1 min, or 25 % of the run).
     let warm = (duration.as_secs_f64() * 0.25).min(60.0);
-    let base = rss.iter().find(|(t, _)| *t >= warm).or(rss.first()).map_or(0, |x| x.1);
-    let growth = rss.last().map_or(0, |x| x.1) as i64 - base as i64;
-    let metric = |name: &str| telemetry.metrics.iter().find(|m| m.name == name).map_or(0.0, |m| m.p99_us);
-    let mut failures = Vec::new();
-    if telemetry.overruns > limits.max_overruns {
-        failures.push(format!("overruns {} > {}", telemetry.overruns, limits.max_overruns));
-    }
-    for (name, lim) in [("scan_to_cmd", limits.max_scan_to_cmd_p99_us), ("wake_lateness", limits.max_wake_lateness_p99_us), ("compute", limits.max_compute_p99_us)] {
-        let v = metric(name);
-        if v > lim {
-            failures.push(format!("{name} p99 {v:.1} µs > {lim:.1} µs"));
-        }
-    }
-    if growth > limits.max_rss_growth_kib as i64 {
-        failures.push(format!("RSS grew {growth} KiB > {} KiB", limits.max_rss_growth_kib));
-    }
-    let collisions = rows.iter().filter(|r| r.outcome == "collision").count() as f64 / rows.len().max(1) as f64;
-    if collisions > limits.max_collision_rate {
-        failures.push(format!("collision rate {collisions:.3} > {:.3}", limits.max_collision_rate));
-    }
-    if telemetry.ticks == 0 {
-        failures.push("no ticks recorded".into());
-    }
+    let base = rss.iter().find(|(t, _)| *t >= warm).or(rss.first()).map(|x| x.1);
+    let growth = base.zip(rss.last()).map(|(b, l)| l.1 as i64 - b as i64);
+    let measured = SoakMeasured { episodes: rows.clone(), telemetry: telemetry_summary.clone(), late_commands: count_late_commands(&telemetry, limits.max_scan_to_cmd_ms), rss_growth_kib: growth };
+    let mut failures = verdict(&measured, &limits);
+    failures.extend(sim_failed);
+    let telemetry = telemetry_summary.unwrap_or_default();
+    let rows = rows.unwrap_or_default();
+    let growth = growth.unwrap_or(0);
     Ok(SoakReport {
         duration_s: t0.elapsed().as_secs_f64(),
         policy: policy.into(),
@@ -189,6 +294,8 @@ pub fn soak(sim_bin: &Path, config: &Path, world: &str, duration: Duration, out:
         limits,
         layout,
         stress_passes,
+        late_commands: measured.late_commands.unwrap_or(0),
+        missed_commands: rows.iter().map(|r| u64::from(r.missed_commands)).sum(),
         failures,
     })
 }
@@ -208,4 +315,69 @@ pub fn stress(cpu: usize, mib: usize, stop: &std::sync::atomic::AtomicBool) -> R
         passes += 1;
     }
     Ok(passes)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::telemetry::MetricSummary;
+
+    fn ep(outcome: &str) -> EpisodeReport {
+        serde_json::from_value(serde_json::json!({"world": "w", "episode": 0, "hard": false, "outcome": outcome, "steps": 10, "sim_time_s": 2.0, "path_length_m": 1.0, "shortest_path_m": 1.0, "start": [0.0, 0.0, 0.0], "goal": [0.0, 0.0, 0.0], "final_pose": [0.0, 0.0, 0.0], "spun_at_goal": false, "rotation_in_goal_rad": 0.0, "sum_abs_dw": 0.0, "missed_commands": 0})).unwrap()
+    }
+
+    fn good() -> SoakMeasured {
+        let metric = |name: &str| MetricSummary { name: name.into(), count: 10, p50_us: 100.0, p99_us: 200.0, p999_us: 300.0, max_us: 400.0 };
+        SoakMeasured {
+            episodes: Some(vec![ep("success"); 20]),
+            telemetry: Some(Summary { ticks: 100, scan_ticks: 99, metrics: ["scan_to_cmd", "wake_lateness", "compute"].iter().map(|n| metric(n)).collect(), ..Default::default() }),
+            late_commands: Some(0),
+            rss_growth_kib: Some(0),
+        }
+    }
+
+    #[test]
+    fn a_healthy_soak_passes() {
+        assert_eq!(verdict(&good(), &SoakLimits::default()), Vec::<String>::new());
+    }
+
+    #[test]
+    fn nothing_measured_fails_with_named_reasons() {
+        let f = verdict(&SoakMeasured::default(), &SoakLimits::default());
+        for want in ["no episode report", "no runtime telemetry summary", "late commands not measured", "RSS not sampled"] {
+            assert!(f.iter().any(|x| x.contains(want)), "{want} missing from {f:?}");
+        }
+        let mut m = good();
+        m.episodes = Some(vec![]);
+        m.telemetry.as_mut().unwrap().scan_ticks = 0;
+        m.telemetry.as_mut().unwrap().metrics.clear();
+        let f = verdict(&m, &SoakLimits::default());
+        for want in ["no episodes finished", "no scan-triggered ticks", "metric compute missing"] {
+            assert!(f.iter().any(|x| x.contains(want)), "{want} missing from {f:?}");
+        }
+    }
+
+    #[test]
+    fn one_collision_low_success_and_late_commands_fail() {
+        let mut m = good();
+        let mut rows = vec![ep("success"); 18];
+        rows.push(ep("collision"));
+        rows.push(ep("timeout"));
+        rows[0].missed_commands = 2;
+        m.episodes = Some(rows);
+        m.late_commands = Some(3);
+        m.telemetry.as_mut().unwrap().scans_skipped = 1;
+        let f = verdict(&m, &SoakLimits::default());
+        for want in ["collision rate 0.050", "success rate 0.900 < 0.950", "missed commands 2", "late commands 3", "scans skipped 1"] {
+            assert!(f.iter().any(|x| x.contains(want)), "{want} missing from {f:?}");
+        }
+    }
+
+    #[test]
+    fn late_commands_are_counted_from_the_records() {
+        let p = std::env::temp_dir().join(format!("e2enav_late_{}.jsonl", std::process::id()));
+        std::fs::write(&p, "{\"trigger\":\"scan\",\"scan_to_cmd_ns\":60000000}\n{\"trigger\":\"scan\",\"scan_to_cmd_ns\":1000}\n{\"trigger\":\"watchdog\",\"scan_to_cmd_ns\":90000000}\n").unwrap();
+        assert_eq!(count_late_commands(&p, 50.0), Some(1));
+        assert_eq!(count_late_commands(&p.with_extension("missing"), 50.0), None);
+    }
 }

@@ -56,6 +56,9 @@ pub struct TelemetrySink {
 #[derive(Debug, Clone, Serialize, serde::Deserialize, Default)]
 pub struct Summary {
     pub ticks: u64,
+    /// Ticks a new scan triggered (the others are watchdog or deadline ticks).
+    #[serde(default)]
+    pub scan_ticks: u64,
     pub dropped_records: u64,
     pub overruns: u64,
     pub scans_skipped: u64,
@@ -122,6 +125,9 @@ fn writer(rx: Receiver<TickRecord>, mut file: Option<&mut std::io::BufWriter<std
     let mut s = Summary::default();
     for r in rx.iter() {
         s.ticks += 1;
+        if r.trigger == "scan" {
+            s.scan_ticks += 1;
+        }
         s.overruns = r.overruns;
         s.scans_skipped += r.scans_skipped;
         for ((h, v), name) in hists.iter_mut().zip(values(&r)).zip(METRICS) {

@@ -1,33 +1,42 @@
-//! The hot path allocates nothing per tick outside tract's own run: a counting global
-//! allocator over many ticks of the full tick (IPC receive, preprocessing, feature window,
-//! policy, guards, command publish, telemetry hand-off).
+//! The real control loop allocates nothing per tick outside tract's own run and iceoryx2's
+//! sample loan: `runtime::run` with its real iceoryx2 ports (scan, odom, goal in; cmd_vel out;
+//! the scan_ready / cmd_ready events) runs on a thread of this process, this test is its
+//! lockstep peer, and a counting global allocator counts the control thread's allocations
+//! over 150 ticks after a 30-tick warm-up.
 
 mod common;
 use common::*;
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
 
 use e2enav::alloc_probe::Owner;
-use e2enav::clock::MonotonicClock;
-use e2enav::control::{Controller, Inputs, ScanGeometry};
-use e2enav::guards::GuardConfig;
-use e2enav::policy::{CnnLstmPolicy, CnnPolicy, Policy, StartupStrategy};
-use e2enav::telemetry::TelemetrySink;
-use e2enav::wire::{self, Goal, LaserScan, Odometry, VelocityCommand, BEAMS};
+use e2enav::config::{ClockKind, Config, PolicyKind, Trigger};
+use e2enav::wire::{self, Goal, LaserScan, Odometry, VelocityCommand};
 
 struct Counting;
 static OUTSIDE: AtomicU64 = AtomicU64::new(0);
 static INSIDE_TRACT: AtomicU64 = AtomicU64::new(0);
 static INSIDE_IPC: AtomicU64 = AtomicU64::new(0);
 
+thread_local! {
+    /// Set on the control thread only: the telemetry writer and this test's own peer code
+    /// run on other threads and are not the hot path.
+    static CONTROL_THREAD: Cell<bool> = const { Cell::new(false) };
+}
+
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        match e2enav::alloc_probe::current() {
-            Some(Owner::Tract) => INSIDE_TRACT.fetch_add(1, Ordering::Relaxed),
-            Some(Owner::Ipc) => INSIDE_IPC.fetch_add(1, Ordering::Relaxed),
-            None => OUTSIDE.fetch_add(1, Ordering::Relaxed),
-        };
+        if CONTROL_THREAD.try_with(|c| c.get()).unwrap_or(false) {
+            match e2enav::alloc_probe::current() {
+                Some(Owner::Tract) => INSIDE_TRACT.fetch_add(1, Ordering::Relaxed),
+                Some(Owner::Ipc) => INSIDE_IPC.fetch_add(1, Ordering::Relaxed),
+                None => OUTSIDE.fetch_add(1, Ordering::Relaxed),
+            };
+        }
         // SAFETY: forwarding the caller's layout to the system allocator.
         unsafe { System.alloc(l) }
     }
@@ -48,83 +57,92 @@ fn scan_at(seq: u64, t: u64) -> LaserScan {
     s
 }
 
-/// Allocations over `ticks` ticks: (runtime's own, tract's, iceoryx2's).
-fn measure(policy: Box<dyn Policy>, ticks: u64) -> (u64, u64, u64) {
-    let ns = unique_namespace("alloc");
-    let node = wire::create_node("alloc_test").unwrap();
-    let scan_pub = wire::publisher::<LaserScan>(&node, &ns, wire::SCAN).unwrap();
-    let scan_sub = wire::subscriber::<LaserScan>(&node, &ns, wire::SCAN).unwrap();
-    let cmd_pub = wire::publisher::<VelocityCommand>(&node, &ns, wire::CMD_VEL).unwrap();
-    let mut telemetry = TelemetrySink::start(None).unwrap();
-    let geometry = ScanGeometry { angle_min: 0.0, angle_increment: std::f32::consts::TAU / BEAMS as f32 };
-    let mut c = Controller::new(policy, GuardConfig::default(), 500_000_000, 50.0, geometry);
-    let clock = MonotonicClock;
-    let mut inputs = Inputs { goal: Some(Goal { stamp_ns: 0, id: 1, x: 2.0, y: 1.0, theta: 0.5 }), ..Inputs::default() };
-    let mut run = |k: u64, inputs: &mut Inputs, telemetry: &mut TelemetrySink| {
-        let t = 1_000_000_000 + k * 200_000_000;
-        wire::send(&scan_pub, scan_at(k + 1, t)).unwrap();
-        inputs.scan = wire::receive_latest(&scan_sub).unwrap();
-        inputs.odom = Some(Odometry { stamp_ns: t, seq: k + 1, x: 0.01 * k as f64, y: 0.0, theta: 0.0, v: 0.1, w: 0.0 });
-        let r = c.tick(t, inputs, &clock);
-        assert!(r.v.is_finite() && r.w.is_finite());
-        wire::send(&cmd_pub, VelocityCommand { stamp_ns: t, seq: k, scan_seq: r.scan_seq, v: r.v, w: r.w, status: r.status as u32, _reserved: 0 }).unwrap();
-        let mut rec: e2enav::telemetry::TickRecord = unsafe_zeroed_record();
-        rec.tick = k;
-        telemetry.send(rec);
-    };
-    // Warm-up: fill the window, first-use lazy statics, iceoryx2 connections.
-    for k in 0..20 {
-        run(k, &mut inputs, &mut telemetry);
-    }
-    let (o0, t0, i0) = (OUTSIDE.load(Ordering::Relaxed), INSIDE_TRACT.load(Ordering::Relaxed), INSIDE_IPC.load(Ordering::Relaxed));
-    for k in 20..20 + ticks {
-        run(k, &mut inputs, &mut telemetry);
-    }
-    let (o1, t1, i1) = (OUTSIDE.load(Ordering::Relaxed), INSIDE_TRACT.load(Ordering::Relaxed), INSIDE_IPC.load(Ordering::Relaxed));
-    telemetry.finish().unwrap();
-    (o1 - o0, t1 - t0, i1 - i0)
+fn counters() -> (u64, u64, u64) {
+    (OUTSIDE.load(Ordering::SeqCst), INSIDE_TRACT.load(Ordering::SeqCst), INSIDE_IPC.load(Ordering::SeqCst))
 }
 
-fn unsafe_zeroed_record() -> e2enav::telemetry::TickRecord {
-    e2enav::telemetry::TickRecord {
-        tick: 0,
-        trigger: "scan",
-        deadline_ns: 0,
-        wake_ns: 0,
-        wake_lateness_ns: 0,
-        scan_seq: 0,
-        scans_skipped: 0,
-        overruns: 0,
-        scan_age_ns: 0,
-        odom_age_ns: 0,
-        goal_id: 0,
-        invalid_beams: 0,
-        preprocess_ns: 0,
-        inference_ns: 0,
-        guard_ns: 0,
-        compute_ns: 0,
-        scan_to_cmd_ns: 0,
-        policy_v: 0.0,
-        policy_w: 0.0,
-        v: 0.0,
-        w: 0.0,
-        status: "policy",
-        source: "cnn",
+/// Allocations on the control thread over `ticks` ticks after `warmup`: (runtime's own,
+/// tract's, iceoryx2's).
+fn measure(policy: PolicyKind, warmup: u64, ticks: u64) -> (u64, u64, u64) {
+    let ns = unique_namespace("alloc");
+    let mut cfg = Config::load(&repo().join("config/runtime.toml")).unwrap();
+    cfg.namespace = ns.clone();
+    cfg.policy = policy;
+    cfg.clock = ClockKind::Lockstep;
+    cfg.trigger = Trigger::Scan;
+    cfg.print_summary = false;
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    let control = std::thread::Builder::new()
+        .name("control".into())
+        .spawn(move || {
+            CONTROL_THREAD.with(|c| c.set(true));
+            e2enav::runtime::run(&cfg, &flag)
+        })
+        .unwrap();
+
+    // The peer: one scan (+ odometry, goal) per step, wait for the command answering it.
+    let node = wire::create_node("alloc_peer").unwrap();
+    let scan_pub = wire::publisher::<LaserScan>(&node, &ns, wire::SCAN).unwrap();
+    let odom_pub = wire::publisher::<Odometry>(&node, &ns, wire::ODOM).unwrap();
+    let goal_pub = wire::publisher::<Goal>(&node, &ns, wire::GOAL).unwrap();
+    let cmd_sub = wire::subscriber::<VelocityCommand>(&node, &ns, wire::CMD_VEL).unwrap();
+    let scan_ready = wire::notifier(&node, &ns, wire::SCAN_EVENT).unwrap();
+    let cmd_ready = wire::listener(&node, &ns, wire::CMD_EVENT).unwrap();
+    let goal = Goal { stamp_ns: 0, id: 1, x: 2.0, y: 1.0, theta: 0.5 };
+    let step = |k: u64| {
+        let t = 1_000_000_000 + k * 200_000_000;
+        let publish = || {
+            wire::send(&goal_pub, goal).unwrap();
+            wire::send(&odom_pub, Odometry { stamp_ns: t, seq: k, x: 0.01 * k as f64, y: 0.0, theta: 0.0, v: 0.1, w: 0.0 }).unwrap();
+            wire::send(&scan_pub, scan_at(k, t)).unwrap();
+            scan_ready.notify().unwrap();
+        };
+        publish();
+        let until = Instant::now() + Duration::from_secs(30);
+        let mut again = Instant::now() + Duration::from_millis(500);
+        loop {
+            assert!(Instant::now() < until, "no command answered scan {k} (did the runtime start?)");
+            // Until the runtime has loaded its models and subscribed, a sample finds no
+            // subscriber (latest-only, no history): publish the same scan again.
+            if Instant::now() > again {
+                publish();
+                again = Instant::now() + Duration::from_millis(500);
+            }
+            wire::wait_event(&cmd_ready, Duration::from_millis(50)).unwrap();
+            if let Some(c) = wire::receive_latest(&cmd_sub).unwrap() {
+                if c.scan_seq == k {
+                    assert!(c.v.is_finite() && c.w.is_finite());
+                    return c;
+                }
+            }
+        }
+    };
+    // Warm-up: the window fills, lazy statics and iceoryx2 connections are made.
+    for k in 1..=warmup {
+        step(k);
     }
+    let before = counters();
+    for k in warmup + 1..=warmup + ticks {
+        step(k);
+    }
+    let after = counters();
+    stop.store(true, Ordering::SeqCst);
+    scan_ready.notify().unwrap();
+    let summary = control.join().expect("control thread").expect("runtime ran");
+    assert!(summary.scan_ticks >= warmup + ticks, "{} scan ticks", summary.scan_ticks);
+    (after.0 - before.0, after.1 - before.1, after.2 - before.2)
 }
 
 #[test]
-fn no_allocation_per_tick_outside_tract() {
-    const TICKS: u64 = 300;
-    let lstm = CnnLstmPolicy::load(&repo().join("models/cnn_lstm.json"), StartupStrategy::CnnFallback, Some(&repo().join("models/cnn.json"))).unwrap();
-    let (outside, tract, ipc) = measure(Box::new(lstm), TICKS);
-    println!("cnn_lstm: {TICKS} ticks: runtime {outside}, tract {tract} ({:.1}/tick), iceoryx2 {ipc} ({:.1}/tick, 2 publishes per tick)", tract as f64 / TICKS as f64, ipc as f64 / TICKS as f64);
-    assert_eq!(outside, 0, "the runtime allocated {outside} times in {TICKS} ticks outside tract and iceoryx2");
-    assert!(tract > 0, "the probe sees tract's allocations (sanity check of the counter)");
-    // iceoryx2 0.10's loan_uninit allocates one shared-state cell per sample; nothing more.
-    assert!(ipc <= 2 * TICKS, "iceoryx2 allocated {ipc} times for {} publishes", 2 * TICKS);
-    let cnn = CnnPolicy::load(&repo().join("models/cnn.json")).unwrap();
-    let (outside, tract, ipc) = measure(Box::new(cnn), TICKS);
-    println!("cnn: {TICKS} ticks: runtime {outside}, tract {tract} ({:.1}/tick), iceoryx2 {ipc}", tract as f64 / TICKS as f64);
-    assert_eq!(outside, 0);
+fn the_real_loop_allocates_nothing_per_tick_outside_tract_and_iceoryx2() {
+    const TICKS: u64 = 150;
+    for policy in [PolicyKind::CnnLstm, PolicyKind::Cnn] {
+        let (outside, tract, ipc) = measure(policy, 30, TICKS);
+        println!("{policy:?}: {TICKS} ticks of runtime::run: runtime {outside}, tract {tract} ({:.1}/tick), iceoryx2 {ipc} ({:.1}/tick)", tract as f64 / TICKS as f64, ipc as f64 / TICKS as f64);
+        assert_eq!(outside, 0, "{policy:?}: the loop allocated {outside} times in {TICKS} ticks outside tract and iceoryx2");
+        assert!(tract >= TICKS, "{policy:?}: the probe sees tract's allocations (sanity check of the counter): {tract}");
+        // iceoryx2 0.10's loan_uninit allocates one shared-state cell per sample: one command per tick.
+        assert!(ipc <= 2 * TICKS, "{policy:?}: iceoryx2 allocated {ipc} times for {TICKS} publishes");
+    }
 }

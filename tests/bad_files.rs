@@ -87,3 +87,27 @@ fn cnn_lstm_needs_its_cnn_for_fallback() {
     let e = CnnLstmPolicy::load(&repo().join("models/cnn_lstm.json"), StartupStrategy::CnnFallback, None).err().unwrap().to_string();
     assert!(e.contains("cnn_fallback"), "{e}");
 }
+
+#[test]
+fn an_untrained_export_is_refused_unless_allowed() {
+    let p = scratch("untrained", |m| m["trained"] = false.into(), None);
+    let mut cfg = e2enav::config::Config::load(&repo().join("config/runtime.toml")).unwrap();
+    cfg.policy = e2enav::config::PolicyKind::Cnn;
+    cfg.cnn_model = p.clone();
+    let e = e2enav::runtime::load_policy(&cfg).err().expect("refused").to_string();
+    assert!(e.contains("\"trained\": false") && e.contains(&p.display().to_string()) && e.contains("--allow-untrained"), "{e}");
+    // The CNN-LSTM's start-up fallback is a model too.
+    let mut lstm = cfg.clone();
+    lstm.policy = e2enav::config::PolicyKind::CnnLstm;
+    let e = e2enav::runtime::load_policy(&lstm).err().expect("refused").to_string();
+    assert!(e.contains(&p.display().to_string()), "{e}");
+    cfg.allow_untrained = true;
+    assert!(e2enav::runtime::load_policy(&cfg).is_ok());
+    // And the binary says so and exits non-zero.
+    let dir = p.parent().unwrap();
+    let toml = std::fs::read_to_string(repo().join("config/runtime.toml")).unwrap().replace("kind = \"cnn_lstm\"", "kind = \"cnn\"").replace("\"../models/cnn.json\"", &format!("{:?}", p.display().to_string()));
+    std::fs::write(dir.join("runtime.toml"), toml).unwrap();
+    let out = std::process::Command::new(workspace_bin("e2enav")).args(["run", "--config"]).arg(dir.join("runtime.toml")).args(["--namespace", &unique_namespace("untrained")]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("refusing to drive"), "{err}");
+}

@@ -31,7 +31,7 @@ fn check(c: &mut Controller, inputs: &Inputs) -> (f64, f64, CommandStatus) {
 fn bad_scans_have_defined_results() {
     let mut c = controller();
     let (_, _, s) = check(&mut c, &good());
-    assert!(matches!(s, CommandStatus::Policy | CommandStatus::Limited | CommandStatus::CollisionStop), "{s:?}");
+    assert!(matches!(s, CommandStatus::Policy | CommandStatus::Limited | CommandStatus::CollisionStop | CommandStatus::Escape), "{s:?}");
     // Individual bad beams are "no return" and the policy still drives.
     for bad in [f32::NAN, -1.0, 9.0, f32::INFINITY, f32::NEG_INFINITY, 0.0] {
         let mut i = good();

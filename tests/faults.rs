@@ -42,7 +42,7 @@ fn watch(sub: &iceoryx2::port::subscriber::Subscriber<wire::Ipc, VelocityCommand
 }
 
 fn driving(s: &[u32]) -> bool {
-    s.iter().any(|c| [CommandStatus::Policy as u32, CommandStatus::Limited as u32, CommandStatus::CollisionStop as u32, CommandStatus::AligningToGoal as u32].contains(c))
+    s.iter().any(|c| [CommandStatus::Policy as u32, CommandStatus::Limited as u32, CommandStatus::CollisionStop as u32, CommandStatus::Escape as u32, CommandStatus::AligningToGoal as u32].contains(c))
 }
 
 #[test]

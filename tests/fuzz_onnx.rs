@@ -7,7 +7,11 @@
 mod common;
 use common::*;
 
+use e2enav::clock::ManualClock;
+use e2enav::control::{Controller, Inputs, ScanGeometry};
+use e2enav::guards::GuardConfig;
 use e2enav::policy::{CnnPolicy, Policy};
+use e2enav::wire::{CommandStatus, Goal, LaserScan, Odometry, BEAMS};
 use proptest::prelude::*;
 
 fn cases() -> u32 {
@@ -72,12 +76,32 @@ proptest! {
                 prop_assert!(msg.contains("cnn.onnx") || msg.contains("cnn.json"), "error names no file: {msg}");
             }
             Ok(mut p) => {
-                // A mutation that still loads (e.g. in the weights) must still answer finitely
-                // or with an error; the guards turn non-finite into zero, but the loader must not
-                // hand back a policy that panics.
-                let scan = [1.0f32; e2enav::wire::BEAMS];
+                // A mutation that still loads (e.g. in the weights) answers with numbers or a
+                // named error, never a panic; non-finite numbers (a weight turned NaN) never
+                // reach the robot: the controller sends zero with status non_finite.
+                let scan = [1.0f32; BEAMS];
                 p.prepare(&scan, [1.0, 0.5, 0.2]);
-                let _ = p.infer();
+                let out = p.infer();
+                let finite = match &out {
+                    Ok(o) => o.v.is_finite() && o.w.is_finite(),
+                    Err(e) => {
+                        prop_assert!(e.to_string().contains("inference failed in"), "unnamed inference error: {e}");
+                        true
+                    }
+                };
+                let mut c = Controller::new(Box::new(p), GuardConfig::default(), 500_000_000, 50.0, ScanGeometry { angle_min: 0.0, angle_increment: std::f32::consts::TAU / BEAMS as f32 });
+                let inputs = Inputs {
+                    scan: Some(LaserScan { seq: 1, stamp_ns: 1_000, ranges: [1.0; BEAMS], ..LaserScan::default() }),
+                    odom: Some(Odometry { stamp_ns: 1_000, seq: 1, ..Odometry::default() }),
+                    goal: Some(Goal { stamp_ns: 0, id: 1, x: 1.0, y: 0.5, theta: 0.2 }),
+                };
+                let r = c.tick(1_000, &inputs, &ManualClock::new(0));
+                prop_assert!(r.v.is_finite() && r.w.is_finite() && r.v.abs() <= 0.22 && r.w.abs() <= 2.84, "command {r:?}");
+                match &out {
+                    Err(_) => prop_assert_eq!(r.status, CommandStatus::Fault),
+                    Ok(_) if !finite => prop_assert_eq!((r.v, r.w, r.status), (0.0, 0.0, CommandStatus::NonFinite)),
+                    Ok(_) => prop_assert!(r.status != CommandStatus::NonFinite && r.status != CommandStatus::Fault, "{r:?}"),
+                }
             }
         }
     }

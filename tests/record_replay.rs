@@ -36,12 +36,14 @@ fn replay_reproduces_recorded_commands_bit_for_bit() {
     let mut c = Controller::new(policy, cfg.guards, cfg.stale_timeout_ns, cfg.max_goal_distance_m, geometry);
     let r = e2enav::record::replay(&samples, &mut c);
     assert_eq!(r.mismatches, 0, "{r:?}");
-    // Sanity: a different controller (guards off) does not reproduce them.
-    let (policy, geometry) = e2enav::runtime::load_policy(&cfg).unwrap();
-    let mut off = cfg.guards;
-    off.enabled = false;
-    let mut c = Controller::new(policy, off, cfg.stale_timeout_ns, cfg.max_goal_distance_m, geometry);
-    let _ = e2enav::record::replay(&samples, &mut c);
+    // The comparison can fail: another policy (the CNN instead of the CNN-LSTM) on the same
+    // inputs does not reproduce the recorded commands.
+    let mut other = cfg.clone();
+    other.policy = e2enav::config::PolicyKind::Cnn;
+    let (policy, geometry) = e2enav::runtime::load_policy(&other).unwrap();
+    let mut c = Controller::new(policy, cfg.guards, cfg.stale_timeout_ns, cfg.max_goal_distance_m, geometry);
+    let r = e2enav::record::replay(&samples, &mut c);
+    assert!(r.mismatches > samples.len() / 4, "a different policy must give other commands: {r:?}");
 }
 
 #[test]

@@ -11,6 +11,20 @@ use crate::dataset::{goal_in_robot_frame, Frames, FLAG_HARD_EPISODE, FLAG_HARD_T
 use crate::sim::{run_expert_episode, EpisodeReport, Sim, SimConfig};
 use crate::world::WorldSpec;
 
+/// The seed of one split's random stream: the run's seed mixed with a hash (FNV-1a) of the
+/// split's name, so every split draws its own episodes whatever the names' lengths.
+pub fn split_seed(seed: u64, split: &str) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in split.bytes() {
+        h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
+    }
+    // SplitMix64 finaliser over the pair.
+    let mut z = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ h;
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
 /// Run `f` for each item on up to `threads` threads; results come back in item order.
 fn par_map<T: Sync, R: Send>(items: &[T], threads: usize, f: impl Fn(usize, &T) -> R + Sync) -> Vec<R> {
     let next = AtomicUsize::new(0);
@@ -93,3 +107,30 @@ pub fn evaluate_expert(spec: &WorldSpec, episodes: u64, cfg: SimConfig, threads:
 }
 
 pub use e2enav::reports::{summarize, Summary};
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::world::{load_world, default_world_dir};
+
+    #[test]
+    fn each_split_has_its_own_random_stream() {
+        // "train", "eval1" and "eval2" all have 5 letters: the old seed (from the name's length)
+        // gave eval1 and eval2 the same stream.
+        let seeds: Vec<u64> = ["train", "eval1", "eval2"].iter().map(|s| split_seed(1, s)).collect();
+        assert!(seeds[0] != seeds[1] && seeds[1] != seeds[2] && seeds[0] != seeds[2], "{seeds:?}");
+        assert_eq!(split_seed(1, "eval1"), split_seed(1, "eval1"));
+        assert_ne!(split_seed(1, "eval1"), split_seed(2, "eval1"));
+        // The streams differ in what they draw: the same world, two splits' seeds, other episodes.
+        let spec = load_world("eval1", &default_world_dir()).unwrap();
+        let starts = |seed| {
+            let mut sim = Sim::new(spec.clone(), SimConfig { seed, ..SimConfig::default() });
+            (0..3).map(|i| {
+                sim.reset(i);
+                (sim.start.x, sim.start.y, sim.goal)
+            }).collect::<Vec<_>>()
+        };
+        let (a, b) = (starts(split_seed(1, "eval1")), starts(split_seed(1, "eval2")));
+        assert!(a.iter().zip(&b).all(|(x, y)| x != y), "{a:?} vs {b:?}");
+    }
+}

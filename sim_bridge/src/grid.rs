@@ -207,6 +207,83 @@ impl NavGrid {
     }
 }
 
+impl NavGrid {
+    /// True when the straight segment `a → b` keeps an interpolated clearance of at least
+    /// `min_clearance` everywhere (sampled every quarter cell).
+    pub fn line_of_sight(&self, a: Vec2, b: Vec2, min_clearance: f64) -> bool {
+        let len = (b - a).norm();
+        let n = (len / (self.resolution * 0.25)).ceil().max(1.0) as usize;
+        (0..=n).all(|k| self.clearance_at(a + (b - a) * (k as f64 / n as f64)) >= min_clearance)
+    }
+
+    /// The any-angle shortest path (Theta*, Nash et al. 2007) from `start` to `goal` for a
+    /// disc that needs `min_clearance` from every obstacle: way-points are free cell centres,
+    /// a node's parent may be any ancestor in line of sight. Its length is the reference
+    /// "shortest path" of SPL and of the BARN score; unlike an 8-connected grid path (up to
+    /// 8 % longer than the straight line) it is not longer than what a robot can drive.
+    pub fn any_angle(&self, start: Vec2, goal: Vec2, min_clearance: f64) -> Option<Path> {
+        let (sc, sr) = self.cell(start)?;
+        let (gc, gr) = self.cell(goal)?;
+        let (s, g) = (sr * self.width + sc, gr * self.width + gc);
+        let n = self.width * self.height;
+        // Way-points: the exact start and goal for their own cells, cell centres elsewhere.
+        let point = |i: usize| if i == s { start } else if i == g { goal } else { self.centre(i) };
+        let mut cost = vec![f64::INFINITY; n];
+        let mut parent = vec![usize::MAX; n];
+        let mut closed = vec![false; n];
+        let mut heap = BinaryHeap::new();
+        cost[s] = 0.0;
+        parent[s] = s;
+        heap.push(Node { f: (goal - start).norm(), idx: s });
+        while let Some(Node { idx, .. }) = heap.pop() {
+            if closed[idx] {
+                continue;
+            }
+            closed[idx] = true;
+            if idx == g {
+                break;
+            }
+            let (c, r) = ((idx % self.width) as i64, (idx / self.width) as i64);
+            for (dc, dr, _) in NEIGHBOURS {
+                let (nc, nr) = (c + dc, r + dr);
+                if nc < 0 || nr < 0 || nc >= self.width as i64 || nr >= self.height as i64 {
+                    continue;
+                }
+                let m = nr as usize * self.width + nc as usize;
+                if closed[m] || (m != g && !self.passable(m, min_clearance)) {
+                    continue;
+                }
+                // Path 2 of Theta*: straight from the grandparent when it sees the neighbour.
+                let pp = parent[idx];
+                let (from, via) = if self.line_of_sight(point(pp), point(m), min_clearance) { (pp, cost[pp]) } else { (idx, cost[idx]) };
+                if from == idx && !self.line_of_sight(point(idx), point(m), min_clearance) {
+                    continue;
+                }
+                let nc_ = via + (point(m) - point(from)).norm();
+                if nc_ < cost[m] - 1e-12 {
+                    cost[m] = nc_;
+                    parent[m] = from;
+                    heap.push(Node { f: nc_ + (goal - point(m)).norm(), idx: m });
+                }
+            }
+        }
+        if !cost[g].is_finite() {
+            return None;
+        }
+        let mut cells = vec![g];
+        while let Some(&last) = cells.last() {
+            if last == s {
+                break;
+            }
+            cells.push(parent[last]);
+        }
+        cells.reverse();
+        let points: Vec<Vec2> = cells.iter().map(|&i| point(i)).collect();
+        let length = points.windows(2).map(|w| (w[1] - w[0]).norm()).sum();
+        Some(Path { points, length })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -234,5 +311,27 @@ mod tests {
         assert!((at_start - p.length).abs() < 0.15, "{at_start} vs {}", p.length);
         // Blocked goal (inside the wall) is unreachable.
         assert!(g.astar(s, Vec2::new(3.0, 1.0), 0.15, 0.3, 0.0).is_none());
+    }
+
+    #[test]
+    fn any_angle_is_straight_in_the_open_and_shorter_than_the_grid_path() {
+        let spec = WorldSpec::parse("name = \"w\"\nsize = [6, 4]\n[[wall]]\nfrom = [3, 0]\nto = [3, 3]\n", FsPath::new("t.toml")).unwrap();
+        let world = spec.instantiate(0);
+        let g = NavGrid::build(&world, 0.05);
+        // In the open, at an angle an 8-connected path cannot follow: the straight line.
+        let (a, b) = (Vec2::new(0.7, 0.6), Vec2::new(2.3, 1.4));
+        let p = g.any_angle(a, b, 0.1).unwrap();
+        assert!((p.length - (b - a).norm()).abs() < 1e-9, "{} vs {}", p.length, (b - a).norm());
+        assert!(g.astar(a, b, 0.1, 0.3, 0.0).unwrap().length > p.length + 0.05);
+        // Round the wall tip: between the lower bound through the tip and the grid path.
+        let (s, goal) = (Vec2::new(1.5, 1.0), Vec2::new(4.5, 1.0));
+        let p = g.any_angle(s, goal, 0.15).unwrap();
+        let tip = Vec2::new(3.0, 3.0 + 0.05 + 0.15);
+        let lb = (tip - s).norm() + (goal - tip).norm();
+        assert!(p.length >= lb - 0.08 && p.length <= g.astar(s, goal, 0.15, 0.3, 0.0).unwrap().length, "{} vs {lb}", p.length);
+        for w in p.points.windows(2) {
+            assert!(g.line_of_sight(w[0], w[1], 0.15));
+        }
+        assert!(g.any_angle(s, Vec2::new(3.0, 1.0), 0.15).is_none());
     }
 }

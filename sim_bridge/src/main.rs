@@ -15,7 +15,8 @@ use sim_bridge::dataset::{FLAG_HARD_EPISODE, FLAG_HARD_TURN, FLAG_NEAR_OBSTACLE,
 use sim_bridge::lidar::NoReturn;
 use sim_bridge::server::{serve, ClockMode, Controller, ServeConfig};
 use sim_bridge::sim::{Sim, SimConfig};
-use sim_bridge::world::{default_world_dir, load_world, TEST_WORLD, TRAIN_WORLDS, VALIDATION_WORLD};
+use sim_bridge::collect::split_seed;
+use sim_bridge::world::{default_world_dir, load_world, TRAIN_WORLDS, TUNE_WORLDS};
 
 #[derive(Parser)]
 #[command(name = "sim_bridge", version, about = "Headless TurtleBot3-burger simulator, DWA + A* expert and data collector, over iceoryx2")]
@@ -119,7 +120,8 @@ enum Cmd {
     },
     /// Record expert demonstrations into NPY (+ the thesis's CSV layout).
     Collect {
-        /// Output root; splits go to ROOT/train, ROOT/eval1, ROOT/eval2.
+        /// Output root; splits go to ROOT/train, ROOT/eval1, ROOT/eval2 (train and the two tune
+        /// worlds; the test family `test_*` is never collected).
         #[arg(long, default_value = "data/default")]
         out: PathBuf,
         /// Training frames in total (split evenly over the 8 training worlds).
@@ -257,8 +259,8 @@ fn run(cli: Cli) -> Result<()> {
             let train: Vec<_> = TRAIN_WORLDS.iter().map(|w| load_world(w, &dir)).collect::<Result<_, _>>()?;
             let splits: [(&str, Vec<sim_bridge::world::WorldSpec>, usize); 3] = [
                 ("train", train, frames.div_ceil(TRAIN_WORLDS.len())),
-                (VALIDATION_WORLD, vec![load_world(VALIDATION_WORLD, &dir)?], eval_frames),
-                (TEST_WORLD, vec![load_world(TEST_WORLD, &dir)?], eval_frames),
+                (TUNE_WORLDS[0], vec![load_world(TUNE_WORLDS[0], &dir)?], eval_frames),
+                (TUNE_WORLDS[1], vec![load_world(TUNE_WORLDS[1], &dir)?], eval_frames),
             ];
             let mut summary = serde_json::Map::new();
             for (split, worlds, per_world) in splits {
@@ -268,8 +270,8 @@ fn run(cli: Cli) -> Result<()> {
                 let t0 = Instant::now();
                 let b = bar((per_world * worlds.len()) as u64, split);
                 let ids: Vec<u8> = (0..worlds.len() as u8).collect();
-                // Different seeds per split, so eval episodes are not train episodes replayed.
-                let split_cfg = SimConfig { seed: cfg.seed.wrapping_mul(31).wrapping_add(split.len() as u64 * 7919), ..cfg };
+                // Each split its own random stream, so eval episodes are not train episodes replayed.
+                let split_cfg = SimConfig { seed: split_seed(cfg.seed, split), ..cfg };
                 let (f, reports) = collect(&worlds, &ids, per_world, split_cfg, t, &b);
                 b.finish_and_clear();
                 let collect_s = t0.elapsed().as_secs_f64();

@@ -105,7 +105,12 @@ pub struct Sim {
     pub sim_time: f64,
     pub episode_state: EpisodeState,
     pub path_length: f64,
+    /// Length of the any-angle shortest path from start to goal (m): SPL's reference.
     pub shortest_path: f64,
+    /// Length of the 8-connected grid path (m), kept to show the bias of a grid reference.
+    pub grid_path: f64,
+    /// Simulated time at which the robot first moved (s): the BARN score's start of AT.
+    pub first_motion: Option<f64>,
     pub start: RobotState,
     pub expert: Option<Expert>,
     rng: ChaCha8Rng,
@@ -147,6 +152,8 @@ impl Sim {
             episode_state: EpisodeState::Idle,
             path_length: 0.0,
             shortest_path: 0.0,
+            grid_path: 0.0,
+            first_motion: None,
             start: RobotState::default(),
             expert: None,
             rng: ChaCha8Rng::seed_from_u64(cfg.seed),
@@ -211,8 +218,12 @@ impl Sim {
             }
             let gt = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
             let Some(expert) = Expert::plan(&self.grid, p, g, gt, params) else { continue };
-            // SPL's reference: the geometric shortest path for the footprint.
-            self.shortest_path = self.grid.astar(p, g, self.cfg.radius, 0.3, 0.0).map(|q| q.length).unwrap_or(expert.path.length);
+            // SPL's and BARN's reference: the any-angle shortest path for the footprint. The
+            // margin of one cell below the footprint radius covers the interpolation error of
+            // the clearance grid, so no collision-free drive can be shorter (tested).
+            let margin = self.cfg.radius - self.grid.resolution;
+            self.grid_path = self.grid.astar(p, g, margin, 0.3, 0.0).map_or(expert.path.length, |q| q.length);
+            self.shortest_path = self.grid.any_angle(p, g, margin).map_or(self.grid_path, |q| q.length);
             self.expert = Some(expert);
             self.state = RobotState::at(p.x, p.y, theta);
             self.goal = (g.x, g.y, gt);
@@ -224,6 +235,7 @@ impl Sim {
         self.sim_time = 0.0;
         self.episode_state = EpisodeState::Running;
         self.path_length = 0.0;
+        self.first_motion = None;
         self.rng = ChaCha8Rng::seed_from_u64(mix(self.cfg.seed ^ 0x5CA4, index));
         self.last_cmd = (0.0, 0.0);
         self.last_cmd_time = f64::NEG_INFINITY;
@@ -277,6 +289,9 @@ impl Sim {
             self.path_length += r.distance;
             collided |= r.collided;
         }
+        if self.first_motion.is_none() && (self.state.v.abs() > 1e-3 || self.state.w.abs() > 1e-3 || self.path_length > 0.0) {
+            self.first_motion = Some(self.sim_time);
+        }
         self.sim_time += dt;
         self.step += 1;
         self.sum_abs_dw += (self.state.w - self.prev_w).abs();
@@ -323,6 +338,8 @@ impl Sim {
             sim_time_s: self.sim_time,
             path_length_m: self.path_length,
             shortest_path_m: self.shortest_path,
+            grid_path_m: self.grid_path,
+            first_motion_s: self.first_motion,
             start: [self.start.x, self.start.y, self.start.theta],
             goal: [self.goal.0, self.goal.1, self.goal.2],
             final_pose: [self.state.x, self.state.y, self.state.theta],
@@ -411,5 +428,43 @@ mod tests {
             success += (r.outcome == "success") as u32;
         }
         assert!(success >= 19, "expert success {success}/20");
+    }
+
+    #[test]
+    fn no_driven_path_is_shorter_than_its_any_angle_reference() {
+        // The reference is a lower bound: a successful drive, closed by the straight line from
+        // where it stopped to the goal, is never shorter. Worlds of several kinds, the expert
+        // driving (it cuts corners as close as its inflation allows); the grid path is the
+        // old, longer reference.
+        let dir = crate::world::default_world_dir();
+        let (mut checked, mut grid_longer) = (0, 0);
+        for w in ["rooms_a", "corridor_b", "clutter_b", "eval2"] {
+            let spec = crate::world::load_world(w, &dir).unwrap();
+            let mut sim = Sim::new(spec, SimConfig { seed: 3, ..Default::default() });
+            for ep in 0..12 {
+                let r = run_expert_episode(&mut sim, ep, |_, _, _| {});
+                assert!(r.shortest_path_m > 0.0 && r.shortest_path_m <= r.grid_path_m + 1e-9, "{w} {ep}: any-angle {} vs grid {}", r.shortest_path_m, r.grid_path_m);
+                grid_longer += (r.grid_path_m > r.shortest_path_m + 0.01) as u32;
+                if r.outcome == "success" {
+                    let gap = (r.final_pose[0] - r.goal[0]).hypot(r.final_pose[1] - r.goal[1]);
+                    assert!(r.path_length_m + gap >= r.shortest_path_m - 0.01, "{w} {ep}: drove {} (+{gap:.3} to the goal) < reference {}", r.path_length_m, r.shortest_path_m);
+                    checked += 1;
+                }
+            }
+        }
+        assert!(checked >= 40, "{checked} successful episodes checked");
+        assert!(grid_longer >= 20, "the grid reference is longer in most episodes: {grid_longer}");
+    }
+
+    #[test]
+    fn first_motion_is_recorded() {
+        let mut sim = Sim::new(WorldSpec::parse("name = \"e\"\nsize = [10, 10]\n", Path::new("t.toml")).unwrap(), SimConfig::default());
+        sim.reset(0);
+        sim.advance(Some((0.0, 0.0)));
+        sim.advance(Some((0.0, 0.0)));
+        assert_eq!(sim.first_motion, None);
+        sim.advance(Some((0.1, 0.0)));
+        assert!((sim.first_motion.unwrap() - 0.4).abs() < 1e-9, "{:?}", sim.first_motion);
+        assert!((sim.report().first_motion_s.unwrap() - 0.4).abs() < 1e-9);
     }
 }

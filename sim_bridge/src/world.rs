@@ -504,17 +504,16 @@ pub fn load_world(name_or_path: &str, dir: &Path) -> Result<WorldSpec, WorldErro
     if file.is_file() {
         return WorldSpec::load(&file);
     }
+    // Only world files count as worlds (not `maps/` or this folder's README).
     let mut known: Vec<String> = std::fs::read_dir(dir)
-        .map(|rd| rd.filter_map(|e| e.ok()).filter_map(|e| e.path().file_stem().map(|s| s.to_string_lossy().into_owned())).filter(|s| s != "README").collect())
+        .map(|rd| rd.filter_map(|e| e.ok()).map(|e| e.path()).filter(|p| p.is_file() && p.extension().is_some_and(|x| x == "toml")).filter_map(|p| p.file_stem().map(|s| s.to_string_lossy().into_owned())).collect())
         .unwrap_or_default();
     known.sort();
     Err(WorldError::NotFound { name: name_or_path.to_string(), dir: dir.to_path_buf(), known: known.join(", ") })
 }
 
-/// The world sets the project ships: 8 training worlds, `eval1` for validation, `eval2` unseen.
-pub const TRAIN_WORLDS: [&str; 8] = ["rooms_a", "rooms_b", "corridor_a", "corridor_b", "clutter_a", "clutter_b", "office", "warehouse_map"];
-pub const VALIDATION_WORLD: &str = "eval1";
-pub const TEST_WORLD: &str = "eval2";
+/// The worlds the project ships, by role (defined once, in the runtime crate).
+pub use e2enav::world_roles::{TEST_WORLDS, TRAIN_WORLDS, TUNE_WORLDS, VALIDATION_WORLD};
 
 #[cfg(test)]
 mod tests {

@@ -1,0 +1,70 @@
+//! The worlds under `config/worlds/`, by role. Defined once here (always built, no tract)
+//! and used by the simulator's data collection and by the evaluation.
+//!
+//! - **train**: demonstrations are collected here;
+//! - **tune**: anything looked at while choosing guards, thresholds, checkpoints or training
+//!   settings (`eval1` is also the training's validation split, `eval2` became a tune world
+//!   when the escape-turn guard was designed from its failures);
+//! - **test**: a family of kinds the training worlds lack, reported once per change and never
+//!   tuned on.
+
+pub const TRAIN_WORLDS: [&str; 8] = ["rooms_a", "rooms_b", "corridor_a", "corridor_b", "clutter_a", "clutter_b", "office", "warehouse_map"];
+pub const TUNE_WORLDS: [&str; 2] = ["eval1", "eval2"];
+pub const TEST_WORLDS: [&str; 6] = ["test_doorways", "test_posts", "test_cylinders", "test_deadends", "test_hall", "test_map"];
+/// The tune world that is the training's validation split.
+pub const VALIDATION_WORLD: &str = "eval1";
+
+/// Expand the role names `train`, `tune` and `test` in a world list (other entries are kept:
+/// world names or paths to world files).
+pub fn expand(worlds: &[String]) -> Vec<String> {
+    let mut out = Vec::new();
+    for w in worlds {
+        match w.as_str() {
+            "train" => out.extend(TRAIN_WORLDS.iter().map(|s| s.to_string())),
+            "tune" => out.extend(TUNE_WORLDS.iter().map(|s| s.to_string())),
+            "test" => out.extend(TEST_WORLDS.iter().map(|s| s.to_string())),
+            other => out.push(other.to_string()),
+        }
+    }
+    out
+}
+
+/// The role of a shipped world by name; `None` for any other world.
+pub fn role(name: &str) -> Option<&'static str> {
+    if TRAIN_WORLDS.contains(&name) {
+        Some("train")
+    } else if TUNE_WORLDS.contains(&name) {
+        Some("tune")
+    } else if TEST_WORLDS.contains(&name) {
+        Some("test")
+    } else {
+        None
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn roles_are_disjoint_and_expand() {
+        for w in TRAIN_WORLDS {
+            assert!(!TUNE_WORLDS.contains(&w) && !TEST_WORLDS.contains(&w), "{w}");
+        }
+        for w in TUNE_WORLDS {
+            assert!(!TEST_WORLDS.contains(&w), "{w}");
+        }
+        assert_eq!(expand(&["test".into(), "x.toml".into()]).len(), 7);
+        assert_eq!(role("test_map"), Some("test"));
+        assert_eq!(role("eval2"), Some("tune"));
+        assert_eq!(role("mine"), None);
+    }
+
+    #[test]
+    fn every_listed_world_has_a_file() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/worlds");
+        for w in TRAIN_WORLDS.iter().chain(&TUNE_WORLDS).chain(&TEST_WORLDS) {
+            assert!(dir.join(format!("{w}.toml")).is_file(), "{w}");
+        }
+    }
+}
