@@ -257,7 +257,7 @@ pub fn merge(cells: &[&Metrics]) -> Option<Metrics> {
 /// Fill `time_vs_expert` of every learned cell from the expert cell over the same worlds.
 pub fn pair_with_expert(cells: &mut [Metrics]) {
     let experts: Vec<(Vec<String>, Vec<EpisodeReport>)> = cells.iter().filter(|m| m.policy == "expert").map(|m| (m.worlds.clone(), m.rows.clone())).collect();
-    for m in cells.iter_mut() {
+    for m in cells.iter_mut().filter(|m| m.policy != "expert") {
         if let Some((_, rows)) = experts.iter().find(|(w, _)| *w == m.worlds) {
             m.time_vs_expert = paired_time_ratio(&m.rows, rows);
         }
@@ -267,15 +267,15 @@ pub fn pair_with_expert(cells: &mut [Metrics]) {
 /// Header and row of the printed table.
 pub fn table_header() -> String {
     format!(
-        "{:<9} {:<6} {:<14} {:>4} {:>7} {:>7} {:>7} {:>7} {:>7} {:>20} {:>6} {:>6} {:>7} {:>5} {:>8} {:>6}",
-        "policy", "guards", "world", "eps", "success", "collide", "timeout", "noprog", "t_goal", "t/t_expert [95% CI]", "spl", "barn", "|dw|", "spun", "start_er", "×rt"
+        "{:<9} {:<6} {:<14} {:>4} {:>7} {:>7} {:>7} {:>7} {:>7} {:>20} {:>6} {:>6} {:>7} {:>5} {:>8} {:>8} {:>6}",
+        "policy", "guards", "world", "eps", "success", "collide", "timeout", "noprog", "t_goal", "t/t_expert [95% CI]", "spl", "barn", "|dw|", "spun", "start_er", "start_dw", "×rt"
     )
 }
 
 pub fn table_row(m: &Metrics) -> String {
     let ratio = m.time_vs_expert.as_ref().map_or("-".to_string(), |r| format!("{:.3} [{:.3}, {:.3}]", r.median, r.ci95[0], r.ci95[1]));
     format!(
-        "{:<9} {:<6} {:<14} {:>4} {:>7.3} {:>7.3} {:>7.3} {:>7.3} {:>7.2} {:>20} {:>6.3} {:>6.3} {:>7.3} {:>5} {:>8} {:>6.0}",
+        "{:<9} {:<6} {:<14} {:>4} {:>7.3} {:>7.3} {:>7.3} {:>7.3} {:>7.2} {:>20} {:>6.3} {:>6.3} {:>7.3} {:>5} {:>8} {:>8.3} {:>6.0}",
         m.policy,
         if m.policy == "expert" { "-" } else if m.guards { "on" } else { "off" },
         m.world,
@@ -291,6 +291,7 @@ pub fn table_row(m: &Metrics) -> String {
         m.smoothness_mean_abs_dw,
         m.spun_at_goal,
         m.startup_errors,
+        m.startup_mean_w_error,
         m.speedup
     )
 }
