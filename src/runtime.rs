@@ -89,11 +89,14 @@ pub struct IpcPorts {
 
 impl IpcPorts {
     pub fn open(node: &iceoryx2::node::Node<wire::Ipc>, ns: &str) -> Result<Self, WireError> {
+        // The goal first: a peer that re-sends its goal with every scan then never meets a
+        // runtime that already sees scans but not yet the goal.
+        let goal = wire::subscriber(node, ns, wire::GOAL)?;
         Ok(Self {
             ns: ns.to_string(),
             scan: wire::subscriber(node, ns, wire::SCAN)?,
             odom: wire::subscriber(node, ns, wire::ODOM)?,
-            goal: wire::subscriber(node, ns, wire::GOAL)?,
+            goal,
             cmd: wire::publisher(node, ns, wire::CMD_VEL)?,
             scan_ready: wire::listener(node, ns, wire::SCAN_EVENT)?,
             cmd_ready: wire::notifier(node, ns, wire::CMD_EVENT)?,

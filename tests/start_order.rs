@@ -301,12 +301,16 @@ impl Client {
     }
 }
 
-/// The runtime is up and its ports are connected: its subscriber on the goal and its listener
-/// on scan_ready exist.
+/// The runtime is up and its ports are connected: its subscribers on goal, odometry and scan
+/// exist.
 fn wait_for_runtime(ns: &str, rt: &mut Proc, node: &iceoryx2::node::Node<wire::Ipc>, mut idle: impl FnMut()) {
     let goal = wire::open_topic::<Goal>(node, ns, wire::GOAL).unwrap();
+    let odom = wire::open_topic::<Odometry>(node, ns, wire::ODOM).unwrap();
+    let scan = wire::open_topic::<LaserScan>(node, ns, wire::SCAN).unwrap();
     let until = Instant::now() + Duration::from_secs(60);
-    while !(goal.dynamic_config().number_of_subscribers() >= 1 && exists(ns, wire::CMD_EVENT, MessagingPattern::Event)) {
+    // Every input has its subscriber (the runtime creates them one after another).
+    let subscribed = || [goal.dynamic_config().number_of_subscribers(), odom.dynamic_config().number_of_subscribers(), scan.dynamic_config().number_of_subscribers()].iter().all(|n| *n >= 1);
+    while !(subscribed() && exists(ns, wire::CMD_EVENT, MessagingPattern::Event)) {
         assert!(rt.alive() && Instant::now() < until, "the runtime comes up: {}", rt.stderr());
         idle();
         std::thread::sleep(Duration::from_millis(20));

@@ -122,16 +122,13 @@ def deadends(rng):
     branches_down = [(3.2, 0.8), (7.2, 0.9), (10.8, 0.8)]
     s += split_wall((0.0, 3.5), (12.0, 3.5), branches_up)
     s += split_wall((0.0, 2.5), (12.0, 2.5), branches_down)
-    for c, w in branches_up:
-        depth = rng.uniform(1.2, 2.2)
-        s += wall((c - w / 2, 3.5), (c - w / 2, 3.5 + depth))
-        s += wall((c + w / 2, 3.5), (c + w / 2, 3.5 + depth))
-        s += wall((c - w / 2, 3.5 + depth), (c + w / 2, 3.5 + depth))
-    for c, w in branches_down:
-        depth = rng.uniform(1.2, 2.0)
-        s += wall((c - w / 2, 2.5), (c - w / 2, 2.5 - depth))
-        s += wall((c + w / 2, 2.5), (c + w / 2, 2.5 - depth))
-        s += wall((c - w / 2, 2.5 - depth), (c + w / 2, 2.5 - depth))
+    # Each blind alley: two side walls and an end wall, `depth` away from the spine.
+    for branches, y0, sign, max_depth in [(branches_up, 3.5, 1, 2.2), (branches_down, 2.5, -1, 2.0)]:
+        for c, w in branches:
+            y1 = y0 + sign * rng.uniform(1.2, max_depth)
+            s += wall((c - w / 2, y0), (c - w / 2, y1))
+            s += wall((c + w / 2, y0), (c + w / 2, y1))
+            s += wall((c - w / 2, y1), (c + w / 2, y1))
     # Fixed clutter in the spine, staggered.
     for i, x in enumerate([2.4, 4.1, 6.1, 8.1, 10.0]):
         y = 2.8 if i % 2 == 0 else 3.2

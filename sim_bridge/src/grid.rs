@@ -53,6 +53,27 @@ pub struct Path {
     pub length: f64,
 }
 
+impl Path {
+    /// The polyline through `points` and its length.
+    fn through(points: Vec<Vec2>) -> Self {
+        let length = points.windows(2).map(|w| (w[1] - w[0]).norm()).sum();
+        Self { points, length }
+    }
+}
+
+/// Cells from `s` to `g` along the parent links of a search that reached `g`.
+fn trace_back(parent: &[usize], s: usize, g: usize) -> Vec<usize> {
+    let mut cells = vec![g];
+    while let Some(&last) = cells.last() {
+        if last == s {
+            break;
+        }
+        cells.push(parent[last]);
+    }
+    cells.reverse();
+    cells
+}
+
 impl NavGrid {
     pub const CAP: f64 = 1.0;
 
@@ -191,19 +212,10 @@ impl NavGrid {
         if !cost[g].is_finite() {
             return None;
         }
-        let mut cells = vec![g];
-        while let Some(&last) = cells.last() {
-            if last == s {
-                break;
-            }
-            cells.push(parent[last]);
-        }
-        cells.reverse();
-        let mut points: Vec<Vec2> = cells.iter().map(|&i| self.centre(i)).collect();
+        let mut points: Vec<Vec2> = trace_back(&parent, s, g).iter().map(|&i| self.centre(i)).collect();
         points[0] = start;
         *points.last_mut().expect("non-empty") = goal;
-        let length = points.windows(2).map(|w| (w[1] - w[0]).norm()).sum();
-        Some(Path { points, length })
+        Some(Path::through(points))
     }
 }
 
@@ -270,17 +282,7 @@ impl NavGrid {
         if !cost[g].is_finite() {
             return None;
         }
-        let mut cells = vec![g];
-        while let Some(&last) = cells.last() {
-            if last == s {
-                break;
-            }
-            cells.push(parent[last]);
-        }
-        cells.reverse();
-        let points: Vec<Vec2> = cells.iter().map(|&i| point(i)).collect();
-        let length = points.windows(2).map(|w| (w[1] - w[0]).norm()).sum();
-        Some(Path { points, length })
+        Some(Path::through(trace_back(&parent, s, g).iter().map(|&i| point(i)).collect()))
     }
 }
 
