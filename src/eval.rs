@@ -127,7 +127,7 @@ pub fn barn_score(r: &EpisodeReport, v_max: f64) -> f64 {
         return 0.0;
     }
     let ot = r.shortest_path_m / v_max;
-    if !(ot > 0.0) {
+    if ot.is_nan() || ot <= 0.0 {
         return 0.0;
     }
     let at = r.sim_time_s - r.first_motion_s.unwrap_or(0.0);

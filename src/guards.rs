@@ -331,9 +331,7 @@ mod tests {
         // returns on the left).
         let mut r = free();
         r[0] = 0.15;
-        for b in 20..120 {
-            r[b] = 0.5;
-        }
+        r[20..120].fill(0.5);
         let mut g2 = GuardState::default();
         let out = g2.apply(&cfg, 0.2, 0.0, &input([2.0, 0.0, 0.0], &r));
         assert_eq!((out.v, out.status), (0.0, CommandStatus::Escape));

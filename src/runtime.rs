@@ -15,14 +15,14 @@ use crate::wire::{self, CommandStatus, Goal, LaserScan, Odometry, VelocityComman
 #[derive(Debug, thiserror::Error)]
 pub enum RuntimeError {
     #[error(transparent)]
-    Wire(#[from] WireError),
+    Wire(Box<WireError>),
     /// A port failed while the loop ran: names the service; the zero `fault` command went out.
     #[error("service {service}: {what} failed")]
     Port {
         service: String,
         what: &'static str,
         #[source]
-        source: WireError,
+        source: Box<WireError>,
     },
     #[error(transparent)]
     Model(#[from] ModelError),
@@ -32,6 +32,13 @@ pub enum RuntimeError {
     Record(#[from] crate::record::RecordError),
     #[error(transparent)]
     Realtime(#[from] crate::realtime::RealtimeError),
+}
+
+// iceoryx2's errors are large; boxed, a `Result` of the loop stays small.
+impl From<WireError> for RuntimeError {
+    fn from(e: WireError) -> Self {
+        Self::Wire(Box::new(e))
+    }
 }
 
 /// Load the configured policy (tract plans built here, once). Metadata of an untrained
@@ -105,7 +112,7 @@ impl IpcPorts {
 
     /// Only on the error path: naming the service allocates.
     fn err(&self, suffix: &str, what: &'static str, source: WireError) -> RuntimeError {
-        RuntimeError::Port { service: wire::service_name(&self.ns, suffix), what, source }
+        RuntimeError::Port { service: wire::service_name(&self.ns, suffix), what, source: Box::new(source) }
     }
 }
 
@@ -336,7 +343,7 @@ mod tests {
             self.receives += 1;
             if self.receives == self.fail_at {
                 let source = WireError::Contended { name: "robot0/scan".into(), attempts: 99 };
-                return Err(RuntimeError::Port { service: "robot0/scan".into(), what: "receive", source });
+                return Err(RuntimeError::Port { service: "robot0/scan".into(), what: "receive", source: Box::new(source) });
             }
             let t = self.receives * 200_000_000;
             let mut scan = LaserScan { seq: self.receives, stamp_ns: t, ..LaserScan::default() };
@@ -405,7 +412,7 @@ mod tests {
             fn publish(&mut self, cmd: VelocityCommand) -> Result<(), RuntimeError> {
                 self.1.push(cmd);
                 if self.1.len() >= 3 {
-                    return Err(RuntimeError::Port { service: "test".into(), what: "send", source: WireError::Contended { name: "test".into(), attempts: 1 } });
+                    return Err(RuntimeError::Port { service: "test".into(), what: "send", source: Box::new(WireError::Contended { name: "test".into(), attempts: 1 }) });
                 }
                 Ok(())
             }

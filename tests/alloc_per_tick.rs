@@ -77,7 +77,8 @@ fn measure(policy: PolicyKind, warmup: u64, ticks: u64) -> (u64, u64, u64) {
         .name("control".into())
         .spawn(move || {
             CONTROL_THREAD.with(|c| c.set(true));
-            e2enav::runtime::run(&cfg, &flag)
+            // Boxed: the runtime's error is large.
+            e2enav::runtime::run(&cfg, &flag).map_err(Box::new)
         })
         .unwrap();
 
