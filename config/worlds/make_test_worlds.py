@@ -55,6 +55,16 @@ def header(name, description, size=None):
     return s
 
 
+def pillar_grid(rng, counts, origin, step, jitter, radius):
+    """Circles on a jittered grid: counts (nx, ny), first centre, spacing, ± jitter (m), radius()."""
+    s = ""
+    for i in range(counts[0]):
+        for j in range(counts[1]):
+            c = (origin[0] + step[0] * i + rng.uniform(-jitter, jitter), origin[1] + step[1] * j + rng.uniform(-jitter, jitter))
+            s += circle(c, radius())
+    return s
+
+
 def split_wall(a, b, doors):
     """A straight wall from a to b (axis-aligned) with door openings (centre, width) along it."""
     horizontal = a[1] == b[1]
@@ -84,9 +94,7 @@ def doorways(rng):
 
 def posts(rng):
     s = header("test_posts", "A dense forest of thin posts (r 0.05-0.15 m) re-drawn per episode, plus fixed columns", (8.0, 7.0))
-    for i in range(3):
-        for j in range(3):
-            s += circle((1.6 + 2.4 * i + rng.uniform(-0.3, 0.3), 1.4 + 2.1 * j + rng.uniform(-0.3, 0.3)), 0.1)
+    s += pillar_grid(rng, (3, 3), (1.6, 1.4), (2.4, 2.1), 0.3, lambda: 0.1)
     s += rnd("post", 45)
     return s
 
@@ -140,9 +148,7 @@ def deadends(rng):
 
 def hall(rng):
     s = header("test_hall", "An open 14 x 10 m hall with sparse pillars and a few people", (14.0, 10.0))
-    for i in range(4):
-        for j in range(3):
-            s += circle((2.0 + 3.3 * i + rng.uniform(-0.4, 0.4), 2.0 + 3.0 * j + rng.uniform(-0.4, 0.4)), round(rng.uniform(0.18, 0.3), 3))
+    s += pillar_grid(rng, (4, 3), (2.0, 2.0), (3.3, 3.0), 0.4, lambda: round(rng.uniform(0.18, 0.3), 3))
     s += rnd("person", 4)
     return s
 
