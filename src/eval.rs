@@ -264,6 +264,17 @@ pub fn pair_with_expert(cells: &mut [Metrics]) {
     }
 }
 
+/// "on" / "off" for a learned policy's guards, "-" for the expert (it has none).
+fn guards_label(m: &Metrics) -> &'static str {
+    if m.policy == "expert" {
+        "-"
+    } else if m.guards {
+        "on"
+    } else {
+        "off"
+    }
+}
+
 /// Header and row of the printed table.
 pub fn table_header() -> String {
     format!(
@@ -277,7 +288,7 @@ pub fn table_row(m: &Metrics) -> String {
     format!(
         "{:<9} {:<6} {:<14} {:>4} {:>7.3} {:>7.3} {:>7.3} {:>7.3} {:>7.2} {:>20} {:>6.3} {:>6.3} {:>7.3} {:>5} {:>8} {:>8.3} {:>6.0}",
         m.policy,
-        if m.policy == "expert" { "-" } else if m.guards { "on" } else { "off" },
+        guards_label(m),
         m.world,
         m.episodes,
         m.success_rate,
@@ -333,7 +344,7 @@ pub fn status_table(cells: &[Metrics]) -> String {
     }
     s += "\n";
     for m in cells {
-        s += &format!("{:<9} {:<6} {:<14}", m.policy, if m.policy == "expert" { "-" } else if m.guards { "on" } else { "off" }, m.world);
+        s += &format!("{:<9} {:<6} {:<14}", m.policy, guards_label(m), m.world);
         for n in &used {
             s += &format!(" {:>14.4}", m.status_share.get(*n).copied().unwrap_or(0.0));
         }

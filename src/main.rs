@@ -143,6 +143,9 @@ enum GuardSetting {
     Off,
 }
 
+/// The soak's default limits, defined once (`soak::SoakLimits::DEFAULT`).
+const LIMITS: e2enav::soak::SoakLimits = e2enav::soak::SoakLimits::DEFAULT;
+
 #[derive(clap::Args, Clone)]
 struct SoakArgs {
     #[arg(long, default_value = "config/runtime.toml")]
@@ -157,32 +160,32 @@ struct SoakArgs {
     #[arg(long, default_value = "runs/soak")]
     out: PathBuf,
     /// Ticks whose compute took longer than the whole 200 ms period.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = LIMITS.max_overruns)]
     max_overruns: u64,
-    #[arg(long, default_value_t = 3000.0)]
+    #[arg(long, default_value_t = LIMITS.max_scan_to_cmd_p99_us)]
     max_scan_to_cmd_p99_us: f64,
-    #[arg(long, default_value_t = 3000.0)]
+    #[arg(long, default_value_t = LIMITS.max_wake_lateness_p99_us)]
     max_wake_lateness_p99_us: f64,
-    #[arg(long, default_value_t = 5000.0)]
+    #[arg(long, default_value_t = LIMITS.max_compute_p99_us)]
     max_compute_p99_us: f64,
-    #[arg(long, default_value_t = 4096)]
+    #[arg(long, default_value_t = LIMITS.max_rss_growth_kib)]
     max_rss_growth_kib: u64,
     /// Collisions per episode allowed (0: any collision fails).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = LIMITS.max_collision_rate)]
     max_collision_rate: f64,
     /// Success rate required over the soak's episodes.
-    #[arg(long, default_value_t = 0.95)]
+    #[arg(long, default_value_t = LIMITS.min_success)]
     min_success: f64,
     /// A command later than this after its scan counts as a late command.
-    #[arg(long, default_value_t = 50.0)]
+    #[arg(long, default_value_t = LIMITS.max_scan_to_cmd_ms)]
     max_scan_to_cmd_ms: f64,
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = LIMITS.max_late_commands)]
     max_late_commands: u64,
     /// Scans the runtime never saw (sequence gaps).
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = LIMITS.max_scans_skipped)]
     max_scans_skipped: u64,
     /// Simulator steps that ran without a command.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = LIMITS.max_missed_commands)]
     max_missed_commands: u64,
     /// Runtime: pin the control thread to this CPU.
     #[arg(long)]

@@ -61,17 +61,13 @@ pub fn parse_cpu_list(s: &str) -> Option<usize> {
     max.map(|m| m + 1)
 }
 
-fn online_cpus() -> usize {
-    present_cpus()
-}
-
 /// Apply `s` to the calling thread (and, for `lock_memory`, the process). Keep the guard for
 /// as long as the settings should hold.
 #[must_use = "the PM QoS request ends when the guard is dropped"]
 pub fn apply(s: &RealtimeSettings) -> Result<RealtimeGuard, RealtimeError> {
     if let Some(cpu) = s.cpu {
         if cpu >= libc::CPU_SETSIZE as usize {
-            return Err(RealtimeError::Affinity { cpu, online: online_cpus(), source: std::io::Error::from_raw_os_error(libc::EINVAL) });
+            return Err(RealtimeError::Affinity { cpu, online: present_cpus(), source: std::io::Error::from_raw_os_error(libc::EINVAL) });
         }
         // SAFETY: cpu_set_t is plain data; CPU_SET is given an index below CPU_SETSIZE (checked
         // above); pid 0 means the calling thread.
@@ -81,7 +77,7 @@ pub fn apply(s: &RealtimeSettings) -> Result<RealtimeGuard, RealtimeError> {
             libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
         };
         if rc != 0 {
-            return Err(RealtimeError::Affinity { cpu, online: online_cpus(), source: std::io::Error::last_os_error() });
+            return Err(RealtimeError::Affinity { cpu, online: present_cpus(), source: std::io::Error::last_os_error() });
         }
     }
     if let Some(priority) = s.fifo_priority {

@@ -117,41 +117,30 @@ impl IpcPorts {
 }
 
 impl LoopPorts for IpcPorts {
-    // iceoryx2 0.10 allocates inside its own calls (the listener's wait, each received
-    // sample, each loan): `alloc_probe` sections attribute those to it, so the allocation
-    // test can tell them from the runtime's own.
+    // Errors are mapped in closures, so the service name is formatted only on the error path
+    // (built eagerly it cost 10 allocations per tick: `tests/alloc_per_tick.rs`).
     fn wait_scan(&mut self, timeout: Duration) -> Result<bool, RuntimeError> {
-        let r = {
-            let _ipc = crate::alloc_probe::Section::enter(crate::alloc_probe::Owner::Ipc);
-            wire::wait_event(&self.scan_ready, timeout)
-        };
-        r.map_err(|e| self.err(wire::SCAN_EVENT, "waiting", e))
+        wire::wait_event(&self.scan_ready, timeout).map_err(|e| self.err(wire::SCAN_EVENT, "waiting", e))
     }
 
     fn receive(&mut self, inputs: &mut Inputs) -> Result<(), RuntimeError> {
-        let (scan, odom, goal) = {
-            let _ipc = crate::alloc_probe::Section::enter(crate::alloc_probe::Owner::Ipc);
-            (wire::receive_latest(&self.scan), wire::receive_latest(&self.odom), wire::receive_latest(&self.goal))
-        };
-        if let Some(s) = scan.map_err(|e| self.err(wire::SCAN.suffix, "receive", e))? {
+        if let Some(s) = wire::receive_latest(&self.scan).map_err(|e| self.err(wire::SCAN.suffix, "receive", e))? {
             inputs.scan = Some(s);
         }
-        if let Some(o) = odom.map_err(|e| self.err(wire::ODOM.suffix, "receive", e))? {
+        if let Some(o) = wire::receive_latest(&self.odom).map_err(|e| self.err(wire::ODOM.suffix, "receive", e))? {
             inputs.odom = Some(o);
         }
-        if let Some(g) = goal.map_err(|e| self.err(wire::GOAL.suffix, "receive", e))? {
+        if let Some(g) = wire::receive_latest(&self.goal).map_err(|e| self.err(wire::GOAL.suffix, "receive", e))? {
             inputs.goal = Some(g);
         }
         Ok(())
     }
 
     fn publish(&mut self, cmd: VelocityCommand) -> Result<(), RuntimeError> {
-        let _ipc = crate::alloc_probe::Section::enter(crate::alloc_probe::Owner::Ipc);
-        let sent = wire::send(&self.cmd, cmd);
+        wire::send(&self.cmd, cmd).map_err(|e| self.err(wire::CMD_VEL.suffix, "send", e))?;
         // A lost wake-up only costs the peer its own poll interval; the command is out.
         let _ = self.cmd_ready.notify();
-        drop(_ipc);
-        sent.map_err(|e| self.err(wire::CMD_VEL.suffix, "send", e))
+        Ok(())
     }
 }
 

@@ -33,21 +33,26 @@ pub struct SoakLimits {
     pub max_missed_commands: u64,
 }
 
+impl SoakLimits {
+    /// The defaults of `e2enav soak` (and of [`Default`]).
+    pub const DEFAULT: Self = Self {
+        max_overruns: 0,
+        max_scan_to_cmd_p99_us: 3000.0,
+        max_wake_lateness_p99_us: 3000.0,
+        max_compute_p99_us: 5000.0,
+        max_rss_growth_kib: 4096,
+        max_collision_rate: 0.0,
+        min_success: 0.95,
+        max_scan_to_cmd_ms: 50.0,
+        max_late_commands: 0,
+        max_scans_skipped: 0,
+        max_missed_commands: 0,
+    };
+}
+
 impl Default for SoakLimits {
     fn default() -> Self {
-        Self {
-            max_overruns: 0,
-            max_scan_to_cmd_p99_us: 3000.0,
-            max_wake_lateness_p99_us: 3000.0,
-            max_compute_p99_us: 5000.0,
-            max_rss_growth_kib: 4096,
-            max_collision_rate: 0.0,
-            min_success: 0.95,
-            max_scan_to_cmd_ms: 50.0,
-            max_late_commands: 0,
-            max_scans_skipped: 0,
-            max_missed_commands: 0,
-        }
+        Self::DEFAULT
     }
 }
 
@@ -69,13 +74,13 @@ pub fn verdict(m: &SoakMeasured, limits: &SoakLimits) -> Vec<String> {
         None => f.push("no episode report (the simulator wrote none)".to_string()),
         Some(rows) if rows.is_empty() => f.push("no episodes finished".to_string()),
         Some(rows) => {
-            let n = rows.len() as f64;
-            let rate = |o: &str| rows.iter().filter(|r| r.outcome == o).count() as f64 / n;
-            if rate("collision") > limits.max_collision_rate {
-                f.push(format!("collision rate {:.3} > {:.3} ({} of {} episodes)", rate("collision"), limits.max_collision_rate, rows.iter().filter(|r| r.outcome == "collision").count(), rows.len()));
+            let s = crate::reports::summarize(rows);
+            let of = |rate: f64| format!("{} of {} episodes", (rate * rows.len() as f64).round(), rows.len());
+            if s.collision_rate > limits.max_collision_rate {
+                f.push(format!("collision rate {:.3} > {:.3} ({})", s.collision_rate, limits.max_collision_rate, of(s.collision_rate)));
             }
-            if rate("success") < limits.min_success {
-                f.push(format!("success rate {:.3} < {:.3} ({} of {} episodes)", rate("success"), limits.min_success, rows.iter().filter(|r| r.outcome == "success").count(), rows.len()));
+            if s.success_rate < limits.min_success {
+                f.push(format!("success rate {:.3} < {:.3} ({})", s.success_rate, limits.min_success, of(s.success_rate)));
             }
             let missed: u64 = rows.iter().map(|r| u64::from(r.missed_commands)).sum();
             if missed > limits.max_missed_commands {

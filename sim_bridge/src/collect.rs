@@ -14,15 +14,9 @@ use crate::world::WorldSpec;
 /// The seed of one split's random stream: the run's seed mixed with a hash (FNV-1a) of the
 /// split's name, so every split draws its own episodes whatever the names' lengths.
 pub fn split_seed(seed: u64, split: &str) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in split.bytes() {
-        h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
-    }
-    // SplitMix64 finaliser over the pair.
-    let mut z = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ h;
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
+    let name = split.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3));
+    // The same pair mixer that gives each (seed, episode) its own stream.
+    crate::sim::mix(seed, name)
 }
 
 /// Run `f` for each item on up to `threads` threads; results come back in item order.

@@ -266,11 +266,15 @@ impl NavGrid {
                     continue;
                 }
                 // Path 2 of Theta*: straight from the grandparent when it sees the neighbour.
+                // Path 1 otherwise: from this node, if it sees the neighbour.
                 let pp = parent[idx];
-                let (from, via) = if self.line_of_sight(point(pp), point(m), min_clearance) { (pp, cost[pp]) } else { (idx, cost[idx]) };
-                if from == idx && !self.line_of_sight(point(idx), point(m), min_clearance) {
+                let (from, via) = if pp != idx && self.line_of_sight(point(pp), point(m), min_clearance) {
+                    (pp, cost[pp])
+                } else if self.line_of_sight(point(idx), point(m), min_clearance) {
+                    (idx, cost[idx])
+                } else {
                     continue;
-                }
+                };
                 let nc_ = via + (point(m) - point(from)).norm();
                 if nc_ < cost[m] - 1e-12 {
                     cost[m] = nc_;
