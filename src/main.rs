@@ -171,6 +171,14 @@ struct EvalArgs {
     /// … and the episode time limit (s).
     #[arg(long)]
     time_limit: Option<f64>,
+    /// DAgger rollouts: the simulator executes the expert's command with probability β
+    /// (else the policy's) and writes every visited state, labelled with the expert's
+    /// command, as a dataset split per shard under `--dagger-out` (models/e2enav_train/dagger.py
+    /// drives the iterations).
+    #[arg(long, value_name = "BETA", requires = "dagger_out")]
+    dagger_beta: Option<f64>,
+    #[arg(long, value_name = "DIR", requires = "dagger_beta")]
+    dagger_out: Option<PathBuf>,
 }
 
 #[cfg(feature = "tools")]
@@ -294,7 +302,7 @@ fn eval(a: EvalArgs) -> Result<()> {
         for &p in &a.policies {
             let settings: Vec<bool> = if p == EvalPolicy::Expert { vec![true] } else { a.guards.iter().map(|g| *g == GuardSetting::On).collect() };
             for guards in settings {
-                jobs.push(EvalJob { policy: p, guards, world: world.clone(), worlds_dir: a.worlds_dir.clone(), episodes: a.episodes, seed: a.seed, config: config_path(&a.config)?, startup: a.startup, out_dir: a.out.clone(), parallel, route: a.route, task: e2enav::tools::eval::TaskOptions { goal_radius: a.goal_radius, min_goal_distance: a.min_goal_distance, time_limit: a.time_limit } });
+                jobs.push(EvalJob { policy: p, guards, world: world.clone(), worlds_dir: a.worlds_dir.clone(), episodes: a.episodes, seed: a.seed, config: config_path(&a.config)?, startup: a.startup, out_dir: a.out.clone(), parallel, route: a.route, task: e2enav::tools::eval::TaskOptions { goal_radius: a.goal_radius, min_goal_distance: a.min_goal_distance, time_limit: a.time_limit, dagger: a.dagger_beta.zip(a.dagger_out.clone()).map(|(beta, dir)| e2enav::tools::eval::DaggerOptions { beta, dir }) } });
             }
         }
     }

@@ -93,6 +93,53 @@ def load_split(root, split: str, max_frames: int | None = None, mmap: bool = Tru
     )
 
 
+def load_split_dir(d) -> Split:
+    """A split by its directory (e.g. one DAgger rollout shard)."""
+    d = Path(d)
+    return load_split(d.parent, d.name)
+
+
+def concat_splits(parts: list[Split], name: str = "train") -> Split:
+    """Aggregate splits (DAgger: the demonstrations plus every iteration's rollouts).
+
+    Episode ids are made unique per part (part k's ids are renumbered from the end of part
+    k-1's), so episode boundaries never merge across parts; world ids are remapped to the index of
+    the world's name in the merged ``worlds`` list. Lidar metadata must agree (same range limits).
+    """
+    if not parts:
+        raise ValueError("concat_splits: no splits given")
+    lid0 = {k: parts[0].meta.get("lidar", {}).get(k) for k in ("range_min", "range_max", "beams")}
+    worlds: list[str] = []
+    eps, wids = [], []
+    next_ep = 0
+    for p in parts:
+        lid = {k: p.meta.get("lidar", {}).get(k) for k in lid0}
+        if lid != lid0:
+            raise ValueError(f"concat_splits: lidar metadata {lid} of a part differs from the first part's {lid0}")
+        names = p.meta.get("worlds", [])
+        for w in names:
+            if w not in worlds:
+                worlds.append(w)
+        remap = np.array([worlds.index(w) for w in names] or [0], np.int64)
+        w = np.asarray(p.world, np.int64)
+        wids.append(remap[np.clip(w, 0, len(remap) - 1)].astype(np.uint8))
+        # renumber episodes 0.. in order of appearance within the part, then offset
+        b = episode_bounds(p.episode)
+        e = np.empty(p.n, np.int64)
+        for j, (s0, s1) in enumerate(b):
+            e[s0:s1] = next_ep + j
+        next_ep += len(b)
+        eps.append(e)
+    meta = dict(parts[0].meta)
+    meta["worlds"] = worlds
+    meta["parts"] = [{"frames": p.n, "worlds": p.meta.get("worlds", []), **({"dagger": p.meta["dagger"]} if "dagger" in p.meta else {})}
+                     for p in parts]
+    cat = lambda f: np.concatenate([np.asarray(getattr(p, f)) for p in parts])
+    return Split(name=name, meta=meta, lidar_raw=cat("lidar_raw"), goal=cat("goal"), cmd=cat("cmd"),
+                 episode=np.concatenate(eps), step=cat("step"), world=np.concatenate(wids), flags=cat("flags"),
+                 sim_time=cat("sim_time"))
+
+
 def split_stats(s: Split) -> dict:
     return compute_stats(s.lidar_raw, s.goal, s.cmd, s.range_min, s.range_max)
 

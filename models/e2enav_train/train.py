@@ -24,7 +24,8 @@ import numpy as np
 import torch
 
 from .common import git_revision, machine_description, pick_device, seed_all, set_threads
-from .data import chunk_batch, load_split, make_chunks, omega_weights, prepare, split_stats
+from .data import chunk_batch, concat_splits, load_split, load_split_dir, make_chunks, omega_weights, prepare, split_stats
+from .onnx_import import import_model
 from .nets import SEQ_LEN, build_model, default_config
 from .predict import predict_torch
 
@@ -57,6 +58,14 @@ def parse_args(argv=None):
     ap.add_argument("--checkpoint-minutes", type=float, default=10.0)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--resume", action="store_true")
+    ap.add_argument("--init-from", default=None, metavar="MODEL_JSON",
+                    help="start from an exported model (cnn.json / cnn_lstm.json): its weights AND its normalisation "
+                         "(fine-tuning keeps the inputs the model was trained on)")
+    ap.add_argument("--extra-train", action="append", default=[], metavar="SPLIT_DIR",
+                    help="more training frames (a split directory, e.g. a DAgger rollout); repeatable")
+    ap.add_argument("--loss-steps", choices=["all", "last"], default="all",
+                    help="CNN-LSTM: loss on every window step (thesis) or on the last step only (deployment; "
+                         "required after --init-from, whose backward recurrent weights are not exported)")
     ap.add_argument("--no-progress", action="store_true", help="no tqdm bar (log files)")
     ap.add_argument("--stop-after-batches", type=int, default=None, help=argparse.SUPPRESS)  # tests: simulated kill
     return ap.parse_args(argv)
@@ -90,8 +99,19 @@ class Trainer:
         seed_all(a.seed)
         t0 = time.time()
         self.train = load_split(a.data, "train", a.max_frames, mmap=True)
+        if a.extra_train:
+            self.train = concat_splits([self.train] + [load_split_dir(d) for d in a.extra_train])
         self.val = load_split(a.data, "eval1", a.max_frames, mmap=True)
-        self.stats = split_stats(self.train)
+        self.init_model = None
+        if a.init_from:
+            self.init_model, self.stats, init_meta = import_model(a.init_from)
+            if init_meta["kind"] != a.model:
+                raise SystemExit(f"--init-from {a.init_from}: a {init_meta['kind']} model, but --model {a.model}")
+            if a.model == "cnn_lstm" and a.loss_steps != "last":
+                raise SystemExit("--init-from with the CNN-LSTM needs --loss-steps last (the export has no backward "
+                                 "recurrent weights; see onnx_import.py)")
+        else:
+            self.stats = split_stats(self.train)
         self.ptrain, self.pval = prepare(self.train, self.stats), prepare(self.val, self.stats)
         print(f"data: train {self.train.n} frames, eval1 {self.val.n} frames ({time.time() - t0:.1f}s)", flush=True)
         self.lid = torch.from_numpy(self.ptrain.lidar).to(self.dev)
@@ -105,6 +125,8 @@ class Trainer:
             self.config["hidden"] = a.hidden
             self.chunks = make_chunks(self.train.episode_bounds(), a.chunk)
         self.model = build_model(self.config).to(self.dev)
+        if self.init_model is not None:
+            self.model.load_state_dict(self.init_model.state_dict())
         self.lr = a.lr if a.lr is not None else DEFAULT_LR[a.model]
         self.opt = torch.optim.Adam(self.model.parameters(), lr=self.lr, weight_decay=a.weight_decay)
         self.sched = torch.optim.lr_scheduler.ReduceLROnPlateau(self.opt, mode="min", factor=a.lr_factor,
@@ -158,7 +180,9 @@ class Trainer:
                 f"omega(bin={self.a.balance_bin},power={self.a.balance_power})",
                 "git_revision": git_revision(), "seed": self.a.seed, "batch": self.a.batch,
                 "lr": self.lr, "weight_decay": self.a.weight_decay, "bf16": self.a.bf16,
-                "device": str(self.dev), "model_config": self.config}
+                "device": str(self.dev), "model_config": self.config,
+                "init_from": self.a.init_from, "init_val": self.state.get("init_val"), "extra_train": list(self.a.extra_train), "loss_steps": self.a.loss_steps,
+                "train_parts": self.train.meta.get("parts")}
 
     # ------------------------------------------------------------------ steps
     def _autocast(self):
@@ -202,7 +226,10 @@ class Trainer:
                 f = self.model.extractor(self.lid[fr], self.goal[fr])
                 pred = self.model.head(f[torch.from_numpy(win).to(self.dev)])  # [T,8,2]
             se = (pred.float() - self.tgt[wf]) ** 2
-            loss = (se * (self.w[wf] * m[:, None])[..., None]).sum() / (m.sum() * SEQ_LEN * 2)
+            if self.a.loss_steps == "last":  # the deployed output only
+                loss = (se[:, -1] * (self.w[wf[:, -1]] * m)[:, None]).sum() / (m.sum() * 2)
+            else:
+                loss = (se * (self.w[wf] * m[:, None])[..., None]).sum() / (m.sum() * SEQ_LEN * 2)
         self.opt.zero_grad(set_to_none=True)
         loss.backward()
         self.opt.step()
@@ -229,6 +256,9 @@ class Trainer:
             from tqdm import tqdm
         except ImportError:  # pragma: no cover
             tqdm = None
+        if self.init_model is not None and not st["history"] and st["batch"] == 0 and "init_val" not in st:
+            st["init_val"] = self.validate()
+            print(f"--init-from {a.init_from}: eval1 val {st['init_val']['val_loss']:.4f} before fine-tuning", flush=True)
         last_ck = time.time()
         self._run_batches = 0
         n_items = self.train.n if a.model == "cnn" else len(self.chunks)

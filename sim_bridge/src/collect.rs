@@ -7,7 +7,7 @@ use indicatif::ProgressBar;
 use rayon::prelude::*;
 
 use crate::dataset::{Frames, FLAG_HARD_EPISODE, FLAG_HARD_TURN, FLAG_NEAR_OBSTACLE, FLAG_STARTUP, HARD_TURN_OMEGA, NEAR_OBSTACLE_M, STARTUP_FRAMES};
-use crate::sim::{run_expert_episode, EpisodeReport, Sim, SimConfig, SimError};
+use crate::sim::{run_expert_episode, EpisodeReport, Observation, Sim, SimConfig, SimError};
 use crate::world::WorldSpec;
 
 /// The seed of one split's random stream: the run's seed mixed with a hash (FNV-1a) of the
@@ -16,6 +16,27 @@ pub fn split_seed(seed: u64, split: &str) -> u64 {
     let name = split.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3));
     // The same pair mixer that gives each (seed, episode) its own stream.
     crate::sim::mix(seed, name)
+}
+
+/// One dataset frame: the observation, the expert's command for it (the label) and the
+/// frame's flags. The one definition for demonstrations (`collect`) and DAgger rollouts
+/// (`serve --dagger-out`), so both write the same format.
+pub fn record_frame(frames: &mut Frames, obs: &Observation, cmd: (f64, f64), sim: &Sim, episode_id: i32, world_id: u8) {
+    let mut flags = 0;
+    if cmd.1.abs() >= HARD_TURN_OMEGA {
+        flags |= FLAG_HARD_TURN;
+    }
+    if sim.step < STARTUP_FRAMES as u64 {
+        flags |= FLAG_STARTUP;
+    }
+    if Sim::min_range(&obs.ranges, &sim.cfg.lidar) < NEAR_OBSTACLE_M {
+        flags |= FLAG_NEAR_OBSTACLE;
+    }
+    if sim.hard {
+        flags |= FLAG_HARD_EPISODE;
+    }
+    let g = goal_in_robot_frame((obs.state.x, obs.state.y, obs.state.theta), obs.goal).map(|x| x as f32);
+    frames.push(&obs.ranges, g, [cmd.0 as f32, cmd.1 as f32], episode_id, sim.step as i32, obs.sim_time as f32, world_id, flags);
 }
 
 /// Run `f` for each item on a pool of `threads` threads (rayon); results come back in item
@@ -40,23 +61,7 @@ pub fn collect(worlds: &[WorldSpec], world_ids: &[u8], frames_per_world: usize, 
         while frames.len() < frames_per_world {
             let before = frames.len();
             let episode_id = (i as i32) * 1_000_000 + ep as i32;
-            let r = run_expert_episode(&mut sim, ep, |obs, cmd, sim| {
-                let mut flags = 0;
-                if cmd.1.abs() >= HARD_TURN_OMEGA {
-                    flags |= FLAG_HARD_TURN;
-                }
-                if sim.step < STARTUP_FRAMES as u64 {
-                    flags |= FLAG_STARTUP;
-                }
-                if Sim::min_range(&obs.ranges, &sim.cfg.lidar) < NEAR_OBSTACLE_M {
-                    flags |= FLAG_NEAR_OBSTACLE;
-                }
-                if sim.hard {
-                    flags |= FLAG_HARD_EPISODE;
-                }
-                let g = goal_in_robot_frame((obs.state.x, obs.state.y, obs.state.theta), obs.goal).map(|x| x as f32);
-                frames.push(&obs.ranges, g, [cmd.0 as f32, cmd.1 as f32], episode_id, sim.step as i32, obs.sim_time as f32, world_ids[i], flags);
-            })?;
+            let r = run_expert_episode(&mut sim, ep, |obs, cmd, sim| record_frame(&mut frames, obs, cmd, sim, episode_id, world_ids[i]))?;
             bar.inc((frames.len() - before) as u64);
             reports.push(r);
             ep += 1;

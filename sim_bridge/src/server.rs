@@ -14,6 +14,8 @@ use std::time::{Duration, Instant};
 
 use e2enav_msgs::wire::{self, CommandStatus, EpisodeState, Goal, LaserScan, Odometry, SimStatus, VelocityCommand, WireError};
 
+use rand::{Rng, SeedableRng};
+
 use crate::sim::{EpisodeReport, Observation, Sim};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
@@ -58,6 +60,33 @@ pub struct ServeConfig {
     pub trace_expert_episodes: Option<u64>,
     /// … and on the first this many steps of every episode.
     pub trace_expert_steps: u64,
+    /// DAgger rollouts: label every visited state with the expert's command and write the
+    /// frames as a dataset split (`None`: off).
+    pub dagger: Option<DaggerConfig>,
+}
+
+/// DAgger (Ross, Gordon & Bagnell 2011): the executed command is the expert's with
+/// probability `beta`, else the peer's (the learned policy); every visited state is written
+/// with the expert's command as its label, in the format `collect` writes.
+#[derive(Debug, Clone)]
+pub struct DaggerConfig {
+    pub beta: f64,
+    /// Seed of the mixing draws (one stream per episode, so shards equal a serial run).
+    pub seed: u64,
+    /// Dataset split directory to write (`lidar.npy`, …, `meta.json`).
+    pub out: std::path::PathBuf,
+    /// Value stored in `world.npy`.
+    pub world_id: u8,
+    /// Episode ids in `episode.npy` are `episode_base + episode index`.
+    pub episode_base: i32,
+}
+
+/// What a DAgger rollout recorded.
+#[derive(Debug, Default)]
+struct DaggerRecording {
+    frames: crate::dataset::Frames,
+    expert_steps: u64,
+    learner_steps: u64,
 }
 
 pub use e2enav_msgs::files::TraceStep;
@@ -70,6 +99,10 @@ pub enum ServeError {
     Report { path: std::path::PathBuf, source: std::io::Error },
     #[error(transparent)]
     Sim(#[from] crate::sim::SimError),
+    #[error("cannot write the DAgger dataset: {0}")]
+    Dataset(#[from] crate::dataset::DatasetError),
+    #[error("cannot write {path}: {message}")]
+    Meta { path: std::path::PathBuf, message: String },
     #[error("no command arrived on {service} within {secs:.1} s of the first scan (is the runtime running on this namespace?)")]
     NoPeer { service: String, secs: f64 },
 }
@@ -116,11 +149,13 @@ pub fn serve(sim: &mut Sim, cfg: &ServeConfig, stop: &AtomicBool) -> Result<Vec<
     let mut peer_seen = cfg.controller == Controller::Expert;
     let mut peer_has_goal = peer_seen;
     let mut ep = cfg.first_episode;
+    let mut dagger = cfg.dagger.as_ref().map(|_| DaggerRecording::default());
     'episodes: loop {
         if cfg.episodes.is_some_and(|n| ep >= cfg.first_episode + n) || stop.load(Ordering::Relaxed) || cfg.duration.is_some_and(|d| started.elapsed() >= d) {
             break;
         }
         sim.reset(ep)?;
+        let mut mix_rng = cfg.dagger.as_ref().map(|d| rand_chacha::ChaCha8Rng::seed_from_u64(crate::sim::mix(d.seed ^ 0xDA66, ep)));
         let goal_id = ep + 1;
         let stamp = |steps: u64| match cfg.clock {
             ClockMode::Lockstep => steps * period.as_nanos() as u64,
@@ -151,7 +186,7 @@ pub fn serve(sim: &mut Sim, cfg: &ServeConfig, stop: &AtomicBool) -> Result<Vec<
             wire::send(&ports.goal, Goal { stamp_ns: now_stamp, id: goal_id, x: sim.goal.0, y: sim.goal.1, theta: sim.goal.2 })?;
             publish_observation(&ports, &obs, seq, now_stamp)?;
             let traced_expert = trace_file.is_some() && (cfg.trace_expert_episodes.is_none_or(|k| ep < cfg.first_episode + k) || sim.step < cfg.trace_expert_steps);
-            let expert_cmd = if cfg.controller == Controller::Expert || traced_expert { Some(sim.expert_command()) } else { None };
+            let expert_cmd = if cfg.controller == Controller::Expert || traced_expert || dagger.is_some() { Some(sim.expert_command()) } else { None };
             let mut cmd_status = None;
             let cmd = match cfg.controller {
                 Controller::Expert => {
@@ -203,6 +238,21 @@ pub fn serve(sim: &mut Sim, cfg: &ServeConfig, stop: &AtomicBool) -> Result<Vec<
                     }
                 },
             };
+            // DAgger: label the state with the expert's command; execute the expert's with
+            // probability β (the learned one otherwise).
+            let cmd = match (dagger.as_mut(), cfg.dagger.as_ref(), mix_rng.as_mut(), expert_cmd) {
+                (Some(rec), Some(d), Some(rng), Some(e)) => {
+                    crate::collect::record_frame(&mut rec.frames, &obs, e, sim, d.episode_base.saturating_add(ep as i32), d.world_id);
+                    if rng.random_bool(d.beta.clamp(0.0, 1.0)) {
+                        rec.expert_steps += 1;
+                        Some(e)
+                    } else {
+                        rec.learner_steps += 1;
+                        cmd
+                    }
+                }
+                _ => cmd,
+            };
             if let Some(f) = trace_file.as_mut() {
                 let t = TraceStep {
                     episode: sim.episode,
@@ -237,7 +287,33 @@ pub fn serve(sim: &mut Sim, cfg: &ServeConfig, stop: &AtomicBool) -> Result<Vec<
     }
     // Leave "no goal" behind so a runtime that keeps running holds still.
     wire::send(&ports.goal, Goal { stamp_ns: 0, id: 0, x: 0.0, y: 0.0, theta: 0.0 })?;
+    if let (Some(rec), Some(d)) = (dagger, cfg.dagger.as_ref()) {
+        write_dagger(&rec, d, sim, &reports)?;
+    }
     Ok(reports)
+}
+
+/// Write a DAgger split: the frames (the `collect` format) and a `meta.json` saying how they
+/// were made.
+fn write_dagger(rec: &DaggerRecording, d: &DaggerConfig, sim: &Sim, reports: &[EpisodeReport]) -> Result<(), ServeError> {
+    use crate::dataset::{FLAG_HARD_TURN, FLAG_NEAR_OBSTACLE, FLAG_STARTUP};
+    rec.frames.write(&d.out, false)?;
+    let lidar = &sim.cfg.lidar;
+    let ok = reports.iter().filter(|r| r.outcome == "success").count();
+    let meta = serde_json::json!({
+        "worlds": [sim.spec.name.clone()],
+        "frames": rec.frames.len(),
+        "episodes": reports.len(),
+        "seed": sim.cfg.seed,
+        "dagger": {"beta": d.beta, "mix_seed": d.seed, "expert_steps": rec.expert_steps, "learner_steps": rec.learner_steps,
+                   "episode_success": ok, "labels": "the expert's command in every visited state"},
+        "lidar": {"beams": 360, "angle_min": lidar.angle_min, "angle_increment": lidar.angle_increment, "range_min": lidar.range_min, "range_max": lidar.range_max, "noise_std": lidar.noise_std},
+        "shares": {"hard_turn": rec.frames.share(FLAG_HARD_TURN), "startup": rec.frames.share(FLAG_STARTUP), "near_obstacle": rec.frames.share(FLAG_NEAR_OBSTACLE)},
+    });
+    let path = d.out.join("meta.json");
+    let text = serde_json::to_string_pretty(&meta).map_err(|e| ServeError::Meta { path: path.clone(), message: e.to_string() })?;
+    std::fs::write(&path, text).map_err(|e| ServeError::Meta { path: path.clone(), message: e.to_string() })?;
+    Ok(())
 }
 
 fn publish_observation(ports: &Ports, obs: &Observation, seq: u64, stamp_ns: u64) -> Result<(), WireError> {

@@ -381,20 +381,34 @@ pub fn world_name(world: &str) -> Result<String, EvalError> {
 }
 
 /// Episode options passed through to `sim_bridge serve` (its defaults where `None`).
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Default)]
 pub struct TaskOptions {
     pub goal_radius: Option<f64>,
     pub min_goal_distance: Option<f64>,
     pub time_limit: Option<f64>,
+    /// DAgger rollouts: the simulator labels every visited state with the expert's command.
+    pub dagger: Option<DaggerOptions>,
+}
+
+/// `sim_bridge serve --dagger-*`: execute the expert's command with probability `beta`, and
+/// write the labelled frames of each shard to `dir/<shard name>/`.
+#[derive(Debug, Clone)]
+pub struct DaggerOptions {
+    pub beta: f64,
+    pub dir: PathBuf,
 }
 
 impl TaskOptions {
-    fn args(&self) -> Vec<String> {
+    fn args(&self, shard: &str, seed: u64) -> Vec<String> {
         let mut a = Vec::new();
         for (flag, v) in [("--goal-radius", self.goal_radius), ("--min-goal-distance", self.min_goal_distance), ("--time-limit", self.time_limit)] {
             if let Some(v) = v {
                 a.extend([flag.to_string(), v.to_string()]);
             }
+        }
+        if let Some(d) = &self.dagger {
+            a.extend(["--dagger-beta".to_string(), d.beta.to_string(), "--dagger-seed".to_string(), seed.to_string(), "--dagger-out".to_string()]);
+            a.push(d.dir.join(shard).to_string_lossy().into_owned());
         }
         a
     }
@@ -510,7 +524,7 @@ fn run_shard(job: &EvalJob, sim_bin: &Path, name: &str, first: u64, count: u64, 
     }
     sim.args(["serve", "--world", &job.world, "--clock", "lockstep", "--namespace", &ns, "--seed", &job.seed.to_string(), "--first-episode", &first.to_string(), "--episodes", &count.to_string()]);
     sim.args(["--controller", if job.policy == EvalPolicy::Expert { "expert" } else { "external" }]);
-    sim.args(job.task.args());
+    sim.args(job.task.args(name, job.seed));
     sim.arg("--report").arg(&report).arg("--trace").arg(&trace);
     sim.args(["--trace-expert-episodes", &e2enav_msgs::files::TRACE_EXPERT_EPISODES.to_string(), "--trace-expert-steps", &STARTUP_STEPS.to_string()]);
     sim.stdout(Stdio::null()).stderr(Stdio::piped());

@@ -1,0 +1,221 @@
+"""DAgger (Ross, Gordon & Bagnell, AISTATS 2011) through the real processes, one iteration per call.
+
+    cd models
+    python -m e2enav_train.dagger --model cnn_lstm --iteration 1
+
+Iteration k (β_k from BETAS: 1 → 0.5 → 0.25 → 0.1 → 0; iteration 0 is the demonstrations, β = 1):
+
+1. **Roll out** the previous model (iteration 1: the shipped ``models/<model>.json``) with its guards
+   off, through ``e2enav run`` + ``sim_bridge serve`` in lockstep on the train worlds
+   (``e2enav eval --worlds train --dagger-beta β_k --dagger-out …``): each step the simulator
+   executes the expert's command with probability β_k, else the policy's, and writes the state
+   labelled with the expert's command in that state.
+2. **Aggregate**: the demonstrations (``--data``/train) plus the rollouts of iterations 1..k.
+3. **Fine-tune** from the previous model (weights and normalisation imported from its ONNX export,
+   ``onnx_import.py``), early stopping on eval1 (the tune world ``eval1``'s demonstrations),
+   ReduceLROnPlateau.
+4. **Export** to ``<work>/iter_k/model/`` and **evaluate** in closed loop on the tune worlds, guards
+   off and on (``e2enav eval --worlds tune``), plus the offline figures on eval1 (validation MSE,
+   hard-manoeuvre ω RMSE for |ω_expert| ≥ 0.8 rad/s, start-up ω RMSE for step < 8).
+
+Data, checkpoints and models go under ``--work`` (default ``../data/dagger/<model>``, gitignored);
+the iteration's metrics, training log and eval tables are written to
+``dagger/<model>/iter_k/`` in this folder (committed). Re-running an iteration reuses the
+rollouts it finds (``--fresh`` redoes them); training resumes from its ``last.pt``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent.parent  # models/
+REPO = HERE.parent
+BETAS = (1.0, 0.5, 0.25, 0.1, 0.0)
+DEFAULT_LR = {"cnn": 3e-4, "cnn_lstm": 1e-4}
+
+
+def beta_for(k: int) -> float:
+    return BETAS[min(k, len(BETAS) - 1)]
+
+
+def binary(name: str) -> Path:
+    env = os.environ.get(f"E2ENAV_{name.upper()}_BIN")
+    p = Path(env) if env else REPO / "target" / "release" / name
+    if not p.exists():
+        raise SystemExit(f"{p} not found: run `cargo build --release --workspace` (or set E2ENAV_{name.upper()}_BIN)")
+    return p
+
+
+def write_runtime_config(dst: Path, model: str, model_json: Path):
+    """config/runtime.toml with its model paths made absolute and `model`'s replaced."""
+    text = (REPO / "config" / "runtime.toml").read_text()
+    models_dir = (REPO / "models").resolve()
+    text = text.replace('"../models/', f'"{models_dir}/')
+    key = "cnn_model" if model == "cnn" else "cnn_lstm_model"
+    text, n = re.subn(rf'(?m)^{key}\s*=\s*"[^"]*"', f'{key} = "{model_json.resolve()}"', text)
+    if n != 1:
+        raise SystemExit(f"config/runtime.toml: expected one `{key} = ...` line, found {n}")
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    dst.write_text(text)
+
+
+def run(cmd: list, log: Path):
+    print("$", " ".join(str(c) for c in cmd), flush=True)
+    t0 = time.time()
+    with open(log, "a") as f:
+        f.write("$ " + " ".join(str(c) for c in cmd) + "\n")
+        f.flush()
+        r = subprocess.run([str(c) for c in cmd], stdout=f, stderr=subprocess.STDOUT, cwd=HERE)
+    if r.returncode != 0:
+        raise SystemExit(f"failed ({r.returncode}) after {time.time() - t0:.0f}s: see {log}")
+    return time.time() - t0
+
+
+def eval_cells(eval_json: Path) -> list[dict]:
+    keep = ("policy", "guards", "world", "episodes", "success_rate", "collision_rate", "timeout_rate",
+            "no_progress_rate", "spl", "spun_at_goal", "startup_errors", "startup_mean_w_error")
+    return [{k: m[k] for k in keep} for m in json.loads(eval_json.read_text())]
+
+
+def offline_metrics(model_json: Path, data_root: Path) -> dict:
+    """Validation MSE (normalised, eval1, deployment semantics), ω RMSE on hard manoeuvres and start-up frames."""
+    import torch
+
+    from .data import load_split, prepare
+    from .nets import SEQ_LEN
+    from .onnx_import import import_model
+    from .predict import predict_torch
+
+    model, stats, meta = import_model(model_json)
+    s = load_split(data_root, "eval1")
+    p = prepare(s, stats)
+    pred = predict_torch(model, p, 1024, torch.device("cpu"))
+    se = (pred - p.target) ** 2
+    w_pred = pred[:, 1] * stats["cmd_std"][1] + stats["cmd_mean"][1]
+    w_true = s.cmd[:, 1]
+    hard = np.abs(w_true) >= 0.8
+    start = s.step < SEQ_LEN
+    rmse = lambda m: float(np.sqrt(np.mean((w_pred[m] - w_true[m]) ** 2))) if m.any() else None
+    return {"val_mse": float(se.mean()), "val_mse_v": float(se[:, 0].mean()), "val_mse_w": float(se[:, 1].mean()),
+            "hard_w_rmse": rmse(hard), "hard_frames": int(hard.sum()), "startup_w_rmse": rmse(start),
+            "startup_frames": int(start.sum()), "frames": int(s.n)}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--model", choices=["cnn", "cnn_lstm"], required=True)
+    ap.add_argument("--iteration", type=int, required=True, help="k ≥ 1")
+    ap.add_argument("--beta", type=float, default=None, help="override β_k")
+    ap.add_argument("--data", default=str(REPO / "data" / "default"), help="demonstrations (train/ eval1/)")
+    ap.add_argument("--report", default=None, help="committed metrics dir (default dagger/<model>/iter_k here)")
+    ap.add_argument("--work", default=None, help="default ../data/dagger/<model>")
+    ap.add_argument("--episodes", type=int, default=150, help="rollout episodes per train world")
+    ap.add_argument("--epochs", type=int, default=6)
+    ap.add_argument("--patience", type=int, default=2)
+    ap.add_argument("--lr", type=float, default=None)
+    ap.add_argument("--batch", type=int, default=512)
+    ap.add_argument("--tune-episodes", type=int, default=250, help="closed-loop episodes per tune world")
+    ap.add_argument("--skip-eval", action="store_true")
+    ap.add_argument("--max-batches", type=int, default=None, help="smoke runs: cap batches per epoch")
+    ap.add_argument("--max-frames", type=int, default=None, help="smoke runs: cap demonstration frames")
+    ap.add_argument("--fresh", action="store_true", help="redo this iteration's rollouts")
+    a = ap.parse_args(argv)
+    k = a.iteration
+    if k < 1:
+        ap.error("--iteration starts at 1 (iteration 0 is the demonstrations)")
+    beta = beta_for(k) if a.beta is None else a.beta
+    work = Path(a.work) if a.work else REPO / "data" / "dagger" / a.model
+    it = work / f"iter_{k}"
+    report_dir = Path(a.report) if a.report else HERE / "dagger" / a.model / f"iter_{k}"
+    it.mkdir(parents=True, exist_ok=True)
+    report_dir.mkdir(parents=True, exist_ok=True)
+    log = it / "dagger.log"
+    prev = HERE / f"{a.model}.json" if k == 1 else work / f"iter_{k - 1}" / "model" / f"{a.model}.json"
+    if not prev.exists():
+        raise SystemExit(f"{prev} not found: run iteration {k - 1} first")
+    e2enav = binary("e2enav")
+    timings = {}
+
+    # 1. roll out the previous model
+    cfg_prev = it / "runtime_prev.toml"
+    write_runtime_config(cfg_prev, a.model, prev)
+    rollouts = it / "rollouts"
+    if a.fresh and rollouts.exists():
+        shutil.rmtree(rollouts)
+    if not any(rollouts.glob("*/meta.json")):
+        timings["rollout_s"] = run([e2enav, "eval", "--config", cfg_prev, "--worlds-dir", REPO / "config" / "worlds",
+                                    "--policies", a.model, "--guards", "off", "--worlds", "train",
+                                    "--episodes", a.episodes, "--seed", 100 + k, "--parallel", 2,
+                                    "--dagger-beta", beta, "--dagger-out", rollouts, "--out", it / "rollout_eval"], log)
+    shards = sorted(p.parent for p in rollouts.glob("*/meta.json"))
+    roll_meta = [json.loads((d / "meta.json").read_text()) for d in shards]
+    rollout = {"beta": beta, "episodes_per_world": a.episodes, "seed": 100 + k,
+               "frames": sum(m["frames"] for m in roll_meta), "episodes": sum(m["episodes"] for m in roll_meta),
+               "learner_steps": sum(m["dagger"]["learner_steps"] for m in roll_meta),
+               "expert_steps": sum(m["dagger"]["expert_steps"] for m in roll_meta),
+               "episode_success": sum(m["dagger"]["episode_success"] for m in roll_meta)}
+    print(f"rollouts: {rollout}", flush=True)
+
+    # 2.–3. aggregate and fine-tune
+    extra = []
+    for j in range(1, k + 1):
+        extra += sorted(p.parent for p in (work / f"iter_{j}" / "rollouts").glob("*/meta.json"))
+    train_dir = it / "train"
+    lr = a.lr if a.lr is not None else DEFAULT_LR[a.model]
+    cmd = [sys.executable, "-m", "e2enav_train.train", "--model", a.model, "--data", a.data, "--out", train_dir,
+           "--init-from", prev, "--epochs", a.epochs, "--patience", a.patience, "--lr-patience", 1,
+           "--lr", lr, "--batch", a.batch, "--bf16", "--balance", "omega", "--no-progress", "--resume"]
+    if a.model == "cnn_lstm":
+        cmd += ["--loss-steps", "last"]
+    if a.max_batches:
+        cmd += ["--max-batches", a.max_batches]
+    if a.max_frames:
+        cmd += ["--max-frames", a.max_frames]
+    for d in extra:
+        cmd += ["--extra-train", d]
+    if not (train_dir / "summary.json").exists():
+        timings["train_s"] = run(cmd, log)
+    # 4. export + evaluate
+    model_dir = it / "model"
+    timings["export_s"] = run([sys.executable, "-m", "e2enav_train.export", "--ckpt", train_dir, "--out", model_dir,
+                               "--fixtures", model_dir / "fixtures", "--data", a.data], log)
+    new_json = model_dir / f"{a.model}.json"
+    offline = offline_metrics(new_json, Path(a.data))
+    prev_offline = offline_metrics(prev, Path(a.data))
+    cells = []
+    if not a.skip_eval:
+        cfg_new = it / "runtime.toml"
+        write_runtime_config(cfg_new, a.model, new_json)
+        out = it / "eval_tune"
+        timings["eval_s"] = run([e2enav, "eval", "--config", cfg_new, "--worlds-dir", REPO / "config" / "worlds", "--policies", a.model, "--guards", "off,on",
+                                 "--worlds", "tune", "--episodes", a.tune_episodes, "--seed", 1, "--parallel", 2,
+                                 "--out", out, "--json", out / "eval.json"], log)
+        cells = eval_cells(out / "eval.json")
+        # the printed tables, for the record
+        text = log.read_text()
+        shutil.copy(out / "eval.json", report_dir / "eval_tune.json")
+        (report_dir / "eval_tune.txt").write_text(text[text.rfind("$ "):])
+    summary = json.loads((train_dir / "summary.json").read_text())
+    for f in ("log.json", "log.csv", "summary.json"):
+        if (train_dir / f).exists():
+            shutil.copy(train_dir / f, report_dir / f)
+    result = {"model": a.model, "iteration": k, "beta": beta, "previous_model": str(prev.relative_to(REPO) if prev.is_relative_to(REPO) else prev),
+              "rollout": rollout, "aggregate_train_frames": summary.get("train_frames"),
+              "training": {k2: summary.get(k2) for k2 in ("epochs", "best_epoch", "best_val_loss", "init_val", "wall_time_s", "lr", "loss_steps")},
+              "offline_eval1": offline, "offline_eval1_previous": prev_offline, "closed_loop_tune": cells, "timings_s": timings}
+    (report_dir / "metrics.json").write_text(json.dumps(result, indent=1))
+    print(json.dumps(result, indent=1), flush=True)
+    print(f"model: {new_json}\nmetrics: {report_dir / 'metrics.json'}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
