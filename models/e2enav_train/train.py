@@ -63,6 +63,9 @@ def parse_args(argv=None):
                          "(fine-tuning keeps the inputs the model was trained on)")
     ap.add_argument("--extra-train", action="append", default=[], metavar="SPLIT_DIR",
                     help="more training frames (a split directory, e.g. a DAgger rollout); repeatable")
+    ap.add_argument("--history-dropout", type=float, default=0.0, metavar="P",
+                    help="CNN-LSTM: with probability P a training window's history is frozen (all 8 slots = the "
+                         "current frame, as at start-up), so the policy must act on the present scan (copycat.py)")
     ap.add_argument("--loss-steps", choices=["all", "last"], default="all",
                     help="CNN-LSTM: loss on every window step (thesis) or on the last step only (deployment; "
                          "required after --init-from, whose backward recurrent weights are not exported)")
@@ -103,6 +106,7 @@ class Trainer:
             self.train = concat_splits([self.train] + [load_split_dir(d) for d in a.extra_train])
         self.val = load_split(a.data, "eval1", a.max_frames, mmap=True)
         self.init_model = None
+        self.drop_rng = np.random.default_rng(a.seed + 7)
         if a.init_from:
             self.init_model, self.stats, init_meta = import_model(a.init_from)
             if init_meta["kind"] != a.model:
@@ -181,7 +185,7 @@ class Trainer:
                 "git_revision": git_revision(), "seed": self.a.seed, "batch": self.a.batch,
                 "lr": self.lr, "weight_decay": self.a.weight_decay, "bf16": self.a.bf16,
                 "device": str(self.dev), "model_config": self.config,
-                "init_from": self.a.init_from, "init_val": self.state.get("init_val"), "extra_train": list(self.a.extra_train), "loss_steps": self.a.loss_steps,
+                "init_from": self.a.init_from, "init_val": self.state.get("init_val"), "extra_train": list(self.a.extra_train), "loss_steps": self.a.loss_steps, "history_dropout": self.a.history_dropout,
                 "train_parts": self.train.meta.get("parts")}
 
     # ------------------------------------------------------------------ steps
@@ -219,6 +223,13 @@ class Trainer:
                 mask[len(win):] = 0.0
                 win = np.concatenate([win, np.repeat(win[-1:], nt - len(win), 0)])
                 win_frames = np.concatenate([win_frames, np.repeat(win_frames[-1:], nt - len(win_frames), 0)])
+            if self.a.history_dropout > 0:
+                # frozen history: every slot of the window = its last frame (positions in `frames`)
+                drop = self.drop_rng.random(len(win)) < self.a.history_dropout
+                win = win.copy()
+                win[drop] = win[drop, -1:]
+                win_frames = win_frames.copy()
+                win_frames[drop] = win_frames[drop, -1:]
             fr = torch.from_numpy(frames).to(self.dev)
             wf = torch.from_numpy(win_frames).to(self.dev)
             m = torch.from_numpy(mask).to(self.dev)
