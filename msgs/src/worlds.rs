@@ -46,8 +46,20 @@ pub fn default_worlds_dir() -> Option<std::path::PathBuf> {
     }
 }
 
-/// The role of a shipped world by name; `None` for any other world.
+/// Seeds of generated BARN-like sets (`sim_bridge barn-like --seed S`; world `barn_like_<S>_<i>`):
+/// training (demonstrations, DAgger rollouts) …
+pub const BARN_LIKE_TRAIN_SEEDS: std::ops::RangeInclusive<u64> = 0..=999;
+/// … tuning …
+pub const BARN_LIKE_TUNE_SEEDS: std::ops::RangeInclusive<u64> = 1000..=1999;
+/// … and testing (reported, never tuned on).
+pub const BARN_LIKE_TEST_SEEDS: std::ops::RangeInclusive<u64> = 2000..=2999;
+
+/// The role of a shipped world, or of a generated BARN-like world by its seed; `None` for any
+/// other world.
 pub fn role(name: &str) -> Option<&'static str> {
+    if let Some(seed) = name.strip_prefix("barn_like_").and_then(|r| r.split('_').next()).and_then(|s| s.parse::<u64>().ok()) {
+        return [(&BARN_LIKE_TRAIN_SEEDS, "train"), (&BARN_LIKE_TUNE_SEEDS, "tune"), (&BARN_LIKE_TEST_SEEDS, "test")].into_iter().find(|(r, _)| r.contains(&seed)).map(|(_, role)| role);
+    }
     if TRAIN_WORLDS.contains(&name) {
         Some("train")
     } else if TUNE_WORLDS.contains(&name) {
@@ -62,6 +74,15 @@ pub fn role(name: &str) -> Option<&'static str> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn barn_like_worlds_take_their_role_from_the_seed() {
+        assert_eq!(role("barn_like_7_3"), Some("train"));
+        assert_eq!(role("barn_like_1000_0"), Some("tune"));
+        assert_eq!(role("barn_like_2999_299"), Some("test"));
+        assert_eq!(role("barn_like_5000_1"), None);
+        assert_eq!(role("barn_like_x"), None);
+    }
 
     #[test]
     fn roles_are_disjoint_and_expand() {

@@ -82,7 +82,6 @@
 //! ([`TEST_SEEDS`]); never choose anything by looking at a test set.
 
 use std::fmt::Write as _;
-use std::ops::RangeInclusive;
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
@@ -110,10 +109,8 @@ pub const GRID: usize = 30;
 pub const START_TO_GOAL: f64 = 10.0;
 /// Episode time limit written into every world (BARN: 100 s).
 pub const TIME_LIMIT_S: f64 = 100.0;
-/// Seeds of tuning sets.
-pub const TUNE_SEEDS: RangeInclusive<u64> = 1000..=1999;
-/// Seeds of test sets (disjoint from [`TUNE_SEEDS`]).
-pub const TEST_SEEDS: RangeInclusive<u64> = 2000..=2999;
+/// Seed ranges of training, tuning and test sets, defined with the world roles.
+pub use e2enav_msgs::worlds::{BARN_LIKE_TEST_SEEDS as TEST_SEEDS, BARN_LIKE_TRAIN_SEEDS as TRAIN_SEEDS, BARN_LIKE_TUNE_SEEDS as TUNE_SEEDS};
 
 // BARN's layout along the corridor in cells, from its world writer: the back wall at 0.5,
 // the containment's side walls at 1.5 … 33.5, field column j at 34.5 + j, the start at 20
@@ -257,12 +254,14 @@ impl Params {
 
 /// What a seed is for.
 pub fn seed_role(seed: u64) -> &'static str {
-    if TUNE_SEEDS.contains(&seed) {
+    if TRAIN_SEEDS.contains(&seed) {
+        "train"
+    } else if TUNE_SEEDS.contains(&seed) {
         "tune"
     } else if TEST_SEEDS.contains(&seed) {
         "test"
     } else {
-        "other (neither the tune seeds 1000-1999 nor the test seeds 2000-2999)"
+        "other (none of the train seeds 0-999, tune seeds 1000-1999, test seeds 2000-2999)"
     }
 }
 
