@@ -57,6 +57,31 @@ def lstm_variants(model, prep, batch=512):
     return out
 
 
+def closed_loop(trace_path: Path) -> dict | None:
+    """From an `e2enav eval` trace (policy driving, the expert's command computed in the same
+    states on the traced episodes): ω RMSE against the expert, and **persistence** — on steps where
+    the expert asks for a change (|ω_expert,t − ω_{t−1}| ≥ CHANGE_W, ω_{t−1} = the command the
+    policy gave one step earlier), the share where the policy moved less than half the way."""
+    steps = [json.loads(l) for l in trace_path.read_text().splitlines() if l.strip()]
+    steps = [t for t in steps if t.get("w") is not None]
+    prev = {}
+    err, ask, kept = [], 0, 0
+    for t in steps:
+        key = t["episode"]
+        wp = prev.get(key)
+        prev[key] = t["w"]
+        if t.get("w_expert") is None:
+            continue
+        err.append(t["w"] - t["w_expert"])
+        if wp is not None and abs(t["w_expert"] - wp) >= CHANGE_W:
+            ask += 1
+            kept += abs(t["w"] - wp) < 0.5 * abs(t["w_expert"] - wp)
+    if not err:
+        return None
+    return {"trace": str(trace_path), "labelled_steps": len(err), "w_rmse": float(np.sqrt(np.mean(np.square(err)))),
+            "change_asked": ask, "persistence": kept / ask if ask else None}
+
+
 def rmse(a, b, m):
     return float(np.sqrt(np.mean((a[m] - b[m]) ** 2))) if m.any() else None
 
@@ -68,6 +93,8 @@ def main(argv=None):
     ap.add_argument("--cnn", default="cnn.json")
     ap.add_argument("--cnn-lstm", action="append", default=None, help="CNN-LSTM model JSON(s) (default cnn_lstm.json)")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--traces", action="append", default=[], metavar="TRACE_JSONL",
+                    help="closed-loop traces from `e2enav eval` (tune worlds!) for the persistence table")
     a = ap.parse_args(argv)
     torch.set_num_threads(2)
     s = load_split(a.data, a.split)
@@ -104,9 +131,18 @@ def main(argv=None):
     print(f"|{'-' * 72}|-----------:|-------:|-------:|")
     for r in rows:
         print(f"| {r['model']:<70} | {r['w_rmse_all']:.3f} | {r['w_rmse_change']:.3f} | {r['w_rmse_steady']:.3f} |")
+    loops = [r for r in (closed_loop(Path(t)) for t in a.traces) if r]
+    if loops:
+        print(f"\nclosed loop (policy driving; expert labels on the traced episodes): persistence = share of steps where "
+              f"the expert asks for |Δω| ≥ {CHANGE_W} and the policy moves less than half the way\n")
+        print(f"| {'trace':<60} | labelled steps | ω RMSE | change asked | persistence |")
+        print(f"|{'-' * 62}|---:|---:|---:|---:|")
+        for r in loops:
+            pers = f"{r['persistence']:.3f}" if r["persistence"] is not None else "–"
+            print(f"| {r['trace']:<60} | {r['labelled_steps']} | {r['w_rmse']:.3f} | {r['change_asked']} | {pers} |")
     if a.json:
         Path(a.json).write_text(json.dumps({"data": a.data, "split": a.split, "change_w": CHANGE_W, "counts": counts,
-                                            "rows": rows}, indent=1))
+                                            "rows": rows, "closed_loop": loops}, indent=1))
 
 
 if __name__ == "__main__":

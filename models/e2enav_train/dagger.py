@@ -125,6 +125,17 @@ def main(argv=None):
     ap.add_argument("--batch", type=int, default=512)
     ap.add_argument("--tune-episodes", type=int, default=250, help="closed-loop episodes per tune world")
     ap.add_argument("--skip-eval", action="store_true")
+    ap.add_argument("--rollout-worlds", action="append", default=None, metavar="WORLDS",
+                    help="`e2enav eval --worlds` for the rollouts (default: train); repeatable, each a separate "
+                         "rollout run, e.g. generated BARN-like train worlds")
+    ap.add_argument("--rollout-worlds-dir", action="append", default=None, metavar="DIR",
+                    help="--worlds-dir for each --rollout-worlds (default config/worlds)")
+    ap.add_argument("--random-episodes", action="store_true",
+                    help="rollouts draw random short-goal episodes even in worlds with fixed tasks (BARN-like)")
+    ap.add_argument("--extra-demos", action="append", default=[], metavar="SPLIT_DIR",
+                    help="more demonstrations (e.g. `sim_bridge collect --worlds …` on BARN-like train worlds), "
+                         "aggregated from this iteration on")
+    ap.add_argument("--history-dropout", type=float, default=0.0, help="CNN-LSTM: train.py --history-dropout")
     ap.add_argument("--max-batches", type=int, default=None, help="smoke runs: cap batches per epoch")
     ap.add_argument("--max-frames", type=int, default=None, help="smoke runs: cap demonstration frames")
     ap.add_argument("--fresh", action="store_true", help="redo this iteration's rollouts")
@@ -152,13 +163,30 @@ def main(argv=None):
     if a.fresh and rollouts.exists():
         shutil.rmtree(rollouts)
     if not any(rollouts.glob("*/meta.json")):
-        timings["rollout_s"] = run([e2enav, "eval", "--config", cfg_prev, "--worlds-dir", REPO / "config" / "worlds",
-                                    "--policies", a.model, "--guards", "off", "--worlds", "train",
-                                    "--episodes", a.episodes, "--seed", 100 + k, "--parallel", 2,
-                                    "--dagger-beta", beta, "--dagger-out", rollouts, "--out", it / "rollout_eval"], log)
+        worlds = a.rollout_worlds or ["train"]
+        dirs = a.rollout_worlds_dir or [str(REPO / "config" / "worlds")] * len(worlds)
+        if len(dirs) != len(worlds):
+            raise SystemExit("give one --rollout-worlds-dir per --rollout-worlds")
+        t = 0.0
+        for j, (w, d) in enumerate(zip(worlds, dirs)):
+            cmd = [e2enav, "eval", "--config", cfg_prev, "--worlds-dir", d, "--policies", a.model, "--guards", "off",
+                   "--worlds", w, "--episodes", a.episodes, "--seed", 100 + k, "--parallel", 2,
+                   "--dagger-beta", beta, "--dagger-out", rollouts, "--out", it / f"rollout_eval_{j}"]
+            if a.random_episodes:
+                cmd.append("--random-episodes")
+            t += run(cmd, log)
+        timings["rollout_s"] = t
+    demos = it / "demos"
+    demos.mkdir(exist_ok=True)
+    for d in a.extra_demos:
+        link = demos / Path(d).resolve().parent.name
+        if not link.exists():
+            link.symlink_to(Path(d).resolve(), target_is_directory=True)
     shards = sorted(p.parent for p in rollouts.glob("*/meta.json"))
     roll_meta = [json.loads((d / "meta.json").read_text()) for d in shards]
     rollout = {"beta": beta, "episodes_per_world": a.episodes, "seed": 100 + k,
+               "worlds": a.rollout_worlds or ["train"], "random_episodes": a.random_episodes,
+               "extra_demos": [str(d) for d in a.extra_demos], "history_dropout": a.history_dropout,
                "frames": sum(m["frames"] for m in roll_meta), "episodes": sum(m["episodes"] for m in roll_meta),
                "learner_steps": sum(m["dagger"]["learner_steps"] for m in roll_meta),
                "expert_steps": sum(m["dagger"]["expert_steps"] for m in roll_meta),
@@ -168,6 +196,7 @@ def main(argv=None):
     # 2.–3. aggregate and fine-tune
     extra = []
     for j in range(1, k + 1):
+        extra += sorted(p.parent for p in (work / f"iter_{j}" / "demos").glob("*/meta.json"))
         extra += sorted(p.parent for p in (work / f"iter_{j}" / "rollouts").glob("*/meta.json"))
     train_dir = it / "train"
     lr = a.lr if a.lr is not None else DEFAULT_LR[a.model]
@@ -175,7 +204,7 @@ def main(argv=None):
            "--init-from", prev, "--epochs", a.epochs, "--patience", a.patience, "--lr-patience", 1,
            "--lr", lr, "--batch", a.batch, "--bf16", "--balance", "omega", "--no-progress", "--resume"]
     if a.model == "cnn_lstm":
-        cmd += ["--loss-steps", "last"]
+        cmd += ["--loss-steps", "last", "--history-dropout", a.history_dropout]
     if a.max_batches:
         cmd += ["--max-batches", a.max_batches]
     if a.max_frames:
