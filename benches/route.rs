@@ -1,5 +1,6 @@
 //! The route layer's costs, side by side in one process (medians and tails, this machine):
-//! planning time on the largest shipped map (warehouse, map_server PGM) for 5–20 m goals, and
+//! planning time on the largest shipped map (warehouse, map_server PGM, as the route layer's
+//! prior map under its rolling window) for 5–20 m goals, and
 //! the CNN-LSTM tick with the route layer off and on (planner on its thread), interleaved.
 //! Run: `cargo bench --bench route` (about 1 min).
 
@@ -10,28 +11,12 @@ use e2enav::core::clock::ManualClock;
 use e2enav::core::control::{Controller, Inputs, ScanGeometry};
 use e2enav::core::guards::GuardsConfig;
 use e2enav::core::policy::StartupStrategy;
-use e2enav::core::route::{plan, PlanRequest, RouteConfig, RouteLayer};
+use e2enav::core::route::{plan, PlanRequest, PriorMap, RouteConfig, RouteLayer};
 use e2enav::ports::planner::ThreadPlanner;
 use e2enav_msgs::wire::{Goal, LaserScan, Odometry, BEAMS};
 
 fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-/// The warehouse map's occupancy (PGM: dark = occupied) as a plan request over the whole map.
-fn warehouse() -> PlanRequest {
-    let img = image::open(repo().join("config/worlds/maps/warehouse.pgm")).expect("warehouse.pgm").to_luma8();
-    let (w, h) = img.dimensions();
-    let n = w.max(h) as usize;
-    let mut occupied = vec![false; n * n];
-    for y in 0..h {
-        for x in 0..w {
-            // map_server: row 0 of the image is the top (largest y).
-            let occ = img.get_pixel(x, y)[0] < 100;
-            occupied[(h - 1 - y) as usize * n + x as usize] = occ;
-        }
-    }
-    PlanRequest { occupied, cells: n, resolution: 0.05, origin: [0.0, 0.0], start: [0.0; 2], goal: [0.0; 2], goal_id: 1 }
 }
 
 fn pct(v: &mut [f64], q: f64) -> f64 {
@@ -49,13 +34,14 @@ fn scan_at(k: u64, t: u64) -> LaserScan {
 
 fn main() {
     let cfg = RouteConfig { enabled: true, ..RouteConfig::default() };
-    // 1. Planning time on the warehouse map, free start/goal pairs 5–20 m apart.
-    let mut req = warehouse();
-    let size = req.cells as f64 * req.resolution;
-    let free = |req: &PlanRequest, x: f64, y: f64| {
-        let (c, r) = ((x / req.resolution) as usize, (y / req.resolution) as usize);
-        (0..req.cells * req.cells).contains(&(r * req.cells + c)) && (r.saturating_sub(4)..(r + 5).min(req.cells)).all(|rr| (c.saturating_sub(4)..(c + 5).min(req.cells)).all(|cc| !req.occupied[rr * req.cells + cc]))
-    };
+    // 1. Planning time on the warehouse map as the route layer's prior map (map_server PGM),
+    //    free start/goal pairs 5–20 m apart, the rolling window around the start still empty.
+    let map = e2enav_planning::map_server::OccupancyGrid::load(&repo().join("config/worlds/maps/warehouse.yaml")).expect("warehouse.yaml");
+    let prior = PriorMap::new(&map, &cfg);
+    let size = [prior.width as f64 * prior.resolution, prior.height as f64 * prior.resolution];
+    let free = |x: f64, y: f64| (-4..=4).all(|dr| (-4..=4).all(|dc| !prior.is_occupied(x + dc as f64 * 0.05, y + dr as f64 * 0.05)));
+    let mut req = PlanRequest::for_config(&cfg);
+    let half = req.cells as f64 * req.resolution / 2.0;
     let mut seed = 7u64;
     let mut rnd = || {
         seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
@@ -63,21 +49,24 @@ fn main() {
     };
     let (mut times, mut found) = (Vec::new(), 0);
     while times.len() < 30 {
-        let (sx, sy, gx, gy) = (rnd() * size, rnd() * size, rnd() * size, rnd() * size);
+        let (sx, sy, gx, gy) = (rnd() * size[0], rnd() * size[1], rnd() * size[0], rnd() * size[1]);
         let d = (gx - sx).hypot(gy - sy);
-        if !(5.0..=20.0).contains(&d) || !free(&req, sx, sy) || !free(&req, gx, gy) {
+        if !(5.0..=20.0).contains(&d) || !free(sx, sy) || !free(gx, gy) {
             continue;
         }
+        // The window's corner on the map's cell lattice, the window centred on the start.
+        let snap = |v: f64, o: f64| o + ((v - half - o) / req.resolution).round() * req.resolution;
+        req.origin = [snap(sx, prior.origin[0]), snap(sy, prior.origin[1])];
         req.start = [sx, sy];
         req.goal = [gx, gy];
         let t0 = Instant::now();
-        let p = plan(&req, &cfg);
+        let p = plan(&req, &cfg, Some(&prior));
         times.push(t0.elapsed().as_secs_f64() * 1e3);
         found += usize::from(p.is_some());
     }
-    println!("route plan on the warehouse map ({} × {} cells at {} m), 30 free pairs 5–20 m apart, {found} with a path:", req.cells, req.cells, req.resolution);
+    println!("route plan on the warehouse map as the prior map ({} × {} cells at {} m) with the {} × {} rolling window, 30 free pairs 5–20 m apart, {found} with a path:", prior.width, prior.height, prior.resolution, req.cells, req.cells);
     let (p50, p99, max) = (pct(&mut times, 0.5), pct(&mut times, 0.99), pct(&mut times, 1.0));
-    println!("| plan | p50 | p99 | max |\n|---|---|---|---|\n| A* + distance transform | {p50:.1} ms | {p99:.1} ms | {max:.1} ms |\n");
+    println!("| plan | p50 | p99 | max |\n|---|---|---|---|\n| A* + distance transform, prior map + window | {p50:.1} ms | {p99:.1} ms | {max:.1} ms |\n");
     let mut window = PlanRequest::for_config(&cfg);
     window.origin = [-12.0, -12.0];
     window.start = [0.0, 0.0];
@@ -85,7 +74,7 @@ fn main() {
     let mut wt: Vec<f64> = (0..20)
         .map(|_| {
             let t0 = Instant::now();
-            std::hint::black_box(plan(&window, &cfg));
+            std::hint::black_box(plan(&window, &cfg, None));
             t0.elapsed().as_secs_f64() * 1e3
         })
         .collect();
@@ -95,7 +84,7 @@ fn main() {
     let geometry = ScanGeometry { angle_min: 0.0, angle_increment: std::f32::consts::TAU / BEAMS as f32 };
     let load = || e2enav::ports::model::load_cnn_lstm(&repo().join("models/cnn_lstm.json"), StartupStrategy::RepeatFirst, None).expect("models/cnn_lstm.json");
     let mut off = Controller::new(Box::new(load()), GuardsConfig::default(), u64::MAX / 4, 50.0, geometry);
-    let mut on = Controller::new(Box::new(load()), GuardsConfig::default(), u64::MAX / 4, 50.0, geometry).with_route(RouteLayer::new(cfg), Box::new(ThreadPlanner::start(cfg).expect("planner thread")));
+    let mut on = Controller::new(Box::new(load()), GuardsConfig::default(), u64::MAX / 4, 50.0, geometry).with_route(RouteLayer::new(cfg, None), Box::new(ThreadPlanner::start(cfg, None).expect("planner thread")));
     let clock = ManualClock::new(0);
     let (mut t_off, mut t_on) = (Vec::new(), Vec::new());
     for k in 1..=600u64 {

@@ -58,9 +58,16 @@ struct Overrides {
     /// Turn the route layer on (route.enabled): local subgoals along a planned path.
     #[arg(long)]
     route: bool,
+    /// The route layer's prior map (route.map; a map_server YAML, its frame = the odom
+    /// frame); turns the route layer on.
+    #[arg(long, value_name = "YAML")]
+    route_map: Option<PathBuf>,
     /// JSON-lines telemetry, one record per tick.
     #[arg(long)]
     telemetry: Option<PathBuf>,
+    /// JSON lines, one per route plan delivered (telemetry.plans).
+    #[arg(long)]
+    plans: Option<PathBuf>,
     /// Summary JSON written at exit.
     #[arg(long)]
     summary: Option<PathBuf>,
@@ -82,7 +89,7 @@ struct Overrides {
 }
 
 impl Overrides {
-    fn apply(&self, mut c: Config) -> Config {
+    fn apply(&self, mut c: Config) -> Result<Config> {
         if let Some(n) = &self.namespace {
             c.namespace = n.clone();
         }
@@ -103,8 +110,15 @@ impl Overrides {
             c.progress.enabled = false;
         }
         c.route.enabled |= self.route;
+        if let Some(p) = &self.route_map {
+            c.route_map = Some(e2enav::ports::config::RouteMap::load(p).context("--route-map")?);
+            c.route.enabled = true;
+        }
         if self.telemetry.is_some() {
             c.telemetry_records = self.telemetry.clone();
+        }
+        if self.plans.is_some() {
+            c.telemetry_plans = self.plans.clone();
         }
         if self.summary.is_some() {
             c.telemetry_summary = self.summary.clone();
@@ -120,7 +134,7 @@ impl Overrides {
         }
         c.realtime.lock_memory |= self.lock_memory;
         c.allow_untrained |= self.allow_untrained;
-        c
+        Ok(c)
     }
 }
 
@@ -162,6 +176,11 @@ struct EvalArgs {
     /// Learned policies drive with the route layer (local subgoals along a planned path).
     #[arg(long)]
     route: bool,
+    /// … planning on a prior map too (implies --route): a map_server YAML, or `world` for
+    /// each evaluated world's static geometry rasterised (`sim_bridge export-map`, written to
+    /// `<out>/maps/`). The expert plans on ground truth either way.
+    #[arg(long, value_name = "YAML|world")]
+    route_map: Option<String>,
     /// Task options passed to the simulator: goals drawn within this radius (m, ≤ 20) …
     #[arg(long)]
     goal_radius: Option<f64>,
@@ -298,11 +317,20 @@ fn eval(a: EvalArgs) -> Result<()> {
     let parallel = if a.parallel == 0 { std::thread::available_parallelism().map_or(1, |n| n.get() as u64) } else { a.parallel };
     let worlds = e2enav_msgs::worlds::expand(&a.worlds);
     let mut jobs = Vec::new();
+    if let Some(m) = a.route_map.as_deref().filter(|m| *m != "world") {
+        // Refused here, before any process starts, with the file and field named.
+        e2enav::ports::config::RouteMap::load(std::path::Path::new(m)).context("--route-map")?;
+    }
     for world in &worlds {
+        let route_map = match a.route_map.as_deref() {
+            None => None,
+            Some("world") => Some(e2enav::tools::eval::export_world_map(&sim_bin, a.worlds_dir.as_deref(), world, &a.out)?),
+            Some(m) => Some(PathBuf::from(m)),
+        };
         for &p in &a.policies {
             let settings: Vec<bool> = if p == EvalPolicy::Expert { vec![true] } else { a.guards.iter().map(|g| *g == GuardSetting::On).collect() };
             for guards in settings {
-                jobs.push(EvalJob { policy: p, guards, world: world.clone(), worlds_dir: a.worlds_dir.clone(), episodes: a.episodes, seed: a.seed, config: config_path(&a.config)?, startup: a.startup, out_dir: a.out.clone(), parallel, route: a.route, task: e2enav::tools::eval::TaskOptions { goal_radius: a.goal_radius, min_goal_distance: a.min_goal_distance, time_limit: a.time_limit, dagger: a.dagger_beta.zip(a.dagger_out.clone()).map(|(beta, dir)| e2enav::tools::eval::DaggerOptions { beta, dir }) } });
+                jobs.push(EvalJob { policy: p, guards, world: world.clone(), worlds_dir: a.worlds_dir.clone(), episodes: a.episodes, seed: a.seed, config: config_path(&a.config)?, startup: a.startup, out_dir: a.out.clone(), parallel, route: a.route, route_map: route_map.clone(), task: e2enav::tools::eval::TaskOptions { goal_radius: a.goal_radius, min_goal_distance: a.min_goal_distance, time_limit: a.time_limit, dagger: a.dagger_beta.zip(a.dagger_out.clone()).map(|(beta, dir)| e2enav::tools::eval::DaggerOptions { beta, dir }) } });
             }
         }
     }
@@ -459,7 +487,7 @@ fn run(cli: Cli) -> Result<()> {
         #[cfg(feature = "tools")]
         Cmd::Soak(a) => return soak(a),
         Cmd::Replay { recording, config, overrides } => {
-            let cfg = overrides.apply(load_config(&config)?);
+            let cfg = overrides.apply(load_config(&config)?)?;
             let samples = e2enav::ports::record::read(&recording)?;
             let (policy, geometry) = e2enav::runtime::load_policy(&cfg)?;
             // The route layer (if on) plans inline here, as in a lockstep run.
@@ -474,13 +502,13 @@ fn run(cli: Cli) -> Result<()> {
         }
         Cmd::Check { config, overrides } => {
             let path = config_path(&config)?;
-            let cfg = overrides.apply(Config::load(&path)?);
+            let cfg = overrides.apply(Config::load(&path)?)?;
             let report = e2enav::tools::check::check(&cfg).with_context(|| format!("checking {}", path.display()))?;
             print!("config {}\n{report}", path.display());
             println!("ok");
         }
         Cmd::Run { config, overrides } => {
-            let cfg = overrides.apply(load_config(&config)?);
+            let cfg = overrides.apply(load_config(&config)?)?;
             let stop = Arc::new(AtomicBool::new(false));
             let flag = stop.clone();
             ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed)).context("installing the SIGINT/SIGTERM handler")?;

@@ -57,16 +57,18 @@ pub trait LoopPorts {
 
 /// Add the route layer when the config asks for it. In real time it plans on its own thread
 /// (a tick never waits for a plan); in lockstep inline, so evaluations stay deterministic (the
-/// simulator waits for the command anyway).
+/// simulator waits for the command anyway). A prior map (`route.map`) is resampled to the
+/// route grid here, once, and shared with the planner.
 pub fn with_route(controller: Controller, cfg: &Config) -> std::io::Result<Controller> {
     if !cfg.route.enabled {
         return Ok(controller);
     }
+    let prior = cfg.route_map.as_ref().map(|m| std::sync::Arc::new(crate::core::route::PriorMap::new(&m.grid, &cfg.route)));
     let planner: Box<dyn crate::core::route::PlannerPort> = match cfg.clock {
-        ClockKind::Realtime => Box::new(crate::ports::planner::ThreadPlanner::start(cfg.route)?),
-        ClockKind::Lockstep => Box::new(crate::core::route::InlinePlanner::new(cfg.route)),
+        ClockKind::Realtime => Box::new(crate::ports::planner::ThreadPlanner::start(cfg.route, prior.clone())?),
+        ClockKind::Lockstep => Box::new(crate::core::route::InlinePlanner::new(cfg.route, prior.clone())),
     };
-    Ok(controller.with_route(crate::core::route::RouteLayer::new(cfg.route), planner))
+    Ok(controller.with_route(crate::core::route::RouteLayer::new(cfg.route, prior.as_deref()), planner))
 }
 
 /// Run until `stop` is set. On exit a zero command is published (`Shutdown`, or `Fault`
@@ -78,7 +80,7 @@ pub fn run(cfg: &Config, stop: &AtomicBool) -> Result<Summary, RuntimeError> {
     let ns = cfg.namespace.as_str();
     let _owner = wire::claim_namespace(&node, ns)?;
     let mut ports = IpcPorts::open(&node, ns)?;
-    let telemetry = TelemetrySink::start(cfg.telemetry_records.clone())?;
+    let telemetry = TelemetrySink::start(cfg.telemetry_records.clone(), cfg.telemetry_plans.clone())?;
     let recorder = cfg.recording.as_ref().map(|p| crate::ports::record::Recorder::start(p, ns)).transpose()?;
     // After the helper threads exist, so only this thread gets the real-time settings.
     let _realtime = crate::ports::realtime::apply(&cfg.realtime)?;
@@ -210,6 +212,7 @@ fn control_loop(cfg: &Config, controller: &mut Controller, ports: &mut dyn LoopP
             },
             plan_ns: r.plan_ns,
             policy_goal: r.policy_goal,
+            policy_goal_odom: r.policy_goal_odom,
             policy_v: r.policy.map_or(0.0, |p| p.0),
             policy_w: r.policy.map_or(0.0, |p| p.1),
             v: r.v,
@@ -223,6 +226,10 @@ fn control_loop(cfg: &Config, controller: &mut Controller, ports: &mut dyn LoopP
                 None => "none",
             },
         });
+        // A path the route layer adopted this tick: its buffer moves on to the plans file.
+        if let Some(points) = controller.take_new_path() {
+            telemetry.send_plan(tick_no, r.goal_id, points);
+        }
     }
     Ok(())
 }
@@ -287,7 +294,7 @@ mod tests {
         let mut controller = Controller::new(Box::new(Constant), cfg.guards.clone(), cfg.stale_timeout_ns, cfg.max_goal_distance_m, geometry);
         let mut ports = Scripted { receives: 0, fail_at: 5, published: Vec::new() };
         let stop = AtomicBool::new(false);
-        let telemetry = TelemetrySink::start(None).unwrap();
+        let telemetry = TelemetrySink::start(None, None).unwrap();
         let err = run_with_ports(&cfg, &mut controller, &mut ports, &MonotonicClock, &stop, telemetry, None).unwrap_err();
         // The error names the service and keeps its source.
         assert!(err.to_string().contains("robot0/scan") && err.to_string().contains("receive"), "{err}");
@@ -307,7 +314,7 @@ mod tests {
         let mut controller = Controller::new(Box::new(Constant), cfg.guards.clone(), cfg.stale_timeout_ns, cfg.max_goal_distance_m, geometry);
         let mut ports = Scripted { receives: 0, fail_at: u64::MAX, published: Vec::new() };
         let stop = AtomicBool::new(true);
-        run_with_ports(&cfg, &mut controller, &mut ports, &MonotonicClock, &stop, TelemetrySink::start(None).unwrap(), None).unwrap();
+        run_with_ports(&cfg, &mut controller, &mut ports, &MonotonicClock, &stop, TelemetrySink::start(None, None).unwrap(), None).unwrap();
         assert_eq!(ports.published.len(), 1);
         assert_eq!(ports.published[0].status, CommandStatus::Shutdown as u32);
     }
@@ -342,7 +349,7 @@ mod tests {
         let mut controller = Controller::new(Box::new(Constant), cfg.guards.clone(), cfg.stale_timeout_ns, cfg.max_goal_distance_m, geometry);
         let mut ports = OldOdom(0, Vec::new());
         let stop = AtomicBool::new(false);
-        assert!(run_with_ports(&cfg, &mut controller, &mut ports, &MonotonicClock, &stop, TelemetrySink::start(None).unwrap(), None).is_err());
+        assert!(run_with_ports(&cfg, &mut controller, &mut ports, &MonotonicClock, &stop, TelemetrySink::start(None, None).unwrap(), None).is_err());
         let first = ports.1[0];
         assert_eq!(first.status, CommandStatus::Stale as u32);
         assert_eq!(first.scan_seq, 41, "the stale command answers the scan that triggered it");

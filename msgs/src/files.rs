@@ -88,6 +88,37 @@ pub struct TraceStep {
     pub min_range: f64,
 }
 
+/// The route layer's files, written by `e2enav run` (`--telemetry`, `--plans`) and read by
+/// the plots: which subgoal the policy got on each tick, and each path the planner delivered.
+/// Goal ids: `sim_bridge serve` gives episode k the goal id k + 1.
+///
+/// The part of a telemetry line (one per tick) that the route plot reads.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct SubgoalLine {
+    pub tick: u64,
+    pub goal_id: u64,
+    /// The goal the policy got, odom frame: the route layer's subgoal, or the goal itself.
+    pub policy_goal_odom: [f64; 3],
+    /// What produced the command; `none`: the policy did not run (no goal, stale or bad
+    /// input, a failed goal), and `policy_goal_odom` means nothing.
+    pub source: String,
+}
+
+/// One delivered plan (a line of `--plans`): odom-frame points from the robot to the goal,
+/// thinned to about [`PLAN_POINT_SPACING_M`] apart (both ends kept).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct PlanLine {
+    /// The tick it arrived on (as in the telemetry lines).
+    pub tick: u64,
+    pub goal_id: u64,
+    pub points: Vec<[f64; 2]>,
+}
+
+/// Spacing of the points a plan line keeps (m): a 10 m path takes 50 points, not a point
+/// per 5 cm cell, and a polyline through them strays less than 2 cm from the path round a
+/// 0.3 m bend.
+pub const PLAN_POINT_SPACING_M: f64 = 0.2;
+
 /// Outcome counts and path metrics over a set of episode reports (definitions in
 /// `../shared/REFERENCE.md`; SPL = (1/N) Σ Sᵢ · lᵢ / max(pᵢ, lᵢ)).
 #[derive(Debug, Clone, Default, Serialize)]

@@ -3,7 +3,10 @@
 //! that grows near obstacles, Theta* (any-angle shortest paths), line of sight, and a
 //! Dijkstra cost-to-goal field. The simulator fills the grid from its exact geometry; the
 //! runtime from an occupancy grid through [`clearance_from_occupancy`] (an exact Euclidean
-//! distance transform). Pure: no IPC, no clock, no threads.
+//! distance transform). Pure: no IPC, no clock, no threads; only [`map_server`] reads and
+//! writes files (ROS map_server maps, the one loader of the simulator and the route layer).
+
+pub mod map_server;
 
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;

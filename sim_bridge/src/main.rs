@@ -129,6 +129,22 @@ enum Cmd {
         /// … and on the first S steps of every episode.
         #[arg(long, value_name = "S", default_value_t = 0)]
         trace_expert_steps: u64,
+        /// DAgger rollout: write every visited state, labelled with the expert's command, as a
+        /// dataset split into DIR (the `collect` format) …
+        #[arg(long, value_name = "DIR")]
+        dagger_out: Option<PathBuf>,
+        /// … executing the expert's command with this probability β (else the peer's).
+        #[arg(long, value_name = "BETA", default_value_t = 0.0, requires = "dagger_out")]
+        dagger_beta: f64,
+        /// … seed of the β draws (one stream per episode).
+        #[arg(long, default_value_t = 0, requires = "dagger_out")]
+        dagger_seed: u64,
+        /// … value written to `world.npy`.
+        #[arg(long, default_value_t = 0, requires = "dagger_out")]
+        dagger_world_id: u8,
+        /// … episode ids are this plus the episode index.
+        #[arg(long, default_value_t = 0, requires = "dagger_out")]
+        dagger_episode_base: i32,
         #[command(flatten)]
         sim: SimArgs,
     },
@@ -184,8 +200,50 @@ enum Cmd {
         #[command(flatten)]
         sim: SimArgs,
     },
+    /// Picture the route layer on one episode: the world and the prior map, the plans, the
+    /// subgoals fed to the policy and the driven path (from `e2enav run --telemetry --plans`
+    /// and `serve --report --trace`).
+    PlotRoute {
+        #[arg(long)]
+        world: String,
+        #[arg(long, default_value_t = 0)]
+        episode: u64,
+        /// Episode reports (`serve --report`): the goal and the outcome.
+        #[arg(long)]
+        report: PathBuf,
+        /// Trace (`serve --trace`): the driven path.
+        #[arg(long)]
+        trace: PathBuf,
+        /// The runtime's telemetry (`run --telemetry`): the subgoals.
+        #[arg(long)]
+        telemetry: PathBuf,
+        /// The runtime's plans (`run --plans`).
+        #[arg(long)]
+        plans: PathBuf,
+        /// The prior map the route layer planned on, if any.
+        #[arg(long)]
+        map: Option<PathBuf>,
+        #[arg(long, default_value = "policy")]
+        label: String,
+        #[arg(long)]
+        out: PathBuf,
+        #[command(flatten)]
+        sim: SimArgs,
+    },
     /// List the worlds and their character.
     Worlds,
+    /// Write a world's static geometry rasterised as a ROS map_server map (YAML + PGM): the
+    /// route layer's prior map in simulation (`[route] map`, `e2enav eval --route-map`).
+    ExportMap {
+        #[arg(long)]
+        world: String,
+        /// The YAML to write; the PGM goes beside it with the same stem.
+        #[arg(long)]
+        out: PathBuf,
+        /// Cell size (m).
+        #[arg(long, default_value_t = 0.05)]
+        resolution: f64,
+    },
     /// Generate BARN-like worlds (Perille et al. 2020) scaled to the burger: world files with
     /// one 10 m task each, metrics.csv (BARN's difficulty metrics) and a README.md. Seeds
     /// 1000-1999 make tune sets, 2000-2999 test sets.
@@ -254,6 +312,29 @@ fn run(cli: Cli) -> Result<()> {
             print!("{}", set.summary());
             println!("wrote {} worlds, metrics.csv and README.md to {} in {:.1} s", set.worlds.len(), out.display(), t0.elapsed().as_secs_f64());
         }
+        Cmd::ExportMap { world, out, resolution } => {
+            if !(resolution.is_finite() && (0.005..=1.0).contains(&resolution)) {
+                bail!("--resolution must be in [0.005, 1] m, got {resolution}");
+            }
+            let spec = load_world(&world, &dir)?;
+            let map = spec.export_map(resolution);
+            map.write(&out)?;
+            println!("wrote {} ({} × {} cells of {resolution} m, {} occupied)", out.display(), map.width, map.height, map.occupied.iter().filter(|&&o| o).count());
+        }
+        Cmd::PlotRoute { world, episode, report, trace, telemetry, plans, map, label, out, sim } => {
+            use e2enav_msgs::files::{read_json_lines, EpisodeReport, PlanLine, SubgoalLine};
+            let spec = load_world(&world, &dir)?;
+            let reports: Vec<EpisodeReport> = read_json_lines(&report)?;
+            let row = reports.iter().find(|r| r.episode == episode).with_context(|| format!("{}: no report of episode {episode}", report.display()))?;
+            let steps: Vec<sim_bridge::server::TraceStep> = read_json_lines(&trace)?;
+            // `serve` gives episode k the goal id k + 1.
+            let subgoals: Vec<SubgoalLine> = read_json_lines::<SubgoalLine>(&telemetry)?.into_iter().filter(|s| s.goal_id == episode + 1 && s.source != "none").collect();
+            let plans: Vec<PlanLine> = read_json_lines::<PlanLine>(&plans)?.into_iter().filter(|p| p.goal_id == episode + 1).collect();
+            let prior = map.as_deref().map(sim_bridge::world::OccupancyGrid::load).transpose()?;
+            let ep = sim_bridge::plot::RouteEpisode { label: &label, episode, outcome: &row.outcome, goal: row.goal, trace: &steps, subgoals: &subgoals, plans: &plans, prior: prior.as_ref() };
+            sim_bridge::plot::route(&spec, sim.config()?, &ep, &out)?;
+            println!("wrote {} ({} plans, {} subgoal ticks)", out.display(), plans.len(), subgoals.len());
+        }
         Cmd::Worlds => {
             for entry in std::fs::read_dir(&dir).with_context(|| format!("reading {}", dir.display()))? {
                 let p = entry?.path();
@@ -278,7 +359,11 @@ fn run(cli: Cli) -> Result<()> {
                 println!("wrote {}", c.display());
             }
         }
-        Cmd::Serve { world, namespace, clock, controller, episodes, first_episode, duration_s, lockstep_timeout_s, startup_timeout_s, report, trace, trace_expert_episodes, trace_expert_steps, sim } => {
+        Cmd::Serve { world, namespace, clock, controller, episodes, first_episode, duration_s, lockstep_timeout_s, startup_timeout_s, report, trace, trace_expert_episodes, trace_expert_steps, dagger_out, dagger_beta, dagger_seed, dagger_world_id, dagger_episode_base, sim } => {
+            if !(0.0..=1.0).contains(&dagger_beta) {
+                anyhow::bail!("--dagger-beta {dagger_beta}: expected a probability in [0, 1]");
+            }
+            let dagger = dagger_out.map(|out| sim_bridge::server::DaggerConfig { beta: dagger_beta, seed: dagger_seed, out, world_id: dagger_world_id, episode_base: dagger_episode_base });
             let spec = load_world(&world, &dir)?;
             let mut s = Sim::new(spec, sim.config()?);
             let stop = Arc::new(AtomicBool::new(false));
@@ -297,6 +382,7 @@ fn run(cli: Cli) -> Result<()> {
                 trace,
                 trace_expert_episodes,
                 trace_expert_steps,
+                dagger,
             };
             let t0 = Instant::now();
             let reports = serve(&mut s, &cfg, &stop)?;

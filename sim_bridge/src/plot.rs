@@ -8,7 +8,7 @@ use plotters::prelude::*;
 
 use crate::server::TraceStep;
 use crate::sim::{Sim, SimConfig};
-use crate::world::WorldSpec;
+use crate::world::{OccupancyGrid, WorldSpec};
 
 #[derive(Debug, thiserror::Error)]
 pub enum PlotError {
@@ -102,6 +102,101 @@ pub fn trajectories(spec: &WorldSpec, cfg: SimConfig, episodes: &[u64], traces: 
         if text && !traces.is_empty() {
             chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).draw().map_err(draw_err(out))?;
         }
+    }
+    root.present().map_err(draw_err(out))?;
+    Ok(())
+}
+
+/// What the route picture shows of one episode: the runtime's subgoals (odom frame = world
+/// frame in simulation) and plans, the simulator's trace, and the prior map if one was used.
+pub struct RouteEpisode<'a> {
+    pub label: &'a str,
+    pub episode: u64,
+    pub outcome: &'a str,
+    pub goal: [f64; 3],
+    pub trace: &'a [TraceStep],
+    pub subgoals: &'a [e2enav_msgs::files::SubgoalLine],
+    pub plans: &'a [e2enav_msgs::files::PlanLine],
+    pub prior: Option<&'a OccupancyGrid>,
+}
+
+/// The route layer at work on one episode: the world (this episode's layout, grey) and the
+/// prior map's cells (blue, over it), every plan the planner delivered (the newest bold), the subgoals fed to the
+/// policy, and the driven path.
+pub fn route(spec: &WorldSpec, cfg: SimConfig, ep: &RouteEpisode, out: &Path) -> Result<(), PlotError> {
+    let text = register_font();
+    let mut sim = Sim::new(spec.clone(), cfg);
+    sim.reset(ep.episode)?;
+    let (lo, hi) = sim.world.bounds;
+    let (w, h) = (hi.x - lo.x, hi.y - lo.y);
+    let width = 1100u32;
+    let height = ((width as f64 - 60.0) * h / w + 90.0).clamp(260.0, 1400.0) as u32;
+    let root = BitMapBackend::new(out, (width, height)).into_drawing_area();
+    root.fill(&WHITE).map_err(draw_err(out))?;
+    let mut b = ChartBuilder::on(&root);
+    b.margin(10);
+    if text {
+        b.caption(format!("{} on {}, episode {}: {}", ep.label, spec.name, ep.episode, ep.outcome), ("sans-serif", 18)).x_label_area_size(25).y_label_area_size(35);
+    }
+    let mut chart = b.build_cartesian_2d(lo.x..hi.x, lo.y..hi.y).map_err(draw_err(out))?;
+    if text {
+        chart.configure_mesh().disable_mesh().draw().map_err(draw_err(out))?;
+    }
+    fn cells(m: &OccupancyGrid, color: RGBAColor) -> impl Iterator<Item = Rectangle<(f64, f64)>> + '_ {
+        (0..m.width * m.height).filter(|&i| m.occupied[i]).map(move |i| {
+            let (x0, y0) = (m.origin.x + (i % m.width) as f64 * m.resolution, m.origin.y + (i / m.width) as f64 * m.resolution);
+            Rectangle::new([(x0, y0), (x0 + m.resolution, y0 + m.resolution)], color.filled())
+        })
+    }
+    if let Some(m) = &sim.world.map {
+        chart.draw_series(cells(m, BLACK.mix(0.6))).map_err(draw_err(out))?;
+    }
+    for poly in &sim.world.polygons {
+        let pts: Vec<(f64, f64)> = poly.points.iter().map(|p| (p.x, p.y)).collect();
+        chart.draw_series(std::iter::once(Polygon::new(pts, BLACK.mix(0.5).filled()))).map_err(draw_err(out))?;
+    }
+    for c in &sim.world.circles {
+        let pts: Vec<(f64, f64)> = (0..24).map(|k| (k as f64 / 24.0 * std::f64::consts::TAU).sin_cos()).map(|(s, co)| (c.c.x + c.r * co, c.c.y + c.r * s)).collect();
+        chart.draw_series(std::iter::once(Polygon::new(pts, BLACK.mix(0.5).filled()))).map_err(draw_err(out))?;
+    }
+    // The prior map over the ground truth, translucent: obstacles it lacks stay grey.
+    if let Some(m) = ep.prior {
+        let map_color = RGBColor(60, 130, 230).mix(0.45);
+        let s = chart.draw_series(cells(m, map_color)).map_err(draw_err(out))?;
+        if text {
+            s.label("prior map (under it, grey: the world)").legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], map_color.filled()));
+        }
+    }
+    let plan_color = RGBColor(235, 120, 20);
+    let n = ep.plans.len();
+    for (k, p) in ep.plans.iter().enumerate() {
+        let newest = k + 1 == n;
+        let style = if newest { plan_color.stroke_width(3) } else { plan_color.mix(0.3).stroke_width(1) };
+        let s = chart.draw_series(LineSeries::new(p.points.iter().map(|q| (q[0], q[1])), style)).map_err(draw_err(out))?;
+        if text && newest {
+            s.label(format!("planned route (newest of {n} plans; older faint)")).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], plan_color.stroke_width(3)));
+        }
+    }
+    let path: Vec<(f64, f64)> = ep.trace.iter().filter(|t| t.episode == ep.episode).map(|t| (t.x, t.y)).collect();
+    let s = chart.draw_series(LineSeries::new(path, COLORS[0].stroke_width(2))).map_err(draw_err(out))?;
+    if text {
+        s.label("driven path").legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], COLORS[0].stroke_width(2)));
+    }
+    let mut subs: Vec<(f64, f64)> = ep.subgoals.iter().map(|g| (g.policy_goal_odom[0], g.policy_goal_odom[1])).collect();
+    subs.dedup();
+    let sub_color = COLORS[3];
+    let s = chart.draw_series(subs.into_iter().map(|p| Circle::new(p, 2, sub_color.filled()))).map_err(draw_err(out))?;
+    if text {
+        s.label("subgoals fed to the policy").legend(move |(x, y)| Circle::new((x + 9, y), 3, sub_color.filled()));
+    }
+    // The trace's first pose is the start (the episode may have run with other task options).
+    let start = ep.trace.iter().find(|t| t.episode == ep.episode).map_or((sim.start.x, sim.start.y), |t| (t.x, t.y));
+    chart.draw_series(std::iter::once(Circle::new(start, 6, GREEN.filled()))).map_err(draw_err(out))?;
+    let g = ep.goal;
+    chart.draw_series(std::iter::once(Circle::new((g[0], g[1]), 6, RED.filled()))).map_err(draw_err(out))?;
+    chart.draw_series(std::iter::once(PathElement::new(vec![(g[0], g[1]), (g[0] + 0.35 * g[2].cos(), g[1] + 0.35 * g[2].sin())], RED.stroke_width(2)))).map_err(draw_err(out))?;
+    if text {
+        chart.configure_series_labels().position(SeriesLabelPosition::UpperLeft).background_style(WHITE.mix(0.85)).border_style(BLACK).draw().map_err(draw_err(out))?;
     }
     root.present().map_err(draw_err(out))?;
     Ok(())

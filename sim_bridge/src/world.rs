@@ -49,8 +49,8 @@ pub enum WorldError {
     Parse { path: PathBuf, message: String },
     #[error("world file {path}: field `{field}` is invalid: {message}")]
     Invalid { path: PathBuf, field: String, message: String },
-    #[error("map {path}: {message}")]
-    Map { path: PathBuf, message: String },
+    #[error(transparent)]
+    Map(#[from] MapError),
     #[error("world {name:?} not found in {dir} (known: {known})")]
     NotFound { name: String, dir: PathBuf, known: String },
     #[error("no worlds folder: none beside the binary (config/worlds of a checkout or install) and E2ENAV_WORLDS is not set; pass --worlds-dir")]
@@ -185,139 +185,8 @@ pub struct WorldSpec {
     pub time_limit_s: Option<f64>,
 }
 
-/// A ROS map_server occupancy grid: `occupied[row * width + col]`, row 0 at the bottom (y = origin.y).
-#[derive(Debug, Clone)]
-pub struct OccupancyGrid {
-    pub resolution: f64,
-    pub origin: Vec2,
-    pub width: usize,
-    pub height: usize,
-    pub occupied: Vec<bool>,
-}
-
-#[derive(Debug, Deserialize)]
-struct RawMapYaml {
-    image: PathBuf,
-    resolution: f64,
-    origin: Vec<f64>,
-    #[serde(default)]
-    negate: i32,
-    occupied_thresh: f64,
-    #[serde(default = "default_free")]
-    #[allow(dead_code)]
-    free_thresh: f64,
-}
-fn default_free() -> f64 {
-    0.196
-}
-
-impl OccupancyGrid {
-    /// Load a map_server YAML and its image (PGM or PNG). Cells whose occupancy probability
-    /// exceeds `occupied_thresh` are obstacles; unknown cells count as free.
-    pub fn load(yaml_path: &Path) -> Result<Self, WorldError> {
-        let err = |m: String| WorldError::Map { path: yaml_path.to_path_buf(), message: m };
-        let text = std::fs::read_to_string(yaml_path).map_err(|e| err(format!("cannot read: {e}")))?;
-        let raw: RawMapYaml = serde_norway::from_str(&text).map_err(|e| err(format!("bad YAML: {e}")))?;
-        if !(raw.resolution.is_finite() && raw.resolution > 0.0) {
-            return Err(err(format!("field `resolution` must be > 0, got {}", raw.resolution)));
-        }
-        if raw.origin.len() < 2 || raw.origin.iter().any(|v| !v.is_finite()) {
-            return Err(err(format!("field `origin` must be [x, y, yaw] with finite values, got {:?}", raw.origin)));
-        }
-        if !(0.0..=1.0).contains(&raw.occupied_thresh) {
-            return Err(err(format!("field `occupied_thresh` must be in [0, 1], got {}", raw.occupied_thresh)));
-        }
-        let img_path = yaml_path.parent().unwrap_or(Path::new(".")).join(&raw.image);
-        let img = image::open(&img_path)
-            .map_err(|e| err(format!("field `image`: cannot decode {}: {e}", img_path.display())))?
-            .to_luma8();
-        let (width, height) = (img.width() as usize, img.height() as usize);
-        if width == 0 || height == 0 || width * height > 16_000_000 {
-            return Err(err(format!("image {} has unusable size {width}×{height}", img_path.display())));
-        }
-        let mut occupied = vec![false; width * height];
-        for (x, y, p) in img.enumerate_pixels() {
-            let v = p.0[0] as f64 / 255.0;
-            let occ = if raw.negate != 0 { v } else { 1.0 - v };
-            // Image row 0 is the top of the map; grid row 0 is the bottom.
-            let row = height - 1 - y as usize;
-            occupied[row * width + x as usize] = occ > raw.occupied_thresh;
-        }
-        Ok(Self { resolution: raw.resolution, origin: Vec2::new(raw.origin[0], raw.origin[1]), width, height, occupied })
-    }
-
-    pub fn is_occupied_cell(&self, col: i64, row: i64) -> bool {
-        col >= 0 && row >= 0 && (col as usize) < self.width && (row as usize) < self.height && self.occupied[row as usize * self.width + col as usize]
-    }
-
-    fn cell_of(&self, p: Vec2) -> (i64, i64) {
-        (((p.x - self.origin.x) / self.resolution).floor() as i64, ((p.y - self.origin.y) / self.resolution).floor() as i64)
-    }
-
-    /// Exact ray cast against the occupied cells' squares (Amanatides–Woo traversal).
-    pub fn ray_hit(&self, origin: Vec2, dir: Vec2, max: f64) -> Option<f64> {
-        let (mut cx, mut cy) = self.cell_of(origin);
-        if self.is_occupied_cell(cx, cy) {
-            return Some(0.0);
-        }
-        let r = self.resolution;
-        let step_x = if dir.x > 0.0 { 1 } else { -1 };
-        let step_y = if dir.y > 0.0 { 1 } else { -1 };
-        let next_bx = self.origin.x + (cx + if dir.x > 0.0 { 1 } else { 0 }) as f64 * r;
-        let next_by = self.origin.y + (cy + if dir.y > 0.0 { 1 } else { 0 }) as f64 * r;
-        let mut t_max_x = if dir.x.abs() > 1e-12 { (next_bx - origin.x) / dir.x } else { f64::INFINITY };
-        let mut t_max_y = if dir.y.abs() > 1e-12 { (next_by - origin.y) / dir.y } else { f64::INFINITY };
-        let t_dx = if dir.x.abs() > 1e-12 { r / dir.x.abs() } else { f64::INFINITY };
-        let t_dy = if dir.y.abs() > 1e-12 { r / dir.y.abs() } else { f64::INFINITY };
-        loop {
-            let t = if t_max_x < t_max_y {
-                cx += step_x;
-                let t = t_max_x;
-                t_max_x += t_dx;
-                t
-            } else {
-                cy += step_y;
-                let t = t_max_y;
-                t_max_y += t_dy;
-                t
-            };
-            if t > max {
-                return None;
-            }
-            if cx < -1 || cy < -1 || cx > self.width as i64 || cy > self.height as i64 {
-                return None;
-            }
-            if self.is_occupied_cell(cx, cy) {
-                return Some(t);
-            }
-        }
-    }
-
-    /// Exact distance from `p` to the nearest occupied square within `search` metres
-    /// (returns `search` when none is that close).
-    pub fn distance(&self, p: Vec2, search: f64) -> f64 {
-        let (cx, cy) = self.cell_of(p);
-        let n = (search / self.resolution).ceil() as i64 + 1;
-        let mut best = search;
-        for row in (cy - n)..=(cy + n) {
-            for col in (cx - n)..=(cx + n) {
-                if !self.is_occupied_cell(col, row) {
-                    continue;
-                }
-                let x0 = self.origin.x + col as f64 * self.resolution;
-                let y0 = self.origin.y + row as f64 * self.resolution;
-                let dx = (x0 - p.x).max(0.0).max(p.x - (x0 + self.resolution));
-                let dy = (y0 - p.y).max(0.0).max(p.y - (y0 + self.resolution));
-                best = best.min((dx * dx + dy * dy).sqrt());
-            }
-        }
-        best
-    }
-
-    pub fn bounds(&self) -> (Vec2, Vec2) {
-        (self.origin, self.origin + Vec2::new(self.width as f64, self.height as f64) * self.resolution)
-    }
-}
+/// A ROS map_server occupancy grid (the one loader and writer, in the planning crate).
+pub use e2enav_planning::map_server::{MapError, OccupancyGrid};
 
 impl WorldSpec {
     /// Load and validate a world file.
@@ -430,6 +299,16 @@ impl WorldSpec {
             }
         }
         Ok(Self { name: raw.name, description: raw.description, bounds, polygons, circles, random, map, tasks, time_limit_s: raw.time_limit_s })
+    }
+
+    /// The world rasterised as a map_server map (the simulation's stand-in for a building's
+    /// map): its static geometry only, since random obstacles are re-drawn per episode and a
+    /// map does not know them. A cell is occupied where an obstacle comes within half a cell
+    /// of its centre, so every obstacle at least one cell wide keeps a cell.
+    pub fn export_map(&self, resolution: f64) -> OccupancyGrid {
+        let world = World::from_parts(self.name.clone(), self.bounds, self.polygons.clone(), self.circles.clone(), self.map.clone());
+        let reach = 0.5 * resolution - 1e-9;
+        OccupancyGrid::rasterise(self.bounds.0, self.bounds.1, resolution, |p| world.clearance_capped(p, resolution) < reach)
     }
 
     /// Build the concrete world for a layout seed: static geometry plus freshly drawn
@@ -713,6 +592,30 @@ mod tests {
         assert!((t - 0.45 / d.x).abs() < 1e-9, "{t}");
         assert!(g.ray_hit(Vec2::new(0.25, 0.25), Vec2::new(-1.0, 0.0), 5.0).is_none());
         assert!((g.distance(Vec2::new(0.5, 0.5), 2.0) - 0.2).abs() < 1e-9);
+    }
+
+    #[test]
+    fn an_exported_map_holds_the_static_geometry_and_loads_back() {
+        let spec = parse("name = \"m\"\nsize = [4, 3]\n[[circle]]\ncenter = [1.0, 1.5]\nradius = 0.2\n[[wall]]\nfrom = [3.0, 0.0]\nto = [3.0, 2.0]\n[[random]]\nkind = \"person\"\ncount = 3\n").unwrap();
+        let map = spec.export_map(0.05);
+        assert_eq!((map.width, map.height), (80, 60));
+        let occ = |x: f64, y: f64| {
+            let (c, r) = map.cell_of(Vec2::new(x, y));
+            map.is_occupied_cell(c, r)
+        };
+        assert!(occ(1.0, 1.5) && occ(1.15, 1.5) && !occ(1.3, 1.5), "the circle, not beyond it");
+        assert!(occ(3.0, 1.0) && !occ(3.0, 2.3) && !occ(3.15, 1.0), "the wall (0.1 m thick) and its open end");
+        assert!(occ(0.01, 1.5) && occ(2.0, 2.99) && !occ(2.0, 1.0), "outer walls, open floor");
+        // Random obstacles are no part of a map: only the static cells.
+        let statics = map.occupied.iter().filter(|&&o| o).count();
+        assert_eq!(spec.export_map(0.05).occupied.iter().filter(|&&o| o).count(), statics);
+        // A map world exports its own cells at its resolution, cell for cell.
+        let dir = std::env::temp_dir().join(format!("sim_bridge_export_{}", std::process::id()));
+        map.write(&dir.join("m.yaml")).unwrap();
+        std::fs::write(dir.join("w.toml"), "name = \"w\"\n[map]\nyaml = \"m.yaml\"\n").unwrap();
+        let again = WorldSpec::load(&dir.join("w.toml")).unwrap().export_map(0.05);
+        assert_eq!(again.occupied, map.occupied);
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]

@@ -47,6 +47,8 @@ pub struct TickResult {
     /// The goal the policy was given, in the robot frame: the route layer's subgoal, or the
     /// real goal without one.
     pub policy_goal: [f64; 3],
+    /// The same in the odom frame.
+    pub policy_goal_odom: [f64; 3],
 }
 
 pub struct Controller {
@@ -98,6 +100,7 @@ impl Controller {
             guard_ns: 0,
             plan_ns: 0,
             policy_goal: [0.0; 3],
+            policy_goal_odom: [0.0; 3],
         };
         // A new goal (or none) resets the sequence and the goal checker.
         let new_goal = r.goal_id != self.goal_id;
@@ -146,7 +149,13 @@ impl Controller {
             self.progress.pause();
         } else {
             let already_failed = self.progress.failed();
-            match self.progress.update(&self.progress_cfg, now_ns, goal_robot[0].hypot(goal_robot[1])) {
+            // With the route layer: what is left of the route (a detour away from the goal is
+            // progress along it); without: the straight line.
+            let distance = match self.route.as_ref() {
+                Some((route, _)) => route.distance_to_go((odom.x, odom.y), (goal.x, goal.y), goal.id),
+                None => goal_robot[0].hypot(goal_robot[1]),
+            };
+            match self.progress.update(&self.progress_cfg, now_ns, distance) {
                 Progress::Ok => {}
                 Progress::Stalled { .. } => {
                     self.stalls += 1;
@@ -165,7 +174,7 @@ impl Controller {
         }
         // The policy's goal: a subgoal along the route when the layer is on (the guards keep
         // the real goal: the goal checker judges arrival there).
-        let policy_goal = match self.route.as_mut() {
+        let sub = match self.route.as_mut() {
             Some((route, planner)) => {
                 let view = ScanView { ranges: &scan.ranges, angle_min: scan.angle_min, angle_increment: scan.angle_increment, range_min: scan.range_min, range_max: scan.range_max };
                 let before = route.plans;
@@ -173,11 +182,13 @@ impl Controller {
                 if route.plans > before {
                     r.plan_ns = route.last_plan_ns.max(1);
                 }
-                goal_in_robot_frame((odom.x, odom.y, odom.theta), sub)
+                sub
             }
-            None => goal_robot,
+            None => (goal.x, goal.y, goal.theta),
         };
+        let policy_goal = if self.route.is_some() { goal_in_robot_frame((odom.x, odom.y, odom.theta), sub) } else { goal_robot };
         r.policy_goal = policy_goal;
+        r.policy_goal_odom = [sub.0, sub.1, sub.2];
         let guard_input = GuardInput {
             goal_robot,
             ranges: &scan.ranges,
@@ -240,6 +251,12 @@ impl Controller {
 
     pub fn route(&self) -> Option<&RouteLayer> {
         self.route.as_ref().map(|(r, _)| r)
+    }
+
+    /// The path the route layer adopted since the last call, in the planner's buffer (see
+    /// [`RouteLayer::take_new_path`]).
+    pub fn take_new_path(&mut self) -> Option<Vec<[f64; 2]>> {
+        self.route.as_mut().and_then(|(r, _)| r.take_new_path())
     }
 }
 

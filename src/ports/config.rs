@@ -2,7 +2,9 @@
 //! units and ranges checked. Relative paths are relative to the config file.
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
+use e2enav_planning::map_server::{MapError, OccupancyGrid};
 use serde::Deserialize;
 
 use crate::core::guards::{GuardsConfig, Limits, RawGuards};
@@ -128,6 +130,8 @@ struct RawRoute {
     penalty: f64,
     lookahead_m: f64,
     replan_period_s: f64,
+    /// Prior map (map_server YAML, relative to this file); "" = none.
+    map: String,
 }
 
 #[derive(Debug, Deserialize)]
@@ -149,6 +153,8 @@ struct RawTelemetry {
     summary: String,
     /// MCAP recording of every tick's inputs and outputs ("" = off).
     recording: String,
+    /// JSON-lines file of the route layer's plans ("" = off).
+    plans: String,
     print_summary: bool,
 }
 
@@ -168,8 +174,11 @@ pub struct Config {
     pub guards: GuardsConfig,
     pub progress: ProgressConfig,
     pub route: RouteConfig,
+    /// The route layer's prior map (`route.map`, `--route-map`), loaded with the config.
+    pub route_map: Option<RouteMap>,
     pub telemetry_records: Option<PathBuf>,
     pub telemetry_summary: Option<PathBuf>,
+    pub telemetry_plans: Option<PathBuf>,
     pub recording: Option<PathBuf>,
     pub print_summary: bool,
     pub realtime: crate::ports::realtime::RealtimeSettings,
@@ -177,6 +186,26 @@ pub struct Config {
     /// line (`--allow-untrained`), never from a config file, so a robot cannot drive on an
     /// untrained export by accident.
     pub allow_untrained: bool,
+}
+
+/// A prior map for the route layer: its file and its cells (shared, loaded once). Its frame
+/// is taken as the odom frame.
+#[derive(Debug, Clone)]
+pub struct RouteMap {
+    pub path: PathBuf,
+    pub grid: Arc<OccupancyGrid>,
+}
+
+impl RouteMap {
+    pub fn load(path: &Path) -> Result<Self, MapError> {
+        Ok(Self { path: path.to_path_buf(), grid: Arc::new(OccupancyGrid::load(path)?) })
+    }
+}
+
+impl serde::Serialize for RouteMap {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        self.path.serialize(s)
+    }
 }
 
 impl Config {
@@ -234,6 +263,19 @@ impl Config {
             lookahead_m: check("route.lookahead_m", ro.lookahead_m, 0.3, 3.0, "m (inside the policies' training range, goals ≤ 3 m)")?,
             replan_period_ns: (check("route.replan_period_s", ro.replan_period_s, 0.1, 60.0, "s")? * 1e9).round() as u64,
         };
+        let route_map = match ro.map.as_str() {
+            "" => None,
+            m => {
+                let bad = |expected: String| ConfigError::Invalid { path: path.to_path_buf(), key: "route.map".into(), value: format!("{m:?}"), expected };
+                let map = RouteMap::load(&base.join(m)).map_err(|e| bad(format!("a ROS map_server YAML with a readable image, relative to the config file ({e})")))?;
+                let (lo, hi) = map.grid.bounds();
+                let cells = ((hi.x - lo.x) / resolution_m).ceil() * ((hi.y - lo.y) / resolution_m).ceil();
+                if cells > e2enav_planning::map_server::MAX_CELLS as f64 {
+                    return Err(bad(format!("a map of at most {} cells at route.resolution_m = {resolution_m} m (this one has {cells})", e2enav_planning::map_server::MAX_CELLS)));
+                }
+                Some(map)
+            }
+        };
         let r = &raw.realtime;
         // The machine's CPUs, not this process's affinity mask: an `isolcpus=` CPU is valid.
         let online = crate::ports::realtime::present_cpus();
@@ -267,8 +309,10 @@ impl Config {
             guards,
             progress,
             route,
+            route_map,
             telemetry_records: opt_path(&raw.telemetry.records),
             telemetry_summary: opt_path(&raw.telemetry.summary),
+            telemetry_plans: opt_path(&raw.telemetry.plans),
             recording: opt_path(&raw.telemetry.recording),
             print_summary: raw.telemetry.print_summary,
             realtime: crate::ports::realtime::RealtimeSettings { cpu, fifo_priority, lock_memory: r.lock_memory, cpu_dma_latency_us },
@@ -325,5 +369,26 @@ mod tests {
         assert!(e.contains("realtime.fifo_priority") && e.contains("150") && e.contains("[1, 99]"), "{e}");
         let e = Config::parse(&shipped().replace("cpu = -1", "cpu = 4096"), p).unwrap_err().to_string();
         assert!(e.contains("realtime.cpu") && e.contains("4096"), "{e}");
+    }
+
+    #[test]
+    fn the_route_map_is_loaded_relative_to_the_config_and_a_bad_one_is_refused() {
+        let dir = std::env::temp_dir().join(format!("e2enav_config_map_{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let cfg = dir.join("robot/runtime.toml");
+        let map = OccupancyGrid { resolution: 0.1, origin: e2enav_planning::Vec2::new(-1.0, 2.0), width: 30, height: 20, occupied: (0..600).map(|i| i % 7 == 0).collect() };
+        map.write(&dir.join("maps/floor.yaml")).unwrap();
+        std::fs::create_dir_all(dir.join("robot")).unwrap();
+        assert_eq!(Config::parse(&shipped(), &cfg).unwrap().route_map.map(|m| m.path), None, "the shipped config has none");
+        let with = |m: &str| Config::parse(&shipped().replace("map = \"\"", &format!("map = {m:?}")), &cfg);
+        let got = with("../maps/floor.yaml").unwrap().route_map.expect("a prior map");
+        assert_eq!(got.path, dir.join("robot/../maps/floor.yaml"));
+        assert_eq!(*got.grid, map);
+        let e = with("../maps/none.yaml").unwrap_err().to_string();
+        assert!(e.contains("runtime.toml") && e.contains("route.map") && e.contains("none.yaml") && e.contains("cannot read"), "{e}");
+        std::fs::write(dir.join("maps/floor.yaml"), "image: floor.pgm\nresolution: -1\norigin: [0, 0, 0]\noccupied_thresh: 0.65\n").unwrap();
+        let e = with("../maps/floor.yaml").unwrap_err().to_string();
+        assert!(e.contains("route.map") && e.contains("field `resolution`"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -3,12 +3,13 @@
 //! allocated at start-up; the newest result comes back over a bounded crossbeam channel and
 //! the tick takes it with `try_recv` (lock-free, never waits).
 
+use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::Instant;
 
 use crossbeam_channel::{bounded, Receiver, Sender, TryRecvError};
 
-use crate::core::route::{plan, PlanRequest, PlanResult, PlannerPort, RouteConfig};
+use crate::core::route::{plan, PlanRequest, PlanResult, PlannerPort, PriorMap, RouteConfig};
 
 pub struct ThreadPlanner {
     to_thread: Option<Sender<PlanRequest>>,
@@ -18,13 +19,14 @@ pub struct ThreadPlanner {
 }
 
 impl ThreadPlanner {
-    pub fn start(cfg: RouteConfig) -> std::io::Result<Self> {
+    /// Start the thread; it plans on `prior` too when given (shared, never copied).
+    pub fn start(cfg: RouteConfig, prior: Option<Arc<PriorMap>>) -> std::io::Result<Self> {
         let (to_thread, requests) = bounded::<PlanRequest>(1);
         let (results, from_thread) = bounded::<(PlanResult, PlanRequest)>(1);
         let handle = std::thread::Builder::new().name("planner".into()).spawn(move || {
             for req in requests.iter() {
                 let t0 = Instant::now();
-                let path = plan(&req, &cfg);
+                let path = plan(&req, &cfg, prior.as_deref());
                 let result = PlanResult { path, goal_id: req.goal_id, plan_ns: t0.elapsed().as_nanos() as u64 };
                 if results.send((result, req)).is_err() {
                     break;
@@ -77,7 +79,7 @@ mod tests {
     #[test]
     fn plans_on_its_thread_and_hands_results_back_without_blocking() {
         let cfg = RouteConfig { enabled: true, window_m: 10.0, ..RouteConfig::default() };
-        let mut p = ThreadPlanner::start(cfg).unwrap();
+        let mut p = ThreadPlanner::start(cfg, None).unwrap();
         assert!(p.poll().is_none());
         assert!(p.request(&mut |req| {
             req.origin = [-5.0, -5.0];

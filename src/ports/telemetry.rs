@@ -1,7 +1,8 @@
 //! Telemetry off the hot path: the loop sends one fixed-size [`TickRecord`] per tick over a
 //! bounded crossbeam channel (no allocation); a writer thread appends JSON lines (flushed per
 //! record, so a killed process leaves a readable file) and keeps HdrHistograms, summarised
-//! at exit as a table and as JSON.
+//! at exit as a table and as JSON. Route plans go over the same channel in the planner's own
+//! buffer (moved, not copied) to a second JSON-lines file (`--plans`).
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -41,6 +42,8 @@ pub struct TickRecord {
     pub plan_ns: u64,
     /// The goal the policy got, robot frame (the route layer's subgoal, or the goal).
     pub policy_goal: [f64; 3],
+    /// The same in the odom frame (`e2enav_msgs::files::SubgoalLine`).
+    pub policy_goal_odom: [f64; 3],
     pub policy_v: f64,
     pub policy_w: f64,
     pub v: f64,
@@ -51,9 +54,16 @@ pub struct TickRecord {
     pub source: &'static str,
 }
 
+/// What the writer thread receives.
+enum Message {
+    Tick(TickRecord),
+    /// A path the route layer adopted on `tick` (the planner's buffer).
+    Plan { tick: u64, goal_id: u64, points: Vec<[f64; 2]> },
+}
+
 /// The loop's end of the telemetry channel.
 pub struct TelemetrySink {
-    tx: Option<Sender<TickRecord>>,
+    tx: Option<Sender<Message>>,
     pub dropped: u64,
     handle: Option<JoinHandle<std::io::Result<Summary>>>,
 }
@@ -89,27 +99,37 @@ fn values(r: &TickRecord) -> [u64; 9] {
 }
 
 impl TelemetrySink {
-    /// Start the writer thread. `records`: JSON-lines path (None = histograms only).
-    pub fn start(records: Option<PathBuf>) -> std::io::Result<Self> {
-        let (tx, rx) = bounded::<TickRecord>(4096);
-        let mut file = match &records {
-            Some(p) => {
-                if let Some(dir) = p.parent() {
-                    std::fs::create_dir_all(dir)?;
-                }
-                Some(std::io::BufWriter::new(std::fs::File::create(p)?))
+    /// Start the writer thread. `records`: JSON-lines path (None = histograms only);
+    /// `plans`: JSON-lines path for the route layer's plans (None = not written).
+    pub fn start(records: Option<PathBuf>, plans: Option<PathBuf>) -> std::io::Result<Self> {
+        let (tx, rx) = bounded::<Message>(4096);
+        let create = |p: &Option<PathBuf>| -> std::io::Result<Option<std::io::BufWriter<std::fs::File>>> {
+            let Some(p) = p else { return Ok(None) };
+            if let Some(dir) = p.parent() {
+                std::fs::create_dir_all(dir)?;
             }
-            None => None,
+            Ok(Some(std::io::BufWriter::new(std::fs::File::create(p)?)))
         };
-        let handle = std::thread::Builder::new().name("telemetry".into()).spawn(move || writer(rx, file.as_mut()))?;
+        let (mut file, mut plan_file) = (create(&records)?, create(&plans)?);
+        let handle = std::thread::Builder::new().name("telemetry".into()).spawn(move || writer(rx, file.as_mut(), plan_file.as_mut()))?;
         Ok(Self { tx: Some(tx), dropped: 0, handle: Some(handle) })
     }
 
     /// Hand a record to the writer; never blocks, never allocates. A full channel drops the
     /// record and counts it (reported in the summary).
     pub fn send(&mut self, r: TickRecord) {
+        self.push(Message::Tick(r));
+    }
+
+    /// Hand a plan's points to the writer (moved: no allocation, never blocks; dropped and
+    /// counted like a record when the channel is full).
+    pub fn send_plan(&mut self, tick: u64, goal_id: u64, points: Vec<[f64; 2]>) {
+        self.push(Message::Plan { tick, goal_id, points });
+    }
+
+    fn push(&mut self, m: Message) {
         if let Some(tx) = &self.tx {
-            match tx.try_send(r) {
+            match tx.try_send(m) {
                 Ok(()) => {}
                 Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => self.dropped += 1,
             }
@@ -125,11 +145,40 @@ impl TelemetrySink {
     }
 }
 
-fn writer(rx: Receiver<TickRecord>, mut file: Option<&mut std::io::BufWriter<std::fs::File>>) -> std::io::Result<Summary> {
+/// `points` thinned to about `spacing` apart along the path, both ends kept, to the millimetre.
+fn thinned(points: &[[f64; 2]], spacing: f64) -> Vec<[f64; 2]> {
+    let mm = |p: [f64; 2]| [(p[0] * 1e3).round() / 1e3, (p[1] * 1e3).round() / 1e3];
+    let mut out: Vec<[f64; 2]> = points.first().map(|&p| vec![mm(p)]).unwrap_or_default();
+    let mut along = 0.0;
+    for (i, w) in points.windows(2).enumerate() {
+        along += (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]);
+        if along >= spacing - 1e-9 || i + 2 == points.len() {
+            out.push(mm(w[1]));
+            along = 0.0;
+        }
+    }
+    out
+}
+
+type Out<'a> = Option<&'a mut std::io::BufWriter<std::fs::File>>;
+
+fn writer(rx: Receiver<Message>, mut file: Out, mut plan_file: Out) -> std::io::Result<Summary> {
     let mut hists: Vec<Histogram<u64>> = METRICS.iter().map(|_| Histogram::new_with_bounds(1, 3_600_000_000_000, 3).expect("valid bounds")).collect();
     let mut statuses: Vec<u64> = vec![0; CommandStatus::ALL.len()];
     let mut s = Summary::default();
-    for r in rx.iter() {
+    for m in rx.iter() {
+        let r = match m {
+            Message::Tick(r) => r,
+            Message::Plan { tick, goal_id, points } => {
+                if let Some(f) = plan_file.as_mut() {
+                    let line = e2enav_msgs::files::PlanLine { tick, goal_id, points: thinned(&points, e2enav_msgs::files::PLAN_POINT_SPACING_M) };
+                    serde_json::to_writer(&mut **f, &line)?;
+                    f.write_all(b"\n")?;
+                    f.flush()?;
+                }
+                continue;
+            }
+        };
         s.ticks += 1;
         if r.trigger == "scan" {
             s.scan_ticks += 1;
@@ -220,6 +269,7 @@ mod tests {
             scan_to_cmd_ns: 0,
             plan_ns: 0,
             policy_goal: [0.0; 3],
+            policy_goal_odom: [1.5, -2.0, 0.25],
             policy_v: 0.0,
             policy_w: 0.0,
             v: 0.0,
@@ -232,7 +282,7 @@ mod tests {
 
     #[test]
     fn start_up_watchdog_ticks_are_not_counted_as_lateness() {
-        let mut sink = TelemetrySink::start(None).unwrap();
+        let mut sink = TelemetrySink::start(None, None).unwrap();
         sink.send(record(1, "watchdog", 0, 7400)); // before any scan: not a control tick's lateness
         sink.send(record(2, "scan", 1, 90));
         sink.send(record(3, "watchdog", 1, 5000)); // a scan went missing: counted
@@ -243,5 +293,27 @@ mod tests {
         let age = s.metrics.iter().find(|m| m.name == "scan_age").unwrap();
         assert_eq!(age.count, 2, "ages of inputs that never arrived are skipped");
         assert_eq!(s.ticks, 3);
+    }
+
+    #[test]
+    fn records_and_plans_go_to_their_files_in_the_shared_formats() {
+        let dir = std::env::temp_dir().join(format!("e2enav_telemetry_plans_{}", std::process::id()));
+        let (records, plans) = (dir.join("t.jsonl"), dir.join("p.jsonl"));
+        let mut sink = TelemetrySink::start(Some(records.clone()), Some(plans.clone())).unwrap();
+        sink.send(TickRecord { goal_id: 3, ..record(1, "scan", 1, 10) });
+        // A 1.2 m straight path in 5 cm cells, then a corner: thinned to 0.2 m steps.
+        let mut path: Vec<[f64; 2]> = (0..=24).map(|k| [k as f64 * 0.05, 0.0]).collect();
+        path.push([1.2, 0.0500001]);
+        sink.send_plan(1, 3, path);
+        assert_eq!(sink.finish().unwrap().ticks, 1, "plans are no ticks");
+        let ticks: Vec<e2enav_msgs::files::SubgoalLine> = e2enav_msgs::files::read_json_lines(&records).unwrap();
+        assert_eq!(ticks, vec![e2enav_msgs::files::SubgoalLine { tick: 1, goal_id: 3, policy_goal_odom: [1.5, -2.0, 0.25], source: "none".into() }]);
+        let lines: Vec<e2enav_msgs::files::PlanLine> = e2enav_msgs::files::read_json_lines(&plans).unwrap();
+        assert_eq!(lines.len(), 1);
+        let xs: Vec<f64> = lines[0].points.iter().map(|p| p[0]).collect();
+        assert_eq!(xs.len(), 8, "{xs:?}");
+        assert!(xs.windows(2).take(6).all(|w| (w[1] - w[0] - 0.2).abs() < 0.051), "{xs:?}");
+        assert_eq!((lines[0].points[0], *lines[0].points.last().unwrap()), ([0.0, 0.0], [1.2, 0.05]), "both ends, to the mm");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

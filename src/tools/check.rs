@@ -50,6 +50,16 @@ pub fn check(cfg: &Config) -> Result<String, CheckError> {
     } else {
         let _ = writeln!(r, "progress checker off");
     }
+    let ro = &cfg.route;
+    if ro.enabled {
+        let map = match &cfg.route_map {
+            Some(m) => format!("prior map {} ({} × {} cells of {} m, its frame = the odom frame)", m.path.display(), m.grid.width, m.grid.height, m.grid.resolution),
+            None => "no prior map (unknown space is free)".into(),
+        };
+        let _ = writeln!(r, "route layer: {} m rolling window at {} m, subgoals {} m ahead, {map}", ro.window_m, ro.resolution_m, ro.lookahead_m);
+    } else {
+        let _ = writeln!(r, "route layer off");
+    }
     let l = &g.velocity_limiter.limits;
     let _ = writeln!(r, "limits v [{}, {}] m/s, |ω| ≤ {} rad/s, acc {} m/s², {} rad/s²", l.v_min, l.v_max, l.w_max, l.acc_v, l.acc_w);
     let rt = &cfg.realtime;

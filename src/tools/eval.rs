@@ -432,7 +432,35 @@ pub struct EvalJob {
     pub parallel: u64,
     /// Learned policies drive with the route layer on.
     pub route: bool,
+    /// … planning on this prior map too (`--route-map`; implies `route`).
+    pub route_map: Option<PathBuf>,
     pub task: TaskOptions,
+}
+
+/// The route layer's files of a job's first shard (it holds episode 0, the one the route
+/// picture shows): the runtime's per-tick telemetry and its plans.
+pub fn route_files(out_dir: &Path, tag: &str) -> (PathBuf, PathBuf) {
+    (out_dir.join(format!("{tag}.telemetry.jsonl")), out_dir.join(format!("{tag}.plans.jsonl")))
+}
+
+/// `sim_bridge export-map`: the world's static geometry as a map_server map at
+/// `<out_dir>/maps/<world>.yaml` (the route layer's prior map for `--route-map world`).
+pub fn export_world_map(sim_bin: &Path, worlds_dir: Option<&Path>, world: &str, out_dir: &Path) -> Result<PathBuf, EvalError> {
+    let yaml = out_dir.join("maps").join(format!("{}.yaml", world_name(world)?));
+    let mut c = Command::new(sim_bin);
+    if let Some(d) = worlds_dir {
+        c.arg("--worlds-dir").arg(d);
+    }
+    let out = c.args(["export-map", "--world", world, "--out"]).arg(&yaml).stdout(Stdio::null()).stderr(Stdio::piped()).output().map_err(|e| EvalError::Failed { what: "sim_bridge export-map".into(), detail: e.to_string() })?;
+    if !out.status.success() {
+        return Err(EvalError::Failed { what: format!("sim_bridge export-map --world {world}"), detail: String::from_utf8_lossy(&out.stderr).trim().to_string() });
+    }
+    Ok(yaml)
+}
+
+/// The name of a job's output files: `<policy>_<guarded|raw>_<world>`.
+pub fn tag_of(job: &EvalJob) -> Result<String, EvalError> {
+    Ok(format!("{}_{}_{}", job.policy.name(), if job.guards { "guarded" } else { "raw" }, world_name(&job.world)?))
 }
 
 /// Run one job through the real processes; returns its metrics.
@@ -443,7 +471,7 @@ pub struct EvalJob {
 /// run's (`tests/closed_loop.rs` checks it); only the wall time changes.
 pub fn run_job(job: &EvalJob, sim_bin: &Path, on_episode: &(dyn Fn(u64) + Sync)) -> Result<Metrics, EvalError> {
     let world = world_name(&job.world)?;
-    let tag = format!("{}_{}_{}", job.policy.name(), if job.guards { "guarded" } else { "raw" }, world);
+    let tag = tag_of(job)?;
     std::fs::create_dir_all(&job.out_dir).map_err(|e| EvalError::Read { path: job.out_dir.clone(), message: e.to_string() })?;
     let report = job.out_dir.join(format!("{tag}.episodes.jsonl"));
     let trace = job.out_dir.join(format!("{tag}.trace.jsonl"));
@@ -507,8 +535,15 @@ fn run_shard(job: &EvalJob, sim_bin: &Path, name: &str, first: u64, count: u64, 
             if !job.guards {
                 c.arg("--no-guards");
             }
-            if job.route {
+            if job.route || job.route_map.is_some() {
                 c.arg("--route");
+                if let Some(m) = &job.route_map {
+                    c.arg("--route-map").arg(m);
+                }
+                if first == 0 {
+                    let (telemetry, plans) = route_files(&job.out_dir, &tag_of(job)?);
+                    c.arg("--telemetry").arg(telemetry).arg("--plans").arg(plans);
+                }
             }
             if let Some(s) = job.startup {
                 c.args(["--startup", s.name()]);

@@ -5,6 +5,9 @@
 //! - [`obstacles`]: a rolling occupancy grid in the odom frame, recentred on the robot, that
 //!   marks what the lidar has seen (returns) and clears what it has seen through (the rays).
 //!   Unknown space counts as free: the layer works without a prior map (the BARN setting).
+//! - [`prior`]: an optional prior map (`[route] map`, a map_server map; its frame is taken as
+//!   the odom frame) under the rolling layer: plans cover the map's extent ∪ the window, and
+//!   keep clear of both the map's obstacles and what the lidar has seen.
 //! - [`plan`]: A* on that grid, inflated by the footprint with a cost that grows near
 //!   obstacles (`e2enav_planning`, the planner the simulator's expert uses). It runs on a
 //!   planner thread ([`PlannerPort`], implemented in `ports::planner`): the tick hands it a
@@ -15,12 +18,16 @@
 //! Pure: the caller passes time, pose and scan; the thread lives in the ports.
 
 pub mod obstacles;
+pub mod prior;
 pub mod subgoal;
+
+use std::sync::Arc;
 
 use e2enav_planning::{clearance_from_occupancy, NavGrid, Vec2};
 use serde::Serialize;
 
 use obstacles::ObstacleGrid;
+pub use prior::PriorMap;
 
 /// Validated `[route]`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -78,21 +85,52 @@ pub struct PlanResult {
 }
 
 /// Plan on a request (runs on the planner thread; allocates there, never on the tick).
-/// A goal outside the window is replaced by the nearest point inside it (unknown space is
-/// free, so the path heads that way and is extended as the window rolls).
-pub fn plan(req: &PlanRequest, cfg: &RouteConfig) -> Option<Vec<[f64; 2]>> {
+/// The grid is the rolling window, or with a prior map the window ∪ the map's extent, the
+/// clearance there the smaller of the two layers'. A goal outside that grid is replaced by
+/// the nearest point inside it (unknown space is free, so the path heads that way and is
+/// extended as the window rolls).
+pub fn plan(req: &PlanRequest, cfg: &RouteConfig, prior: Option<&PriorMap>) -> Option<Vec<[f64; 2]>> {
     let n = req.cells;
-    let origin = Vec2::new(req.origin[0], req.origin[1]);
-    let size = n as f64 * req.resolution;
+    let window = clearance_from_occupancy(&req.occupied, n, n, req.resolution, NavGrid::CAP);
+    let grid = match prior {
+        None => NavGrid::from_clearance(Vec2::new(req.origin[0], req.origin[1]), req.resolution, n, n, window),
+        Some(m) => {
+            // Both layers lie on one lattice (the window is anchored at the map's corner):
+            // the window's offset from the map in whole cells.
+            let off = |o: f64, mo: f64| ((o - mo) / req.resolution).round() as i64;
+            let (ox, oy) = (off(req.origin[0], m.origin[0]), off(req.origin[1], m.origin[1]));
+            let (lx, ly) = (ox.min(0), oy.min(0));
+            let (hx, hy) = ((ox + n as i64).max(m.width as i64), (oy + n as i64).max(m.height as i64));
+            let (w, h) = ((hx - lx) as usize, (hy - ly) as usize);
+            let mut clearance = vec![NavGrid::CAP as f32; w * h];
+            for r in 0..m.height {
+                let row = (r as i64 - ly) as usize * w + (-lx) as usize;
+                clearance[row..row + m.width].copy_from_slice(&m.clearance[r * m.width..(r + 1) * m.width]);
+            }
+            for r in 0..n {
+                let row = (oy - ly + r as i64) as usize * w + (ox - lx) as usize;
+                for (c, v) in clearance[row..row + n].iter_mut().zip(&window[r * n..(r + 1) * n]) {
+                    *c = c.min(*v);
+                }
+            }
+            let origin = Vec2::new(m.origin[0] + lx as f64 * req.resolution, m.origin[1] + ly as f64 * req.resolution);
+            NavGrid::from_clearance(origin, req.resolution, w, h, clearance)
+        }
+    };
     let margin = 2.0 * req.resolution;
-    let clamp = |v: f64, o: f64| v.clamp(o + margin, o + size - margin);
-    let goal = Vec2::new(clamp(req.goal[0], origin.x), clamp(req.goal[1], origin.y));
+    let clamp = |v: f64, o: f64, cells: usize| v.clamp(o + margin, o + cells as f64 * req.resolution - margin);
+    let goal = Vec2::new(clamp(req.goal[0], grid.origin.x, grid.width), clamp(req.goal[1], grid.origin.y, grid.height));
     let start = Vec2::new(req.start[0], req.start[1]);
-    let clearance = clearance_from_occupancy(&req.occupied, n, n, req.resolution, NavGrid::CAP);
-    let grid = NavGrid::from_clearance(origin, req.resolution, n, n, clearance);
     // A start already inside the clearance (pressed against an obstacle) may still leave.
     let path = grid.astar(start, goal, cfg.min_clearance_m, cfg.inflation_m, cfg.penalty).or_else(|| grid.astar(start, goal, cfg.min_clearance_m * 0.5, cfg.inflation_m, cfg.penalty))?;
     Some(path.points.iter().map(|p| [p.x, p.y]).collect())
+}
+
+/// Length of `path` from its point nearest to `pos` to its end, plus the step to that point.
+fn remaining(path: &[[f64; 2]], pos: (f64, f64)) -> f64 {
+    let j = subgoal::nearest_index(path, (pos.0, pos.1, 0.0));
+    let along: f64 = path[j..].windows(2).map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1])).sum();
+    along + (path[j][0] - pos.0).hypot(path[j][1] - pos.1)
 }
 
 /// The planner as the core sees it. `ports::planner::ThreadPlanner` runs [`plan`] on a thread
@@ -108,20 +146,21 @@ pub trait PlannerPort {
 /// Plans synchronously inside `request` (deterministic: for tests and replays).
 pub struct InlinePlanner {
     cfg: RouteConfig,
+    prior: Option<Arc<PriorMap>>,
     buf: PlanRequest,
     done: Option<PlanResult>,
 }
 
 impl InlinePlanner {
-    pub fn new(cfg: RouteConfig) -> Self {
-        Self { cfg, buf: PlanRequest::for_config(&cfg), done: None }
+    pub fn new(cfg: RouteConfig, prior: Option<Arc<PriorMap>>) -> Self {
+        Self { cfg, prior, buf: PlanRequest::for_config(&cfg), done: None }
     }
 }
 
 impl PlannerPort for InlinePlanner {
     fn request(&mut self, fill: &mut dyn FnMut(&mut PlanRequest)) -> bool {
         fill(&mut self.buf);
-        self.done = Some(PlanResult { path: plan(&self.buf, &self.cfg), goal_id: self.buf.goal_id, plan_ns: 0 });
+        self.done = Some(PlanResult { path: plan(&self.buf, &self.cfg, self.prior.as_deref()), goal_id: self.buf.goal_id, plan_ns: 0 });
         true
     }
     fn poll(&mut self) -> Option<PlanResult> {
@@ -138,6 +177,11 @@ pub struct RouteLayer {
     path_goal_id: u64,
     last_request_ns: Option<u64>,
     replan_now: bool,
+    /// The planner's buffer of the newest path, kept for [`RouteLayer::take_new_path`].
+    new_path: Option<Vec<[f64; 2]>>,
+    /// Added to the path's remaining length so that [`RouteLayer::distance_to_go`] does not
+    /// jump when a new path replaces the old one (m).
+    to_go_offset: f64,
     /// Plans received, and of those without a path.
     pub plans: u64,
     pub plans_failed: u64,
@@ -146,8 +190,35 @@ pub struct RouteLayer {
 }
 
 impl RouteLayer {
-    pub fn new(cfg: RouteConfig) -> Self {
-        Self { cfg, grid: ObstacleGrid::new(&cfg), path: Vec::with_capacity(4096), path_goal_id: 0, last_request_ns: None, replan_now: true, plans: 0, plans_failed: 0, last_plan_ns: 0 }
+    /// `prior`: the map the planner plans on as well (the rolling grid then shares its cell
+    /// lattice, and the path buffer is sized for paths across it).
+    pub fn new(cfg: RouteConfig, prior: Option<&PriorMap>) -> Self {
+        let window = ObstacleGrid::cells_for(&cfg);
+        let (grid, capacity) = match prior {
+            None => (ObstacleGrid::new(&cfg), 4096),
+            // A grid path has at most a point per cell it crosses; 4 × (w + h) covers detours.
+            Some(m) => (ObstacleGrid::anchored(&cfg, m.origin), (4 * (m.width + m.height + 2 * window)).max(4096)),
+        };
+        Self { cfg, grid, path: Vec::with_capacity(capacity), path_goal_id: 0, last_request_ns: None, replan_now: true, new_path: None, to_go_offset: 0.0, plans: 0, plans_failed: 0, last_plan_ns: 0 }
+    }
+
+    /// How far the robot still has to go, for the progress checker: the length of the path
+    /// from its point nearest to the robot on (plus the step to it), or the straight line
+    /// while there is no path for `goal_id`. Continuous across replans (each new path is
+    /// offset to the old one's value at the pose it arrived at), so a detour the map or the
+    /// lidar forces is progress as long as the robot moves along it, and a robot that circles
+    /// or stands still gains nothing from new plans.
+    pub fn distance_to_go(&self, pos: (f64, f64), goal: (f64, f64), goal_id: u64) -> f64 {
+        if self.path_goal_id != goal_id || self.path.is_empty() {
+            return (goal.0 - pos.0).hypot(goal.1 - pos.1);
+        }
+        remaining(&self.path, pos) + self.to_go_offset
+    }
+
+    /// The newest path as the planner handed it over, once (for telemetry: moving it on
+    /// costs no allocation on the tick). `None` when no new path arrived since the last call.
+    pub fn take_new_path(&mut self) -> Option<Vec<[f64; 2]>> {
+        self.new_path.take()
     }
 
     pub fn config(&self) -> &RouteConfig {
@@ -158,6 +229,7 @@ impl RouteLayer {
     pub fn reset(&mut self) {
         self.path.clear();
         self.path_goal_id = 0;
+        self.to_go_offset = 0.0;
         self.replan_now = true;
     }
 
@@ -186,9 +258,12 @@ impl RouteLayer {
                 self.last_plan_ns = r.plan_ns;
                 match r.path {
                     Some(p) => {
+                        let before = self.distance_to_go((pose.0, pose.1), (goal.0, goal.1), goal_id);
                         self.path.clear();
                         self.path.extend_from_slice(&p);
                         self.path_goal_id = goal_id;
+                        self.to_go_offset = before - remaining(&self.path, (pose.0, pose.1));
+                        self.new_path = Some(p);
                     }
                     None => self.plans_failed += 1,
                 }
@@ -230,8 +305,8 @@ mod tests {
     #[test]
     fn a_far_goal_becomes_a_subgoal_inside_the_lookahead_along_the_plan() {
         let cfg = RouteConfig { enabled: true, ..RouteConfig::default() };
-        let mut route = RouteLayer::new(cfg);
-        let mut planner = InlinePlanner::new(cfg);
+        let mut route = RouteLayer::new(cfg, None);
+        let mut planner = InlinePlanner::new(cfg, None);
         let (_, scan) = open_scan();
         // Open space, goal 10 m ahead: the first tick has no path yet (straight-line fallback),
         // the second follows the plan; both 2 m ahead, heading along the way.
@@ -248,8 +323,8 @@ mod tests {
     #[test]
     fn plans_go_around_what_the_lidar_has_seen() {
         let cfg = RouteConfig { enabled: true, ..RouteConfig::default() };
-        let mut route = RouteLayer::new(cfg);
-        let mut planner = InlinePlanner::new(cfg);
+        let mut route = RouteLayer::new(cfg, None);
+        let mut planner = InlinePlanner::new(cfg, None);
         // A wall 1.5 m ahead, from y = −3 to +0.5: returns on the beams that hit it.
         let mut ranges = [f32::INFINITY; BEAMS];
         for (i, r) in ranges.iter_mut().enumerate() {
@@ -272,7 +347,7 @@ mod tests {
         let crossing = path.windows(2).find(|w| w[0][0] <= 1.5 && w[1][0] >= 1.5).expect("crosses x = 1.5");
         assert!(crossing[0][1] > 0.6, "{crossing:?}");
         // A plan for another goal is dropped.
-        let mut other = InlinePlanner::new(cfg);
+        let mut other = InlinePlanner::new(cfg, None);
         other.request(&mut |req| {
             route.obstacles().copy_into(req);
             req.start = [0.0, 0.0];
@@ -282,5 +357,98 @@ mod tests {
         let before = route.path().to_vec();
         route.update(1_100_000_000, (0.0, 0.0, 0.0), (4.0, 0.0, 0.0), 7, &scan, &mut other);
         assert_eq!(route.path(), &before[..]);
+    }
+
+    #[test]
+    fn distance_to_go_follows_the_route_and_does_not_jump_when_a_detour_is_planned() {
+        let cfg = RouteConfig { enabled: true, ..RouteConfig::default() };
+        let (mut route, mut planner) = (RouteLayer::new(cfg, None), InlinePlanner::new(cfg, None));
+        let (_, open) = open_scan();
+        let goal = (4.0, 0.0, 0.0);
+        assert_eq!(route.distance_to_go((0.0, 0.0), (4.0, 0.0), 1), 4.0, "no path yet: the straight line");
+        for t in [0, 1] {
+            route.update(t, (0.0, 0.0, 0.0), goal, 1, &open, &mut planner);
+        }
+        let straight = route.distance_to_go((0.0, 0.0), (4.0, 0.0), 1);
+        assert!((straight - 4.0).abs() < 1e-9, "{straight}");
+        // The lidar sees a wall across the way: the new path is a detour, 1.5 m longer or so;
+        // standing still, the robot is as far from done as before.
+        let seen = wall_ranges(1.5, -2.0, 1.0);
+        let scan = subgoal::ScanView { ranges: &seen, ..open };
+        for t in [1_000_000_000, 1_000_000_001] {
+            route.update(t, (0.0, 0.0, 0.0), goal, 1, &scan, &mut planner);
+        }
+        assert_eq!(route.plans, 2);
+        let length: f64 = route.path().windows(2).map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1])).sum();
+        assert!(length > 5.0, "a detour: {length}");
+        assert!((route.distance_to_go((0.0, 0.0), (4.0, 0.0), 1) - 4.0).abs() < 1e-9, "continuous across the replan");
+        // A metre along the detour is a metre of progress, though it leads away from the goal.
+        let p = route.path()[20];
+        let along: f64 = route.path()[..=20].windows(2).map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1])).sum();
+        let d = route.distance_to_go((p[0], p[1]), (4.0, 0.0), 1);
+        assert!((4.0 - d - along).abs() < 1e-9, "{d} after {along} m");
+        // Another goal's distance is the straight line.
+        assert_eq!(route.distance_to_go((0.0, 0.0), (3.0, 4.0), 2), 5.0);
+    }
+
+    /// Returns of a wall at x = `x` between `y0` and `y1`, seen from the origin facing +x.
+    fn wall_ranges(x: f64, y0: f64, y1: f64) -> [f32; BEAMS] {
+        let mut ranges = [f32::INFINITY; BEAMS];
+        for (i, r) in ranges.iter_mut().enumerate() {
+            let (s, c) = (i as f64).to_radians().sin_cos();
+            if c > 0.1 && (y0..=y1).contains(&(x / c * s)) && x / c <= 3.5 {
+                *r = (x / c) as f32;
+            }
+        }
+        ranges
+    }
+
+    /// Where `path` first crosses the line x = `x` (its y there).
+    fn crossing(path: &[[f64; 2]], x: f64) -> Option<f64> {
+        path.windows(2).find(|w| w[0][0] <= x && w[1][0] >= x).map(|w| w[0][1])
+    }
+
+    #[test]
+    fn a_prior_map_routes_around_a_wall_the_lidar_cannot_see_and_the_lidar_adds_what_the_map_lacks() {
+        use e2enav_planning::map_server::OccupancyGrid;
+        // A 16 × 8 m map from (−2, −4): a wall 0.2 m thick at x = 6 from y = −4 to 1, 6 m
+        // ahead of the robot (beyond the 3.5 m lidar). The goal at x = 12 lies outside the
+        // 8 m rolling window.
+        let (w, h, res) = (320, 160, 0.05);
+        let occupied = (0..w * h).map(|i| ((-2.0 + ((i % w) as f64 + 0.5) * res) - 6.0f64).abs() < 0.1 && -4.0 + ((i / w) as f64 + 0.5) * res < 1.0).collect();
+        let map = OccupancyGrid { resolution: res, origin: Vec2::new(-2.0, -4.0), width: w, height: h, occupied };
+        let cfg = RouteConfig { enabled: true, window_m: 8.0, ..RouteConfig::default() };
+        let prior = Arc::new(PriorMap::new(&map, &cfg));
+        let (_, open) = open_scan();
+        let goal = (12.0, 0.0, 0.0);
+        // Without the map: the lidar sees nothing, the plan ends at the window's edge.
+        // Inline plans arrive on the tick after their request: each step is two ticks.
+        let step = |route: &mut RouteLayer, planner: &mut InlinePlanner, t: u64, pose: (f64, f64, f64), scan: &subgoal::ScanView| {
+            for dt in [0, 1_000_000] {
+                route.update(t + dt, pose, goal, 1, scan, planner);
+            }
+        };
+        let (mut plain, mut pp) = (RouteLayer::new(cfg, None), InlinePlanner::new(cfg, None));
+        step(&mut plain, &mut pp, 0, (0.0, 0.0, 0.0), &open);
+        assert!(plain.path().last().unwrap()[0] < 4.0, "{:?}", plain.path().last());
+        // With it: to the real goal, round the wall's open end (y > 1 + the 0.12 m clearance).
+        let (mut route, mut planner) = (RouteLayer::new(cfg, Some(&prior)), InlinePlanner::new(cfg, Some(prior.clone())));
+        step(&mut route, &mut planner, 0, (0.0, 0.0, 0.0), &open);
+        assert_eq!(route.path().last(), Some(&[12.0, 0.0]));
+        let y = crossing(route.path(), 6.0).expect("crosses x = 6");
+        assert!(y > 1.1, "through the wall the lidar cannot see: y {y}");
+        // The lidar sees a wall the map lacks (x = 2, y from −1 to 2): the replan avoids it too.
+        let seen = wall_ranges(2.0, -1.0, 2.0);
+        let scan = subgoal::ScanView { ranges: &seen, ..open };
+        step(&mut route, &mut planner, 1_000_000_000, (0.0, 0.0, 0.0), &scan);
+        assert_eq!(route.plans, 2);
+        let y2 = crossing(route.path(), 2.0).expect("crosses x = 2");
+        assert!(!(-1.1..=2.1).contains(&y2), "through the wall the lidar saw: y {y2}");
+        assert!(crossing(route.path(), 6.0).unwrap() > 1.1);
+        // Lidar rays through the map's wall (an open scan from 1.5 m before it) clear nothing
+        // of the map: the plan still goes round.
+        step(&mut route, &mut planner, 2_000_000_000, (4.5, 0.0, 0.0), &open);
+        assert_eq!(route.plans, 3);
+        assert!(crossing(route.path(), 6.0).unwrap() > 1.1, "{:?}", crossing(route.path(), 6.0));
     }
 }

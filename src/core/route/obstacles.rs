@@ -30,6 +30,15 @@ impl ObstacleGrid {
         Self { resolution: cfg.resolution_m, cells, origin: [-half, -half], occupied: vec![false; cells * cells], scratch: vec![false; cells * cells], centred: false }
     }
 
+    /// A window whose cell corners lie on the lattice through `anchor` (a prior map's
+    /// corner), so the planner can lay the two grids over each other cell for cell.
+    pub fn anchored(cfg: &RouteConfig, anchor: [f64; 2]) -> Self {
+        let mut g = Self::new(cfg);
+        let snap = |o: f64, a: f64| a + ((o - a) / cfg.resolution_m).round() * cfg.resolution_m;
+        g.origin = [snap(g.origin[0], anchor[0]), snap(g.origin[1], anchor[1])];
+        g
+    }
+
     fn index(&self, x: f64, y: f64) -> Option<usize> {
         let c = ((x - self.origin[0]) / self.resolution).floor();
         let r = ((y - self.origin[1]) / self.resolution).floor();
