@@ -198,6 +198,9 @@ struct EvalArgs {
     dagger_beta: Option<f64>,
     #[arg(long, value_name = "DIR", requires = "dagger_beta")]
     dagger_out: Option<PathBuf>,
+    /// Random episodes (the task options' goal draws) even in worlds with fixed `[[task]]`s.
+    #[arg(long)]
+    random_episodes: bool,
 }
 
 #[cfg(feature = "tools")]
@@ -330,7 +333,7 @@ fn eval(a: EvalArgs) -> Result<()> {
         for &p in &a.policies {
             let settings: Vec<bool> = if p == EvalPolicy::Expert { vec![true] } else { a.guards.iter().map(|g| *g == GuardSetting::On).collect() };
             for guards in settings {
-                jobs.push(EvalJob { policy: p, guards, world: world.clone(), worlds_dir: a.worlds_dir.clone(), episodes: a.episodes, seed: a.seed, config: config_path(&a.config)?, startup: a.startup, out_dir: a.out.clone(), parallel, route: a.route, route_map: route_map.clone(), task: e2enav::tools::eval::TaskOptions { goal_radius: a.goal_radius, min_goal_distance: a.min_goal_distance, time_limit: a.time_limit, dagger: a.dagger_beta.zip(a.dagger_out.clone()).map(|(beta, dir)| e2enav::tools::eval::DaggerOptions { beta, dir }) } });
+                jobs.push(EvalJob { policy: p, guards, world: world.clone(), worlds_dir: a.worlds_dir.clone(), episodes: a.episodes, seed: a.seed, config: config_path(&a.config)?, startup: a.startup, out_dir: a.out.clone(), parallel, route: a.route, route_map: route_map.clone(), task: e2enav::tools::eval::TaskOptions { goal_radius: a.goal_radius, min_goal_distance: a.min_goal_distance, time_limit: a.time_limit, random_episodes: a.random_episodes, dagger: a.dagger_beta.zip(a.dagger_out.clone()).map(|(beta, dir)| e2enav::tools::eval::DaggerOptions { beta, dir }) } });
             }
         }
     }

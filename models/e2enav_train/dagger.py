@@ -125,11 +125,10 @@ def main(argv=None):
     ap.add_argument("--batch", type=int, default=512)
     ap.add_argument("--tune-episodes", type=int, default=250, help="closed-loop episodes per tune world")
     ap.add_argument("--skip-eval", action="store_true")
-    ap.add_argument("--rollout-worlds", action="append", default=None, metavar="WORLDS",
-                    help="`e2enav eval --worlds` for the rollouts (default: train); repeatable, each a separate "
-                         "rollout run, e.g. generated BARN-like train worlds")
-    ap.add_argument("--rollout-worlds-dir", action="append", default=None, metavar="DIR",
-                    help="--worlds-dir for each --rollout-worlds (default config/worlds)")
+    ap.add_argument("--rollout-worlds", action="append", default=None, metavar="SPEC",
+                    help="worlds for the rollouts, WORLDS[@EPISODES]: an `e2enav eval --worlds` value (names, a role) "
+                         "or a directory of world files (e.g. generated BARN-like train worlds); default `train` with "
+                         "--episodes; repeatable, each its own rollout run")
     ap.add_argument("--random-episodes", action="store_true",
                     help="rollouts draw random short-goal episodes even in worlds with fixed tasks (BARN-like)")
     ap.add_argument("--extra-demos", action="append", default=[], metavar="SPLIT_DIR",
@@ -163,14 +162,16 @@ def main(argv=None):
     if a.fresh and rollouts.exists():
         shutil.rmtree(rollouts)
     if not any(rollouts.glob("*/meta.json")):
-        worlds = a.rollout_worlds or ["train"]
-        dirs = a.rollout_worlds_dir or [str(REPO / "config" / "worlds")] * len(worlds)
-        if len(dirs) != len(worlds):
-            raise SystemExit("give one --rollout-worlds-dir per --rollout-worlds")
         t = 0.0
-        for j, (w, d) in enumerate(zip(worlds, dirs)):
+        for j, spec in enumerate(a.rollout_worlds or ["train"]):
+            worlds, _, n = spec.partition("@")
+            n = int(n) if n else a.episodes
+            d = REPO / "config" / "worlds"
+            if Path(worlds).is_dir():
+                d = Path(worlds).resolve()
+                worlds = ",".join(sorted(p.stem for p in d.glob("*.toml")))
             cmd = [e2enav, "eval", "--config", cfg_prev, "--worlds-dir", d, "--policies", a.model, "--guards", "off",
-                   "--worlds", w, "--episodes", a.episodes, "--seed", 100 + k, "--parallel", 2,
+                   "--worlds", worlds, "--episodes", n, "--seed", 100 + k, "--parallel", 2,
                    "--dagger-beta", beta, "--dagger-out", rollouts, "--out", it / f"rollout_eval_{j}"]
             if a.random_episodes:
                 cmd.append("--random-episodes")

@@ -154,6 +154,10 @@ enum Cmd {
         /// worlds; the test family `test_*` is never collected).
         #[arg(long, default_value = "data/default")]
         out: PathBuf,
+        /// Worlds for the train split (names, world files): default the train role's 8. A world
+        /// whose role is tune or test is refused (a BARN-like world's role comes from its seed).
+        #[arg(long, value_delimiter = ',')]
+        worlds: Vec<String>,
         /// Training frames in total (split evenly over the 8 training worlds).
         #[arg(long, default_value_t = 250_000)]
         frames: usize,
@@ -400,15 +404,24 @@ fn run(cli: Cli) -> Result<()> {
                 sum.timeout_rate
             );
         }
-        Cmd::Collect { out, frames, eval_frames, no_csv, threads: t, sim } => {
+        Cmd::Collect { out, worlds, frames, eval_frames, no_csv, threads: t, sim } => {
             let cfg = sim.config()?;
             let t = threads(t);
-            let train: Vec<_> = TRAIN_WORLDS.iter().map(|w| load_world(w, &dir)).collect::<Result<_, _>>()?;
-            let splits: [(&str, Vec<sim_bridge::world::WorldSpec>, usize); 3] = [
-                ("train", train, frames.div_ceil(TRAIN_WORLDS.len())),
-                (TUNE_WORLDS[0], vec![load_world(TUNE_WORLDS[0], &dir)?], eval_frames),
-                (TUNE_WORLDS[1], vec![load_world(TUNE_WORLDS[1], &dir)?], eval_frames),
-            ];
+            let names: Vec<String> = if worlds.is_empty() { TRAIN_WORLDS.iter().map(|w| w.to_string()).collect() } else { worlds };
+            let train: Vec<_> = names.iter().map(|w| load_world(w, &dir)).collect::<Result<_, _>>()?;
+            if let Some(w) = train.iter().find(|w| matches!(e2enav_msgs::worlds::role(&w.name), Some("tune" | "test"))) {
+                anyhow::bail!("--worlds: {} is a {} world; demonstrations come from train worlds only", w.name, e2enav_msgs::worlds::role(&w.name).unwrap_or("?"));
+            }
+            if train.len() > 255 {
+                anyhow::bail!("--worlds: {} worlds, at most 255 fit world.npy's u8 ids", train.len());
+            }
+            let per_train_world = frames.div_ceil(train.len());
+            let mut splits: Vec<(&str, Vec<sim_bridge::world::WorldSpec>, usize)> = vec![("train", train, per_train_world)];
+            if eval_frames > 0 {
+                for w in TUNE_WORLDS {
+                    splits.push((w, vec![load_world(w, &dir)?], eval_frames));
+                }
+            }
             let mut summary = serde_json::Map::new();
             for (split, worlds, per_world) in splits {
                 if per_world == 0 {

@@ -386,6 +386,8 @@ pub struct TaskOptions {
     pub goal_radius: Option<f64>,
     pub min_goal_distance: Option<f64>,
     pub time_limit: Option<f64>,
+    /// Random episodes even in worlds with fixed tasks (`sim_bridge --random-episodes`).
+    pub random_episodes: bool,
     /// DAgger rollouts: the simulator labels every visited state with the expert's command.
     pub dagger: Option<DaggerOptions>,
 }
@@ -405,6 +407,9 @@ impl TaskOptions {
             if let Some(v) = v {
                 a.extend([flag.to_string(), v.to_string()]);
             }
+        }
+        if self.random_episodes {
+            a.push("--random-episodes".to_string());
         }
         if let Some(d) = &self.dagger {
             a.extend(["--dagger-beta".to_string(), d.beta.to_string(), "--dagger-seed".to_string(), seed.to_string(), "--dagger-out".to_string()]);
