@@ -367,6 +367,16 @@ fn eval(a: EvalArgs) -> Result<()> {
     }
     println!("\nguards off and on (the policy alone, and with the guards):\n{}", e2enav::tools::eval::guards_table(&all));
     println!("share of commands by status (from the simulator's trace):\n{}", e2enav::tools::eval::status_table(&all));
+    // BARN-like worlds: the same by difficulty quintile (eval_report says which difficulty).
+    let difficulty = e2enav::tools::eval_report::difficulties(&worlds)?;
+    if !difficulty.is_empty() {
+        let cells: Vec<&e2enav::tools::eval::Metrics> = all[..per_world].iter().collect();
+        let rows = e2enav::tools::eval_report::by_quintile(&cells, &difficulty);
+        println!("by difficulty quintile ({} of the worlds from BARN-like sets; metrics.csv's combined difficulty, 1 = easiest fifth of the set):\n{}", difficulty.len(), e2enav::tools::eval_report::quintile_table(&rows));
+        for m in all.iter_mut().filter(|m| worlds.len() == 1 || m.world.starts_with("family(")) {
+            m.by_difficulty = rows.iter().filter(|r| r.policy == m.policy && r.guards == m.guards).cloned().collect();
+        }
+    }
     let below: usize = all[..per_world].iter().map(|m| m.paths_below_reference).sum();
     if below > 0 {
         eprintln!("warning: {below} successful episodes drove less than their reference path (the SPL reference is not a lower bound there)");

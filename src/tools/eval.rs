@@ -90,6 +90,10 @@ pub struct Metrics {
     pub wall_s: f64,
     /// Simulated seconds per wall second.
     pub speedup: f64,
+    /// Success, collision and BARN score per difficulty quintile of BARN-like worlds
+    /// (`eval_report`): on the merged row of a (policy, guards) cell, or on its one world's.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub by_difficulty: Vec<crate::tools::eval_report::QuintileRow>,
     pub rows: Vec<EpisodeReport>,
 }
 
@@ -239,6 +243,7 @@ pub fn metrics(policy: &str, guards: bool, world: &str, rows: Vec<EpisodeReport>
         startup_mean_w_error: rows.iter().map(|r| r.startup_w_error).sum::<f64>() / n,
         wall_s,
         speedup: if wall_s > 0.0 { sim_s / wall_s } else { 0.0 },
+        by_difficulty: Vec::new(),
         rows,
     }
 }
