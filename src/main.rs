@@ -418,6 +418,14 @@ fn eval(a: EvalArgs) -> Result<()> {
             eprintln!("warning: plotting failed ({out})");
         }
     }
+    // The route layer at work: one picture per learned (policy, guards, world), first episode.
+    for job in jobs.iter().filter(|j| j.policy != EvalPolicy::Expert && (j.route || j.route_map.is_some())) {
+        match e2enav::tools::eval::plot_route(&sim_bin, job) {
+            Ok(png) if worlds.len() <= 6 => println!("route picture: {}", png.display()),
+            Ok(_) => {}
+            Err(e) => eprintln!("warning: route picture: {e}"),
+        }
+    }
     let json = a.json.clone().unwrap_or_else(|| a.out.join("eval.json"));
     std::fs::write(&json, serde_json::to_string_pretty(&all)?).with_context(|| format!("writing {}", json.display()))?;
     println!("per-episode rows and traces: {} (metrics: {})", a.out.display(), json.display());

@@ -169,13 +169,9 @@ pub fn route(spec: &WorldSpec, cfg: SimConfig, ep: &RouteEpisode, out: &Path) ->
     }
     let plan_color = RGBColor(235, 120, 20);
     let n = ep.plans.len();
-    for (k, p) in ep.plans.iter().enumerate() {
-        let newest = k + 1 == n;
-        let style = if newest { plan_color.stroke_width(3) } else { plan_color.mix(0.3).stroke_width(1) };
-        let s = chart.draw_series(LineSeries::new(p.points.iter().map(|q| (q[0], q[1])), style)).map_err(draw_err(out))?;
-        if text && newest {
-            s.label(format!("planned route (newest of {n} plans; older faint)")).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], plan_color.stroke_width(3)));
-        }
+    let line = |p: &e2enav_msgs::files::PlanLine| p.points.iter().map(|q| (q[0], q[1])).collect::<Vec<_>>();
+    for p in ep.plans.iter().take(n.saturating_sub(1)) {
+        chart.draw_series(LineSeries::new(line(p), plan_color.mix(0.3).stroke_width(1))).map_err(draw_err(out))?;
     }
     let path: Vec<(f64, f64)> = ep.trace.iter().filter(|t| t.episode == ep.episode).map(|t| (t.x, t.y)).collect();
     let s = chart.draw_series(LineSeries::new(path, COLORS[0].stroke_width(2))).map_err(draw_err(out))?;
@@ -190,6 +186,13 @@ pub fn route(spec: &WorldSpec, cfg: SimConfig, ep: &RouteEpisode, out: &Path) ->
         s.label("subgoals fed to the policy").legend(move |(x, y)| Circle::new((x + 9, y), 3, sub_color.filled()));
     }
     // The trace's first pose is the start (the episode may have run with other task options).
+    // The newest plan on top of the rest.
+    if let Some(p) = ep.plans.last() {
+        let s = chart.draw_series(LineSeries::new(line(p), plan_color.stroke_width(3))).map_err(draw_err(out))?;
+        if text {
+            s.label(format!("planned route (newest of {n} plans; older faint)")).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], plan_color.stroke_width(3)));
+        }
+    }
     let start = ep.trace.iter().find(|t| t.episode == ep.episode).map_or((sim.start.x, sim.start.y), |t| (t.x, t.y));
     chart.draw_series(std::iter::once(Circle::new(start, 6, GREEN.filled()))).map_err(draw_err(out))?;
     let g = ep.goal;

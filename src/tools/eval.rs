@@ -468,6 +468,30 @@ pub fn export_world_map(sim_bin: &Path, worlds_dir: Option<&Path>, world: &str, 
     Ok(yaml)
 }
 
+/// The route picture of a learned job with the route layer on (`sim_bridge plot-route`):
+/// `<out_dir>/route_<tag>.png` for its first episode, from the files the job wrote (the
+/// simulator's report and trace, the runtime's telemetry and plans) and its prior map.
+pub fn plot_route(sim_bin: &Path, job: &EvalJob) -> Result<PathBuf, EvalError> {
+    let tag = tag_of(job)?;
+    let (telemetry, plans) = route_files(&job.out_dir, &tag);
+    let png = job.out_dir.join(format!("route_{tag}.png"));
+    let mut c = Command::new(sim_bin);
+    if let Some(d) = &job.worlds_dir {
+        c.arg("--worlds-dir").arg(d);
+    }
+    c.args(["plot-route", "--world", &job.world, "--seed", &job.seed.to_string(), "--episode", "0", "--report"]).arg(job.out_dir.join(format!("{tag}.episodes.jsonl")));
+    c.arg("--trace").arg(job.out_dir.join(format!("{tag}.trace.jsonl"))).arg("--telemetry").arg(telemetry).arg("--plans").arg(plans);
+    if let Some(m) = &job.route_map {
+        c.arg("--map").arg(m);
+    }
+    c.args(["--label", &format!("{} (guards {})", job.policy.name(), if job.guards { "on" } else { "off" })]).arg("--out").arg(&png);
+    let out = c.stdout(Stdio::null()).stderr(Stdio::piped()).output().map_err(|e| EvalError::Failed { what: "sim_bridge plot-route".into(), detail: e.to_string() })?;
+    if !out.status.success() {
+        return Err(EvalError::Failed { what: format!("sim_bridge plot-route for {tag}"), detail: String::from_utf8_lossy(&out.stderr).trim().to_string() });
+    }
+    Ok(png)
+}
+
 /// The name of a job's output files: `<policy>_<guarded|raw>_<world>`.
 pub fn tag_of(job: &EvalJob) -> Result<String, EvalError> {
     Ok(format!("{}_{}_{}", job.policy.name(), if job.guards { "guarded" } else { "raw" }, world_name(&job.world)?))
