@@ -164,7 +164,7 @@ pub fn route(spec: &WorldSpec, cfg: SimConfig, ep: &RouteEpisode, out: &Path) ->
         let map_color = RGBColor(60, 130, 230).mix(0.45);
         let s = chart.draw_series(cells(m, map_color)).map_err(draw_err(out))?;
         if text {
-            s.label("prior map (under it, grey: the world)").legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], map_color.filled()));
+            s.label("prior map (grey: obstacles it lacks)").legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], map_color.filled()));
         }
     }
     let plan_color = RGBColor(235, 120, 20);
