@@ -224,9 +224,7 @@ mod tests {
         // 7 × 5 cells, an L of obstacles and one lone cell; origin off zero.
         let (w, h) = (7, 5);
         let mut occupied = vec![false; w * h];
-        for c in 0..5 {
-            occupied[c] = true; // bottom row
-        }
+        occupied[..5].fill(true); // bottom row
         for r in 0..4 {
             occupied[r * w] = true; // left column
         }

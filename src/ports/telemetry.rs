@@ -54,7 +54,9 @@ pub struct TickRecord {
     pub source: &'static str,
 }
 
-/// What the writer thread receives.
+/// What the writer thread receives. A tick record stays inline: boxing it would allocate on
+/// every tick.
+#[allow(clippy::large_enum_variant)]
 enum Message {
     Tick(TickRecord),
     /// A path the route layer adopted on `tick` (the planner's buffer).

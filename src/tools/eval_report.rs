@@ -104,19 +104,26 @@ pub fn by_quintile(cells: &[&Metrics], by_world: &BTreeMap<String, Difficulty>) 
     }
     let mut out = Vec::new();
     for (policy, guards) in keys {
-        let mut groups: BTreeMap<usize, (Vec<crate::tools::eval::EpisodeReport>, Vec<f64>, Vec<&str>)> = BTreeMap::new();
+        // Per quintile: its episodes, their worlds' difficulties, the worlds.
+        #[derive(Default)]
+        struct Group<'a> {
+            rows: Vec<crate::tools::eval::EpisodeReport>,
+            diffs: Vec<f64>,
+            worlds: Vec<&'a str>,
+        }
+        let mut groups: BTreeMap<usize, Group> = BTreeMap::new();
         for c in cells.iter().filter(|c| c.policy == policy && c.guards == guards) {
             for r in &c.rows {
                 let Some(d) = by_world.get(&r.world) else { continue };
                 let g = groups.entry(d.quintile).or_default();
-                g.0.push(r.clone());
-                g.1.push(d.difficulty);
-                if !g.2.contains(&r.world.as_str()) {
-                    g.2.push(&r.world);
+                g.rows.push(r.clone());
+                g.diffs.push(d.difficulty);
+                if !g.worlds.contains(&r.world.as_str()) {
+                    g.worlds.push(&r.world);
                 }
             }
         }
-        for (quintile, (rows, diffs, worlds)) in groups {
+        for (quintile, Group { rows, diffs, worlds }) in groups {
             let m = metrics(&policy, guards, &format!("quintile {quintile}"), rows, BTreeMap::new(), 0.0);
             let lo = diffs.iter().copied().fold(f64::INFINITY, f64::min);
             let hi = diffs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
