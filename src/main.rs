@@ -368,7 +368,7 @@ fn eval(a: EvalArgs) -> Result<()> {
     println!("\nguards off and on (the policy alone, and with the guards):\n{}", e2enav::tools::eval::guards_table(&all));
     println!("share of commands by status (from the simulator's trace):\n{}", e2enav::tools::eval::status_table(&all));
     // BARN-like worlds: the same by difficulty quintile (eval_report says which difficulty).
-    let difficulty = e2enav::tools::eval_report::difficulties(&worlds)?;
+    let difficulty = e2enav::tools::eval_report::difficulties(&worlds, a.worlds_dir.as_deref())?;
     if !difficulty.is_empty() {
         let cells: Vec<&e2enav::tools::eval::Metrics> = all[..per_world].iter().collect();
         let rows = e2enav::tools::eval_report::by_quintile(&cells, &difficulty);

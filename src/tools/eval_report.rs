@@ -41,11 +41,13 @@ pub struct Difficulty {
 /// The difficulty of each world file among `worlds` that has a `metrics.csv` beside it, by
 /// world name (its `name` field, as episode reports carry it). Worlds given by name, or without a `metrics.csv`, are left out; a
 /// `metrics.csv` that cannot be read or lacks one of its worlds is an error naming it.
-pub fn difficulties(worlds: &[String]) -> Result<BTreeMap<String, Difficulty>, ReportError> {
+/// A world given by name is looked up as `<worlds_dir>/<name>.toml` (as sim_bridge finds it).
+pub fn difficulties(worlds: &[String], worlds_dir: Option<&Path>) -> Result<BTreeMap<String, Difficulty>, ReportError> {
     let mut sets: BTreeMap<PathBuf, Vec<Difficulty>> = BTreeMap::new();
     let mut out = BTreeMap::new();
     for w in worlds {
-        let p = Path::new(w);
+        let by_name = worlds_dir.filter(|_| !Path::new(w).is_file()).map(|d| d.join(format!("{w}.toml")));
+        let p = by_name.as_deref().unwrap_or(Path::new(w));
         let (Some(file), Some(dir)) = (p.file_name().and_then(|f| f.to_str()), p.parent()) else { continue };
         let csv = dir.join("metrics.csv");
         if !p.is_file() || !csv.is_file() {
@@ -56,6 +58,7 @@ pub fn difficulties(worlds: &[String]) -> Result<BTreeMap<String, Difficulty>, R
             sets.insert(csv.clone(), rows);
         }
         let row = sets[&csv].iter().find(|r| r.file == file).ok_or_else(|| ReportError::MetricsFile { path: csv.clone(), message: format!("no row for {file} (expected one per world file of the set)") })?;
+        // keyed as the evaluation names its cells (`world_name` of the argument)
         out.insert(world_name(w)?, row.clone());
     }
     Ok(out)
@@ -199,17 +202,20 @@ mod tests {
             std::fs::write(d.join(format!("{f}.toml")), format!("name = \"world_{f}\"\n")).unwrap();
         }
         let worlds: Vec<String> = ["a.toml", "b.toml"].iter().map(|f| d.join(f).display().to_string()).chain(["eval2".to_string()]).collect();
-        let got = difficulties(&worlds).unwrap();
+        let got = difficulties(&worlds, None).unwrap();
         assert_eq!(got.len(), 2, "a world by name has none");
+        // By name in the set's directory (`--worlds-dir`), as sim_bridge looks it up.
+        let by_name = difficulties(&["a".to_string(), "eval2".to_string()], Some(&d)).unwrap();
+        assert_eq!(by_name.keys().collect::<Vec<_>>(), ["a"]);
         assert_eq!(got["world_b"], Difficulty { file: "b.toml".into(), difficulty: 0.9, rank: 5, quintile: 5 });
         // A world of the set without a row, and a broken file, are errors naming the file.
-        let e = difficulties(&[d.join("c.toml").display().to_string()]).unwrap_err().to_string();
+        let e = difficulties(&[d.join("c.toml").display().to_string()], None).unwrap_err().to_string();
         assert!(e.contains("metrics.csv") && e.contains("no row for c.toml"), "{e}");
         std::fs::write(d.join("metrics.csv"), "file,difficulty,difficulty_rank,difficulty_quintile\na.toml,0.1,1,9\n").unwrap();
-        let e = difficulties(&worlds[..1]).unwrap_err().to_string();
+        let e = difficulties(&worlds[..1], None).unwrap_err().to_string();
         assert!(e.contains("metrics.csv") && e.contains("quintile 9"), "{e}");
         std::fs::write(d.join("metrics.csv"), "file,difficulty\na.toml,hard\n").unwrap();
-        let e = difficulties(&worlds[..1]).unwrap_err().to_string();
+        let e = difficulties(&worlds[..1], None).unwrap_err().to_string();
         assert!(e.contains("metrics.csv") && e.contains("row 1"), "{e}");
         let _ = std::fs::remove_dir_all(&d);
     }
