@@ -14,6 +14,23 @@ MODELS_DIR = Path(__file__).resolve().parent.parent  # <repo>/models
 REPO_DIR = MODELS_DIR.parent
 
 
+def repo_relative(p) -> str:
+    """A path as committed files record it: relative to the repository root when inside it
+    (no machine's absolute paths in tracked files), else unchanged."""
+    q = Path(p).resolve()
+    try:
+        return str(q.relative_to(REPO_DIR))
+    except ValueError:
+        return str(p)
+
+
+def repo_relative_text(text: str, binaries=()) -> str:
+    """Command lines for the record: the checkout's absolute prefix dropped, binaries by name."""
+    for b in binaries:
+        text = text.replace(str(b), Path(b).name)
+    return text.replace(str(REPO_DIR) + "/", "")
+
+
 def set_threads(n: int = 2):
     torch.set_num_threads(n)
     try:

@@ -37,6 +37,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .common import repo_relative, repo_relative_text
+
 HERE = Path(__file__).resolve().parent.parent  # models/
 REPO = HERE.parent
 BETAS = (1.0, 0.5, 0.25, 0.1, 0.0)
@@ -186,8 +188,8 @@ def main(argv=None):
     shards = sorted(p.parent for p in rollouts.glob("*/meta.json"))
     roll_meta = [json.loads((d / "meta.json").read_text()) for d in shards]
     rollout = {"beta": beta, "episodes_per_world": a.episodes, "seed": 100 + k,
-               "worlds": a.rollout_worlds or ["train"], "random_episodes": a.random_episodes,
-               "extra_demos": [str(d) for d in a.extra_demos], "history_dropout": a.history_dropout,
+               "worlds": [repo_relative_text(w) for w in a.rollout_worlds or ["train"]], "random_episodes": a.random_episodes,
+               "extra_demos": [repo_relative(d) for d in a.extra_demos], "history_dropout": a.history_dropout,
                "frames": sum(m["frames"] for m in roll_meta), "episodes": sum(m["episodes"] for m in roll_meta),
                "learner_steps": sum(m["dagger"]["learner_steps"] for m in roll_meta),
                "expert_steps": sum(m["dagger"]["expert_steps"] for m in roll_meta),
@@ -233,7 +235,7 @@ def main(argv=None):
         # the printed tables, for the record
         text = log.read_text()
         shutil.copy(out / "eval.json", report_dir / "eval_tune.json")
-        (report_dir / "eval_tune.txt").write_text(text[text.rfind("$ "):])
+        (report_dir / "eval_tune.txt").write_text(repo_relative_text(text[text.rfind("$ "):], [e2enav, sys.executable]))
     summary = json.loads((train_dir / "summary.json").read_text())
     for f in ("log.json", "log.csv", "summary.json"):
         if (train_dir / f).exists():

@@ -26,6 +26,7 @@ import torch
 from .common import git_revision, machine_description, pick_device, seed_all, set_threads
 from .data import chunk_batch, concat_splits, load_split, load_split_dir, make_chunks, omega_weights, prepare, split_stats
 from .onnx_import import import_model
+from .common import repo_relative
 from .nets import SEQ_LEN, build_model, default_config
 from .predict import predict_torch
 
@@ -185,7 +186,8 @@ class Trainer:
                 "git_revision": git_revision(), "seed": self.a.seed, "batch": self.a.batch,
                 "lr": self.lr, "weight_decay": self.a.weight_decay, "bf16": self.a.bf16,
                 "device": str(self.dev), "model_config": self.config,
-                "init_from": self.a.init_from, "init_val": self.state.get("init_val"), "extra_train": list(self.a.extra_train), "loss_steps": self.a.loss_steps, "history_dropout": self.a.history_dropout,
+                "init_from": repo_relative(self.a.init_from) if self.a.init_from else None, "init_val": self.state.get("init_val"),
+                "extra_train": [repo_relative(d) for d in self.a.extra_train], "loss_steps": self.a.loss_steps, "history_dropout": self.a.history_dropout,
                 "train_parts": self.train.meta.get("parts")}
 
     # ------------------------------------------------------------------ steps
