@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .data import load_split, prepare
+from .data import all_windows, load_split, prepare
 from .nets import SEQ_LEN
 from .onnx_import import import_model
 
@@ -44,7 +44,7 @@ def lstm_variants(model, prep, batch=512):
     lid, goal = torch.from_numpy(prep.lidar), torch.from_numpy(prep.goal)
     feats = torch.cat([model.extractor(lid[i:i + batch], goal[i:i + batch]) for i in range(0, len(lid), batch)])
     bounds = prep.split.episode_bounds()
-    win = np.concatenate([np.maximum(np.arange(s, e)[:, None] + np.arange(-SEQ_LEN + 1, 1)[None, :], s) for s, e in bounds])
+    win = all_windows(bounds, SEQ_LEN)
     first = np.concatenate([np.full(e - s, s) for s, e in bounds])
     n = len(win)
     frozen = np.repeat(np.arange(n)[:, None], SEQ_LEN, 1)

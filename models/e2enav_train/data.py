@@ -174,6 +174,14 @@ def window_index(frame: int, ep_start: int, seq_len: int = 8) -> np.ndarray:
     return np.maximum(np.arange(frame - seq_len + 1, frame + 1), ep_start)
 
 
+def all_windows(bounds: np.ndarray, seq_len: int = 8) -> np.ndarray:
+    """[N,seq_len] the window (`window_index`) of every frame of the episodes in `bounds`."""
+    if len(bounds) == 0:
+        return np.zeros((0, seq_len), np.int64)
+    return np.concatenate([np.maximum(np.arange(s, e)[:, None] + np.arange(-seq_len + 1, 1)[None, :], s)
+                           for s, e in bounds])
+
+
 def make_chunks(bounds: np.ndarray, chunk: int) -> np.ndarray:
     """Tile every episode into target chunks of up to `chunk` frames: [C,3] (target_start,
     target_end, ep_start). Every frame is a target in exactly one chunk."""

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from .data import Prepared, chunk_batch, make_chunks
+from .data import Prepared, all_windows, chunk_batch, make_chunks
 from .nets import SEQ_LEN
 
 
@@ -54,7 +54,6 @@ def predict_onnx(kind: str, files: dict, prep: Prepared, batch: int = 256):
     feats = np.concatenate([se.run(None, {"lidar": prep.lidar[i:i + batch], "goal": prep.goal[i:i + batch]})[0]
                             for i in range(0, n, batch)])
     # window index of every frame (first frame of its episode repeated before the start)
-    win = np.concatenate([np.maximum(np.arange(s0, e0)[:, None] + np.arange(-SEQ_LEN + 1, 1)[None, :], s0)
-                          for s0, e0 in prep.split.episode_bounds()])
+    win = all_windows(prep.split.episode_bounds(), SEQ_LEN)
     return np.concatenate([sh.run(None, {"features": feats[win[i:i + batch]]})[0]
                            for i in range(0, n, batch)]).astype(np.float32)

@@ -24,7 +24,7 @@ import numpy as np
 import torch
 
 from .common import git_revision, machine_description, pick_device, seed_all, set_threads
-from .data import chunk_batch, concat_splits, load_split, load_split_dir, make_chunks, omega_weights, prepare, split_stats
+from .data import all_windows, chunk_batch, concat_splits, load_split, load_split_dir, make_chunks, omega_weights, prepare, split_stats
 from .onnx_import import import_model
 from .common import repo_relative
 from .nets import SEQ_LEN, build_model, default_config
@@ -255,8 +255,7 @@ class Trainer:
         else:
             pred, steps = predict_torch(self.model, self.pval, 1024, self.dev, all_steps=True)
             bounds = self.val.episode_bounds()
-            wf = np.concatenate([np.maximum(np.arange(s, e)[:, None] + np.arange(-SEQ_LEN + 1, 1), s)
-                                 for s, e in bounds])
+            wf = all_windows(bounds, SEQ_LEN)
             extra = {"val_loss_all_steps": float(((steps - self.pval.target[wf]) ** 2).mean())}
         se = (pred - self.pval.target) ** 2
         return {"val_loss": float(se.mean()), "val_mse_v": float(se[:, 0].mean()),

@@ -30,3 +30,12 @@ def test_omega_weights_favour_rare_turns():
     w = omega_weights(cmd)
     assert abs(w.mean() - 1.0) < 1e-5
     assert w[0] > w[-1] * 3
+
+
+def test_all_windows_equals_window_index_per_frame():
+    import numpy as np
+    from e2enav_train.data import all_windows, window_index
+    bounds = np.array([[0, 3], [3, 12], [12, 13]])
+    ref = np.stack([window_index(t, s) for s, e in bounds for t in range(s, e)])
+    np.testing.assert_array_equal(all_windows(bounds, 8), ref)
+    assert all_windows(np.zeros((0, 2), np.int64)).shape == (0, 8)
