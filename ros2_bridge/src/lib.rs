@@ -1,0 +1,16 @@
+//! e2enav-ros2: a ROS 2 bridge for the e2enav runtime in pure Rust (ros2-client on RustDDS, no
+//! ROS installation). Robot mode: a ROS 2 robot's `/scan`, `/odom`, `/goal_pose` and `/tf` in,
+//! `/cmd_vel` and `/diagnostics` out, translated at the edge onto the runtime's iceoryx2
+//! services (`e2enav_msgs::wire`), so the runtime runs unchanged.
+//!
+//! - [`msg`]: the ROS 2 messages as serde structs (CDR by RustDDS);
+//! - [`scan`]: any lidar's LaserScan → the model's 360 × 1° scan (pure);
+//! - [`goal`]: goals in odom or map → odom, map → odom from TF (pure);
+//! - [`config`]: the TOML configuration, parsed then validated;
+//! - [`bridge`]: the running bridge (DDS + iceoryx2).
+
+pub mod bridge;
+pub mod config;
+pub mod goal;
+pub mod msg;
+pub mod scan;
