@@ -118,8 +118,20 @@ fn endpoint(what: &'static str, t: &TopicConfig) -> impl FnOnce(ros2_client::Cre
     move |e| BridgeError::Endpoint { what, topic, reason: e.to_string() }
 }
 
-fn name(t: &TopicConfig) -> Result<Name, BridgeError> {
-    Name::parse(&t.name).map_err(|e| BridgeError::Name { name: t.name.clone(), reason: format!("{e:?}") })
+/// The absolute ROS name of a topic: a relative name resolves under `ros_namespace`.
+/// (Resolved here: ros2-client 0.12 maps a relative name under the root namespace to
+/// `rt//name`, which no ROS node would match.)
+pub fn resolve(ros_namespace: &str, name: &str) -> String {
+    if name.starts_with('/') {
+        name.to_string()
+    } else {
+        format!("{}/{name}", ros_namespace.trim_end_matches('/'))
+    }
+}
+
+fn name(ros_namespace: &str, t: &TopicConfig) -> Result<Name, BridgeError> {
+    let full = resolve(ros_namespace, &t.name);
+    Name::parse(&full).map_err(|e| BridgeError::Name { name: full.clone(), reason: format!("{e:?}") })
 }
 
 /// The DDS endpoints, by GUID, for naming a QoS mismatch by its topic.
@@ -146,7 +158,7 @@ pub fn run(cfg: &Config, stop: &AtomicBool) -> Result<(), BridgeError> {
     let node_name = NodeName::new(&cfg.ros_namespace, &cfg.node_name).map_err(|e| BridgeError::Node { name: cfg.node_name.clone(), reason: format!("{e:?}") })?;
     let mut node = context.new_node(node_name, NodeOptions::new().enable_rosout(false)).map_err(|e| BridgeError::Node { name: cfg.node_name.clone(), reason: format!("{e:?}") })?;
 
-    let topic = |node: &mut ros2_client::Node, t: &TopicConfig, ty: ros2_client::MessageTypeName, q: &QosProfile| node.create_topic(&name(t)?, ty, q).map_err(endpoint("topic", t));
+    let topic = |node: &mut ros2_client::Node, t: &TopicConfig, ty: ros2_client::MessageTypeName, q: &QosProfile| node.create_topic(&name(&cfg.ros_namespace, t)?, ty, q).map_err(endpoint("topic", t));
 
     let q_scan = qos(&cfg.scan);
     let q_odom = qos(&cfg.odom);
@@ -181,13 +193,13 @@ pub fn run(cfg: &Config, stop: &AtomicBool) -> Result<(), BridgeError> {
     };
     let diag_pub = node.create_publisher::<DiagnosticArray>(&t_diag, Some(q_diag)).map_err(endpoint("publisher", &cfg.diagnostics))?;
     let endpoints = Endpoints(vec![
-        (scan_sub.guid(), "subscription", cfg.scan.name.clone()),
-        (odom_sub.guid(), "subscription", cfg.odom.name.clone()),
-        (goal_sub.guid(), "subscription", cfg.goal.name.clone()),
-        (tf_sub.guid(), "subscription", cfg.tf.name.clone()),
-        (tf_static_sub.guid(), "subscription", cfg.tf_static.name.clone()),
-        (cmd_pub.guid(), "publisher", cfg.cmd_vel.name.clone()),
-        (diag_pub.guid(), "publisher", cfg.diagnostics.name.clone()),
+        (scan_sub.guid(), "subscription", resolve(&cfg.ros_namespace, &cfg.scan.name)),
+        (odom_sub.guid(), "subscription", resolve(&cfg.ros_namespace, &cfg.odom.name)),
+        (goal_sub.guid(), "subscription", resolve(&cfg.ros_namespace, &cfg.goal.name)),
+        (tf_sub.guid(), "subscription", resolve(&cfg.ros_namespace, &cfg.tf.name)),
+        (tf_static_sub.guid(), "subscription", resolve(&cfg.ros_namespace, &cfg.tf_static.name)),
+        (cmd_pub.guid(), "publisher", resolve(&cfg.ros_namespace, &cfg.cmd_vel.name)),
+        (diag_pub.guid(), "publisher", resolve(&cfg.ros_namespace, &cfg.diagnostics.name)),
     ]);
     let status = context.domain_participant().status_listener();
 
@@ -297,7 +309,7 @@ pub fn run(cfg: &Config, stop: &AtomicBool) -> Result<(), BridgeError> {
                     Err(e) => {
                         let n = counters.scans_refused.fetch_add(1, Ordering::Relaxed) + 1;
                         if refusals.should_log(e.kind()) {
-                            eprintln!("e2enav-ros2: scan refused on {} ({n} refused so far): {e}", cfg.scan.name);
+                            eprintln!("e2enav-ros2: scan refused on {} ({n} refused so far): {e}", resolve(&cfg.ros_namespace, &cfg.scan.name));
                         }
                     }
                 }
@@ -313,12 +325,10 @@ pub fn run(cfg: &Config, stop: &AtomicBool) -> Result<(), BridgeError> {
                     E::RemoteWriterQosIncompatible { local_reader, requested_qos, offered_qos, .. } => {
                         counters.qos_mismatches.fetch_add(1, Ordering::Relaxed);
                         eprintln!(
-                            "e2enav-ros2: QoS mismatch on {}: this reader asks for {} ({}), a remote writer offers {} ({}); they do not match and no data flows (set topics.*.reliability in the config to what the publisher offers)",
+                            "e2enav-ros2: QoS mismatch on {}: this reader asks for {}, a remote writer offers {}; they do not match and no data flows (set topics.*.reliability in the config to what the publisher offers)",
                             endpoints.describe(local_reader),
                             reliability_word(&requested_qos),
-                            if requested_qos.is_volatile() { "volatile" } else { "transient local" },
                             reliability_word(&offered_qos),
-                            if offered_qos.is_volatile() { "volatile" } else { "transient local" },
                         );
                     }
                     E::RemoteReaderQosIncompatible { local_writer, requested_qos, offered_qos, .. } => {
@@ -506,6 +516,15 @@ mod tests {
         assert_eq!(c.scan_stamp(0), None);
         c.remember_scan(5 + STAMP_RING as u64, 200);
         assert_eq!(c.scan_stamp(5), None);
+    }
+
+    #[test]
+    fn relative_names_resolve_under_the_ros_namespace() {
+        assert_eq!(resolve("/", "scan"), "/scan");
+        assert_eq!(resolve("/tb3_0", "scan"), "/tb3_0/scan");
+        assert_eq!(resolve("/tb3_0", "/tf"), "/tf");
+        let n = Name::parse(&resolve("/", "scan")).unwrap();
+        assert_eq!(n.to_dds_name("rt", &NodeName::new("/", "x").unwrap(), ""), "rt/scan");
     }
 
     #[test]
