@@ -126,5 +126,6 @@ fn a_qos_mismatch_is_logged_with_the_topic_name() {
     let r = scenario("qos_mismatch");
     let log = r["bridge_log_tail"].as_str().unwrap();
     assert!(log.contains("QoS mismatch on subscription /odom") && log.contains("asks for reliable") && log.contains("offers best effort"), "{log}");
-    assert_ne!(r["status"], "policy", "without odometry the runtime does not drive");
+    assert_eq!(r["status"], "stale", "scans and the goal arrive, odometry cannot: the runtime holds still ({r})");
+    assert_eq!(r["moved"], 0.0, "{r}");
 }

@@ -356,11 +356,12 @@ def run(a, result, children):
             invalid = int(diag.get("scan_invalid_values", "0"))
             result.update(refused=refused, invalid_values=invalid, moved=round(moved, 3), ok=refused >= 3 and invalid >= 30 * 3 and moved > 0.1, reason="bad scans counted, the robot still drove")
             break
-        if a.scenario == "qos_mismatch" and now > 3.0:
+        if a.scenario == "qos_mismatch" and data_since is not None and now - data_since > 3.0:
+            # Scans and the goal flow, odometry cannot: the runtime must not drive.
             log = open(os.path.join(a.out, "bridge.log")).read()
-            if "QoS mismatch" in log and int(diag.get("qos_mismatches", "0")) >= 1:
-                result.update(ok=True, reason="QoS mismatch logged and counted", status=status)
-                break
+            mismatches = int(diag.get("qos_mismatches", "0"))
+            result.update(ok="QoS mismatch" in log and mismatches >= 1 and diag.get("odom_in") == "0", reason="QoS mismatch logged and counted", status=status, moved=round(moved, 3))
+            break
         time.sleep(max(0.0, t0 + (tick * dt) - time.monotonic()))
     result.update(t=round(time.monotonic() - t0, 2), pose=[round(x, 3), round(y, 3), round(th, 3)], goal_odom=goal_odom, min_clearance=round(min_clearance, 3), commands=len(cmds), diagnostics=diag, status_changes=[s for i, s in enumerate(diag_log) if i == 0 or s[1] != diag_log[i - 1][1]][:30])
 
