@@ -243,6 +243,7 @@ pub fn run(cfg: &Config, stop: &AtomicBool) -> Result<(), BridgeError> {
         let mut refusals = RateLimit::default();
         let mut odom_frame_warned = false;
         let mut last_goal_refresh = Instant::now();
+        let mut announced_goal = 0u64;
         let send_goal = |goals: &GoalTracker, stamp_ns: u64| -> Result<(), WireError> {
             match goals.goal_in_odom() {
                 Some((id, p)) => wire::send(&goal_pub, Goal { stamp_ns, id, x: p.x, y: p.y, theta: p.theta }),
@@ -266,17 +267,24 @@ pub fn run(cfg: &Config, stop: &AtomicBool) -> Result<(), BridgeError> {
             while let Ok(Some((m, _))) = goal_sub.take() {
                 counters.goals_in.fetch_add(1, Ordering::Relaxed);
                 match goals.on_goal(&m) {
-                    Ok(g) => {
-                        if counters.goal_id.swap(g.id, Ordering::Relaxed) != g.id {
-                            let p = goals.goal_in_odom().map(|(_, p)| p).unwrap_or_default();
-                            eprintln!("e2enav-ros2: goal {} in {:?}: ({:.3}, {:.3}, yaw {:.3}) in {}", g.id, m.header.frame_id, p.x, p.y, p.theta, cfg.odom_frame);
+                    Ok(g) if g.id != counters.goal_id.swap(g.id, Ordering::Relaxed) => {
+                        if goals.goal_in_odom().is_none() {
+                            eprintln!("e2enav-ros2: goal {} in {:?} waits for the {} → {} transform on {} / {} (is localisation running?)", g.id, m.header.frame_id, cfg.map_frame, cfg.odom_frame, cfg.tf.name, cfg.tf_static.name);
                         }
-                        send_goal(&goals, wire::monotonic_ns())?;
                     }
+                    Ok(_) => {}
                     Err(e) => {
                         counters.goals_refused.fetch_add(1, Ordering::Relaxed);
                         eprintln!("e2enav-ros2: {e}");
                     }
+                }
+            }
+            // A goal (new, or waiting for its transform) goes to the runtime once it is in odom.
+            if let Some((id, p)) = goals.goal_in_odom() {
+                if id != announced_goal {
+                    announced_goal = id;
+                    eprintln!("e2enav-ros2: goal {id}: ({:.3}, {:.3}, yaw {:.3}) in {}", p.x, p.y, p.theta, cfg.odom_frame);
+                    send_goal(&goals, wire::monotonic_ns())?;
                 }
             }
             while let Ok(Some((m, _))) = odom_sub.take() {

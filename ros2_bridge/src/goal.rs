@@ -39,8 +39,6 @@ impl Pose2 {
 pub enum GoalError {
     #[error("goal in frame {frame:?} refused: only goals in {odom:?} (used as they are) or {map:?} (moved into {odom:?} with map → odom from /tf) are accepted")]
     Frame { frame: String, odom: String, map: String },
-    #[error("goal in frame {map:?} refused for now: no {map} → {odom} transform has arrived on /tf or /tf_static yet (is localisation running?)")]
-    NoTransform { map: String, odom: String },
     #[error("goal refused: its pose is not finite ({x}, {y}, yaw {theta})")]
     NonFinite { x: f64, y: f64, theta: f64 },
 }
@@ -117,9 +115,6 @@ impl GoalTracker {
         if !pose.is_finite() {
             return Err(GoalError::NonFinite { x: pose.x, y: pose.y, theta: pose.theta });
         }
-        if frame == GoalFrame::Map && self.map_to_odom.is_none() {
-            return Err(GoalError::NoTransform { map: self.map.clone(), odom: self.odom.clone() });
-        }
         let stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec);
         if let Some(g) = self.goal.filter(|g| g.frame == frame && g.pose == pose && g.stamp == stamp) {
             return Ok(g);
@@ -130,7 +125,8 @@ impl GoalTracker {
         Ok(g)
     }
 
-    /// The active goal in the odom frame with the newest transform (`None`: no goal yet).
+    /// The active goal in the odom frame with the newest transform (`None`: no goal yet, or a
+    /// map goal whose `map → odom` has not arrived yet: it waits, and is sent once it has).
     pub fn goal_in_odom(&self) -> Option<(u64, Pose2)> {
         let g = self.goal?;
         match g.frame {
@@ -178,18 +174,20 @@ mod tests {
     #[test]
     fn a_map_goal_is_moved_into_odom_with_the_latest_transform() {
         let mut t = GoalTracker::new("odom", "map");
-        let e = t.on_goal(&goal("map", 1.0, 0.0, 0.0, 1)).unwrap_err();
-        assert!(matches!(e, GoalError::NoTransform { .. }) && e.to_string().contains("map → odom"), "{e}");
+        // A map goal before any transform waits (RViz users click once).
+        let g = t.on_goal(&goal("map", 1.0, 0.0, 0.0, 1)).unwrap();
+        assert!(t.goal_in_odom().is_none());
         // Odom sits at (1, 1) in the map, turned +90°: map point (1, 2) is 1 m ahead of odom's origin.
         assert!(!t.on_tf(&tf("odom", "base_footprint", 5.0, 5.0, 1.0)), "other edges are ignored");
         assert!(t.on_tf(&tf("map", "odom", 1.0, 1.0, PI / 2.0)));
+        assert_eq!(t.goal_in_odom().map(|(id, _)| id), Some(g.id), "the waiting goal is sent once the transform is there");
         t.on_goal(&goal("map", 1.0, 2.0, PI / 2.0, 1)).unwrap();
         let (_, p) = t.goal_in_odom().unwrap();
         assert!((p.x - 1.0).abs() < 1e-12 && p.y.abs() < 1e-12 && p.theta.abs() < 1e-12, "{p:?}");
         // A localisation correction moves the goal with it, same id.
         t.on_tf(&tf("map", "odom", 1.0, 1.5, PI / 2.0));
         let (id, p) = t.goal_in_odom().unwrap();
-        assert_eq!(id, 1);
+        assert_eq!(id, 2);
         assert!((p.x - 0.5).abs() < 1e-12 && p.y.abs() < 1e-12, "{p:?}");
     }
 

@@ -129,3 +129,12 @@ fn a_qos_mismatch_is_logged_with_the_topic_name() {
     assert_eq!(r["status"], "stale", "scans and the goal arrive, odometry cannot: the runtime holds still ({r})");
     assert_eq!(r["moved"], 0.0, "{r}");
 }
+
+#[test]
+fn a_killed_bridge_stops_the_robot_and_a_restarted_one_resumes() {
+    let r = scenario("bridge_restart");
+    // The base's 0.5 s command timeout stopped it; the runtime went stale meanwhile; the new
+    // bridge's services were opened by the running runtime (dead-node cleanup) and it resumed.
+    assert_eq!(r["cmds_while_dead"], 0, "{r}");
+    assert!(r["moved_while_dead"].as_f64().unwrap() < 0.12, "{r}");
+}

@@ -209,7 +209,7 @@ def clearance(x, y):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--scenario", required=True, choices=["reach_goal", "silent", "bad_scan", "qos_mismatch"])
+    ap.add_argument("--scenario", required=True, choices=["reach_goal", "silent", "bad_scan", "qos_mismatch", "bridge_restart"])
     ap.add_argument("--bridge", required=True)
     ap.add_argument("--bridge-config", required=True)
     ap.add_argument("--runtime", required=True)
@@ -229,6 +229,8 @@ def main():
         subprocess.Popen([a.runtime, "run", "--config", a.runtime_config, "--namespace", a.namespace], stdout=runtime_log, stderr=subprocess.STDOUT, env=env),
         subprocess.Popen([a.bridge, "robot", "--config", a.bridge_config, "--namespace", a.namespace], stdout=bridge_log, stderr=subprocess.STDOUT, env=env),
     ]
+    # bridge_restart: how to start the bridge again after it was killed.
+    a.start_bridge = lambda: subprocess.Popen([a.bridge, "robot", "--config", a.bridge_config, "--namespace", a.namespace], stdout=bridge_log, stderr=subprocess.STDOUT, env=env)
     result = {"scenario": a.scenario, "ok": False}
     try:
         run(a, result, children)
@@ -284,12 +286,33 @@ def run(a, result, children):
     moved = 0.0
     scans_sent = 0
     data_since = None
+    killed_at = restarted_at = None
+    moved_at_kill = 0.0
     while True:
         now = time.monotonic() - t0
         if now > a.time_limit:
             result["reason"] = "time limit"
             break
-        if any(c.poll() is not None for c in children):
+        if a.scenario == "bridge_restart":
+            if killed_at is None and moved > 0.2:
+                children[1].kill()  # SIGKILL: no zero command on the way out
+                children[1].wait()
+                killed_at = now
+                moved_at_kill = moved
+                result["killed_at"] = round(now, 2)
+            elif killed_at is not None and restarted_at is None and now - killed_at > 2.0:
+                # The base's own command timeout (0.5 s) stopped the robot meanwhile.
+                result["moved_while_dead"] = round(moved - moved_at_kill, 3)
+                result["cmds_while_dead"] = len([c for c in cmds if c[0] > killed_at])
+                children[1] = a.start_bridge()
+                restarted_at = now
+            elif restarted_at is not None and status == "goal_reached" and now - restarted_at > 1.0 and math.hypot(x - goal_odom[0], y - goal_odom[1]) < 0.3:
+                # Moved at most 0.5 s of commands (0.11 m) after the kill, none while dead.
+                ok = result["moved_while_dead"] < 0.12 and result["cmds_while_dead"] == 0
+                result.update(ok=ok, reason="stopped while the bridge was dead, reached the goal after its restart")
+                break
+        bridge_dead_on_purpose = killed_at is not None and restarted_at is None
+        if any(c.poll() is not None for i, c in enumerate(children) if not (i == 1 and bridge_dead_on_purpose)):
             result["reason"] = f"a child exited early: {[c.poll() for c in children]}"
             break
         for c in cmd_r.take(N=50):
