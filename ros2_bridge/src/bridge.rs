@@ -374,7 +374,7 @@ impl RateLimit {
         match self.seen.iter_mut().find(|s| s.0 == kind) {
             Some(s) => {
                 s.1 += 1;
-                s.1 % 100 == 0
+                s.1.is_multiple_of(100)
             }
             None => {
                 self.seen.push((kind, 0));
@@ -434,7 +434,7 @@ fn command_loop(cfg: &Config, cmd_pub: CmdPublisher, diag_pub: ros2_client::Publ
     let mut publish = |v: f64, w: f64| {
         if let Err(e) = cmd_pub.publish(v, w) {
             publish_errors += 1;
-            if publish_errors == 1 || publish_errors % 100 == 0 {
+            if publish_errors == 1 || publish_errors.is_multiple_of(100) {
                 eprintln!("e2enav-ros2: publishing on {} failed ({publish_errors} times): {e}", cfg.cmd_vel.name);
             }
         } else {

@@ -1,7 +1,7 @@
 //! `e2enav-ros2`: the ROS 2 bridge. `robot --config <toml>` runs robot mode; `check` validates a
 //! config and prints what it would do.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -36,7 +36,7 @@ enum Cmd {
     },
 }
 
-fn load(path: &PathBuf, namespace: Option<String>) -> anyhow::Result<Config> {
+fn load(path: &Path, namespace: Option<String>) -> anyhow::Result<Config> {
     let mut cfg = Config::load(path)?;
     if let Some(ns) = namespace {
         cfg.namespace = ns;

@@ -191,11 +191,11 @@ mod tests {
         let (ranges, max) = synth(720, amin as f32, inc, 12.0, |a| f(a) as f32);
         let (out, st) = run(&ranges, amin as f32, max, inc, 12.0, Mount::default());
         assert_eq!((st.valid, st.invalid, st.empty_sectors), (720, 0, 0));
-        for k in 0..BEAMS {
+        for (k, got) in out.iter().enumerate() {
             let d = deg(k);
             let fd = |x: f64| 1.0 + x.abs() / 100.0;
             let want = fd(d - 0.4).min(fd(wrap_deg(d + 0.1))) as f32;
-            assert!((out[k] - want).abs() < 2e-5, "beam {k}: {} vs {want}", out[k]);
+            assert!((got - want).abs() < 2e-5, "beam {k}: {got} vs {want}");
         }
         // Straight ahead is beam 0, behind is beam 180.
         assert!((out[0] - 1.001).abs() < 1e-5 && (out[180] - 2.796).abs() < 1e-5, "{} {}", out[0], out[180]);
@@ -215,14 +215,14 @@ mod tests {
         let (ranges, max) = synth(1081, amin as f32, inc, 30.0, |a| (3.0 + a) as f32);
         let (out, st) = run(&ranges, amin as f32, max, inc, 30.0, Mount::default());
         // No source beam behind: sectors 136°..224° (−136°) are no-return.
-        for k in 0..BEAMS {
+        for (k, &got) in out.iter().enumerate() {
             let d = deg(k);
             if (136..=224).contains(&k) {
-                assert_eq!(out[k], NO_RETURN, "beam {k}");
+                assert_eq!(got, NO_RETURN, "beam {k}");
             } else {
                 let lowest = (d - 0.4).max(-134.9);
                 let want = (3.0 + lowest * DEG) as f32;
-                assert!((out[k] - want).abs() < 2e-5, "beam {k}: {} vs {want}", out[k]);
+                assert!((got - want).abs() < 2e-5, "beam {k}: {got} vs {want}");
             }
         }
         assert_eq!((st.valid, st.invalid, st.empty_sectors), (1081, 0, 89));

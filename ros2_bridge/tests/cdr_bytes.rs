@@ -32,11 +32,14 @@ fn rustdds_read<T: DeserializeOwned>(bytes: &[u8]) -> T {
     rustdds::serialization::deserialize_from_cdr_with_rep_id::<T>(&bytes[4..], RepresentationIdentifier::CDR_LE).unwrap().0
 }
 
+/// Reads bytes back and compares with the message they came from.
+type Check = Box<dyn Fn(&[u8]) -> bool>;
+
 struct Case {
     ros_type: &'static str,
     value: serde_json::Value,
     bytes: Vec<u8>,
-    check: Box<dyn Fn(&[u8]) -> bool>,
+    check: Check,
 }
 
 fn case<T: RosType + Serialize + DeserializeOwned + PartialEq + 'static>(m: T) -> Case {

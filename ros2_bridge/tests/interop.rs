@@ -44,17 +44,23 @@ fn netns_prefix() -> Vec<&'static str> {
     panic!("cannot create a network namespace for the DDS peers, and DDS discovery must not leave the machine; tried {} (needs root, or unprivileged user namespaces, and iproute2's `ip`)", tried.join("; "));
 }
 
-fn bridge_config(dir: &Path, namespace: &str) -> PathBuf {
+fn bridge_config(dir: &Path, namespace: &str, cmd_vel: &str) -> PathBuf {
     let text = std::fs::read_to_string(repo().join("config/ros2_bridge.toml")).unwrap();
     let text = text.replacen("namespace = \"robot0\"", &format!("namespace = \"{namespace}\""), 1);
+    let text = text.replacen("kind = \"twist\"", &format!("kind = \"{cmd_vel}\""), 1);
     let p = dir.join("ros2_bridge.toml");
     std::fs::write(&p, text).unwrap();
     p
 }
 
 fn scenario(name: &str) -> serde_json::Value {
+    scenario_with(name, "twist")
+}
+
+/// Run one peer scenario; `cmd_vel` is the base's command type ("twist" or "twist_stamped").
+fn scenario_with(name: &str, cmd_vel: &str) -> serde_json::Value {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let namespace = format!("ros2t{}_{name}", std::process::id());
+    let namespace = format!("ros2t{}_{name}_{cmd_vel}", std::process::id());
     let dir = std::env::temp_dir().join(format!("e2enav_ros2_{namespace}"));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
@@ -64,11 +70,11 @@ fn scenario(name: &str) -> serde_json::Value {
         .args(&prefix[1..])
         .arg("python3")
         .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/python/robot_peer.py"))
-        .args(["--scenario", name, "--namespace", &namespace])
+        .args(["--scenario", name, "--namespace", &namespace, "--cmd-vel", cmd_vel])
         .arg("--bridge")
         .arg(env!("CARGO_BIN_EXE_e2enav-ros2"))
         .arg("--bridge-config")
-        .arg(bridge_config(&dir, &namespace))
+        .arg(bridge_config(&dir, &namespace, cmd_vel))
         .arg("--runtime")
         .arg(runtime_bin())
         .arg("--runtime-config")
@@ -106,6 +112,13 @@ fn the_runtime_drives_a_cyclone_dds_robot_to_a_map_frame_goal() {
     assert_eq!(d["qos_mismatches"], "0");
     let bridge_log = r["bridge_log_tail"].as_str().unwrap();
     assert!(bridge_log.contains("robot mode on ROS domain 30"), "ROS_DOMAIN_ID is read from the environment: {bridge_log}");
+}
+
+#[test]
+fn jazzy_twist_stamped_commands_reach_the_goal_too() {
+    let r = scenario_with("reach_goal", "twist_stamped");
+    assert_eq!(r["cmd_frame"], "base_link", "header.frame_id from [cmd_vel] frame_id: {r}");
+    assert!(r["bridge_log_tail"].as_str().unwrap().contains("/cmd_vel as geometry_msgs/msg/TwistStamped"), "{r}");
 }
 
 #[test]

@@ -97,6 +97,12 @@ class Twist(IdlStruct, typename="geometry_msgs::msg::dds_::Twist_"):
 
 
 @dataclass
+class TwistStamped(IdlStruct, typename="geometry_msgs::msg::dds_::TwistStamped_"):
+    header: Header
+    twist: Twist
+
+
+@dataclass
 class TwistWithCovariance(IdlStruct, typename="geometry_msgs::msg::dds_::TwistWithCovariance_"):
     twist: Twist
     covariance: array[float64, 36]
@@ -219,6 +225,7 @@ def main():
     ap.add_argument("--domain", type=int, default=30)
     ap.add_argument("--lidar-x", type=float, default=-0.032)
     ap.add_argument("--time-limit", type=float, default=60.0)
+    ap.add_argument("--cmd-vel", choices=["twist", "twist_stamped"], default="twist", help="the base's command type (Humble: Twist, Jazzy: TwistStamped)")
     a = ap.parse_args()
 
     env = dict(os.environ, ROS_DOMAIN_ID=str(a.domain))
@@ -262,7 +269,8 @@ def run(a, result, children):
     odom_w = DataWriter(dp, Topic(dp, "rt/odom", Odometry), qos=odom_qos)
     goal_w = DataWriter(dp, Topic(dp, "rt/goal_pose", PoseStamped), qos=reliable)
     tf_w = DataWriter(dp, Topic(dp, "rt/tf", TFMessage), qos=reliable)
-    cmd_r = DataReader(dp, Topic(dp, "rt/cmd_vel", Twist), qos=reliable)
+    stamped = a.cmd_vel == "twist_stamped"
+    cmd_r = DataReader(dp, Topic(dp, "rt/cmd_vel", TwistStamped if stamped else Twist), qos=reliable)
     diag_r = DataReader(dp, Topic(dp, "rt/diagnostics", DiagnosticArray), qos=reliable)
 
     # map -> odom (localisation's correction) and the goal, given in the map frame.
@@ -316,6 +324,9 @@ def run(a, result, children):
             result["reason"] = f"a child exited early: {[c.poll() for c in children]}"
             break
         for c in cmd_r.take(N=50):
+            if stamped:
+                result["cmd_frame"] = c.header.frame_id
+                c = c.twist
             cmd = (c.linear.x, c.angular.z)
             cmd_time = now
             cmds.append((round(now, 3), c.linear.x, c.angular.z))
