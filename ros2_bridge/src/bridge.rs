@@ -363,6 +363,38 @@ pub fn run(cfg: &Config, stop: &AtomicBool) -> Result<(), BridgeError> {
     Ok(())
 }
 
+/// The last [`LatencyWindow::N`] scan → command latencies, for percentiles in the diagnostics
+/// (fixed size: nothing allocated per command).
+struct LatencyWindow {
+    v: [u64; Self::N],
+    n: usize,
+}
+
+impl LatencyWindow {
+    const N: usize = 256;
+
+    fn new() -> Self {
+        Self { v: [0; Self::N], n: 0 }
+    }
+
+    fn push(&mut self, ns: u64) {
+        self.v[self.n % Self::N] = ns;
+        self.n += 1;
+    }
+
+    /// (p50, p99, samples) over the window, nanoseconds.
+    fn percentiles(&self) -> Option<(u64, u64, usize)> {
+        let len = self.n.min(Self::N);
+        if len == 0 {
+            return None;
+        }
+        let mut s = self.v;
+        let s = &mut s[..len];
+        s.sort_unstable();
+        Some((s[len / 2], s[(len * 99 / 100).min(len - 1)], len))
+    }
+}
+
 /// Logs the first refusal of each kind, then every 100th.
 #[derive(Default)]
 struct RateLimit {
@@ -431,6 +463,7 @@ fn command_loop(cfg: &Config, cmd_pub: CmdPublisher, diag_pub: ros2_client::Publ
     let mut last_answered = 0u64;
     let mut next_diag = Instant::now() + cfg.diagnostics_period;
     let mut publish_errors = 0u64;
+    let mut window = LatencyWindow::new();
     let mut publish = |v: f64, w: f64| {
         if let Err(e) = cmd_pub.publish(v, w) {
             publish_errors += 1;
@@ -450,6 +483,7 @@ fn command_loop(cfg: &Config, cmd_pub: CmdPublisher, diag_pub: ros2_client::Publ
                     let l = wire::monotonic_ns().saturating_sub(stamp);
                     counters.latency_last_ns.store(l, Ordering::Relaxed);
                     counters.latency_max_ns.fetch_max(l, Ordering::Relaxed);
+                    window.push(l);
                 }
                 last_answered = c.scan_seq;
             }
@@ -469,7 +503,7 @@ fn command_loop(cfg: &Config, cmd_pub: CmdPublisher, diag_pub: ros2_client::Publ
             next_diag += cfg.diagnostics_period;
             let quiet = last_cmd.is_none_or(|(t, _)| t.elapsed() >= cfg.cmd_timeout);
             let status = if quiet { None } else { last_cmd.and_then(|(_, c)| CommandStatus::from_code(c.status)) };
-            let array = diagnostics(cfg, counters, status, last_cmd.map(|(_, c)| c), &cmd_service);
+            let array = diagnostics(cfg, counters, status, last_cmd.map(|(_, c)| c), &cmd_service, window.percentiles());
             if let Err(e) = diag_pub.publish(array) {
                 eprintln!("e2enav-ros2: publishing on {} failed: {e:?}", cfg.diagnostics.name);
             }
@@ -479,7 +513,7 @@ fn command_loop(cfg: &Config, cmd_pub: CmdPublisher, diag_pub: ros2_client::Publ
     Ok(())
 }
 
-fn diagnostics(cfg: &Config, c: &Counters, status: Option<CommandStatus>, last: Option<VelocityCommand>, cmd_service: &str) -> DiagnosticArray {
+fn diagnostics(cfg: &Config, c: &Counters, status: Option<CommandStatus>, last: Option<VelocityCommand>, cmd_service: &str, latency: Option<(u64, u64, usize)>) -> DiagnosticArray {
     let get = |a: &AtomicU64| a.load(Ordering::Relaxed).to_string();
     let ms = |a: &AtomicU64| format!("{:.3}", a.load(Ordering::Relaxed) as f64 / 1e6);
     let kv = |k: &str, v: String| KeyValue { key: k.to_string(), value: v };
@@ -487,6 +521,7 @@ fn diagnostics(cfg: &Config, c: &Counters, status: Option<CommandStatus>, last: 
         Some(s) => format!("command {}", s.name()),
         None => format!("no command from the runtime on {cmd_service}"),
     };
+    let (p50, p99, samples) = latency.unwrap_or_default();
     let values = vec![
         kv("command_status", status.map_or("none", CommandStatus::name).to_string()),
         kv("v", last.map_or(0.0, |c| c.v).to_string()),
@@ -505,6 +540,10 @@ fn diagnostics(cfg: &Config, c: &Counters, status: Option<CommandStatus>, last: 
         kv("qos_mismatches", get(&c.qos_mismatches)),
         kv("scan_to_cmd_last_ms", ms(&c.latency_last_ns)),
         kv("scan_to_cmd_max_ms", ms(&c.latency_max_ns)),
+        // Scan arrival at the bridge → its command out to DDS, over the last 256 scans.
+        kv("scan_to_cmd_p50_ms", format!("{:.3}", p50 as f64 / 1e6)),
+        kv("scan_to_cmd_p99_ms", format!("{:.3}", p99 as f64 / 1e6)),
+        kv("scan_to_cmd_samples", samples.to_string()),
     ];
     DiagnosticArray {
         header: msg::Header { stamp: msg::Time::now(), frame_id: String::new() },
@@ -543,6 +582,20 @@ mod tests {
         let e = parse_domain_id(Some("300")).unwrap_err().to_string();
         assert!(e.contains("ROS_DOMAIN_ID = \"300\"") && e.contains("0 to 232"), "{e}");
         assert!(parse_domain_id(Some("thirty")).is_err());
+    }
+
+    #[test]
+    fn latency_percentiles_over_the_window() {
+        let mut w = LatencyWindow::new();
+        assert_eq!(w.percentiles(), None);
+        for i in 1..=100 {
+            w.push(i);
+        }
+        assert_eq!(w.percentiles(), Some((51, 100, 100)));
+        for _ in 0..LatencyWindow::N {
+            w.push(7);
+        }
+        assert_eq!(w.percentiles(), Some((7, 7, LatencyWindow::N)), "old samples fall out");
     }
 
     #[test]
