@@ -6,7 +6,7 @@
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use e2enav::core::policy::{CnnLstmPolicy, Policy, StartupStrategy};
+use e2enav::core::policy::{CnnLstmPolicy, HeadMode, Policy, StartupStrategy};
 use e2enav::ports::realtime::{self, RealtimeSettings};
 use e2enav_msgs::wire::BEAMS;
 
@@ -68,6 +68,20 @@ fn run(p: &mut CnnLstmPolicy, gap: Gap, n: usize) -> Vec<f64> {
     out
 }
 
+/// `run` on each policy in turn, one sample at a time, so machine noise hits them alike.
+fn interleaved(ps: &mut [&mut CnnLstmPolicy], gap: Gap, n: usize) -> Vec<Vec<f64>> {
+    let mut out = vec![Vec::with_capacity(n); ps.len()];
+    for _ in 0..n {
+        for (p, o) in ps.iter_mut().zip(out.iter_mut()) {
+            o.extend(run(p, gap, 1));
+        }
+    }
+    for o in out.iter_mut() {
+        o.sort_by(f64::total_cmp);
+    }
+    out
+}
+
 fn q(v: &[f64], p: f64) -> f64 {
     v[((v.len() - 1) as f64 * p).round() as usize]
 }
@@ -80,6 +94,17 @@ fn main() {
         run(&mut p, Gap::None, 1);
     }
     let mut rows: Vec<(String, Vec<f64>)> = Vec::new();
+    // The head as one graph against the split head (each frame projected once), interleaved.
+    let mut split = e2enav::ports::model::load_cnn_lstm_with_head(&repo.join("models/cnn_lstm.json"), StartupStrategy::RepeatFirst, None, HeadMode::Split).unwrap();
+    for _ in 0..20 {
+        run(&mut split, Gap::None, 1);
+    }
+    let mut head_rows = Vec::new();
+    for (name, gap, samples) in [("back to back", Gap::None, 500), ("after 200 ms sleep", Gap::Sleep, n)] {
+        let v = interleaved(&mut [&mut p, &mut split], gap, samples);
+        head_rows.push((format!("{name}, full head"), v[0].clone()));
+        head_rows.push((format!("{name}, split head"), v[1].clone()));
+    }
     let cases = [
         ("back to back", Gap::None),
         ("after 0.1 ms sleep", Gap::Short(Duration::from_micros(100))),
@@ -109,6 +134,13 @@ fn main() {
             }
             Err(e) => eprintln!("rows for {label} skipped: {e}"),
         }
+    }
+    println!("\nCNN-LSTM ring step by head mode (interleaved), µs, default sched");
+    println!("| condition | median | p90 | p99 | max | median / full head back-to-back |");
+    println!("|---|---|---|---|---|---|");
+    let head_base = q(&head_rows[0].1, 0.5);
+    for (name, v) in &head_rows {
+        println!("| {name} | {:.0} | {:.0} | {:.0} | {:.0} | {:.2} |", q(v, 0.5), q(v, 0.9), q(v, 0.99), v[v.len() - 1], q(v, 0.5) / head_base);
     }
     let base = q(&rows[0].1, 0.5);
     println!("\nCNN-LSTM ring step (extractor + head), µs, {n} samples per idle row");

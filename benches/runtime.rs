@@ -11,7 +11,7 @@ use criterion::{criterion_group, criterion_main, Criterion};
 use e2enav::ports::realtime::MonotonicClock;
 use e2enav::core::control::{Controller, Inputs, ScanGeometry};
 use e2enav::core::guards::{GuardInput, GuardPipeline, GuardsConfig};
-use e2enav::core::policy::{Policy, StartupStrategy, FEATURES, SEQ_LEN};
+use e2enav::core::policy::{HeadMode, Policy, StartupStrategy, FEATURES, SEQ_LEN};
 use e2enav_msgs::wire::{Goal, LaserScan, Odometry, BEAMS};
 
 fn repo() -> PathBuf {
@@ -62,6 +62,11 @@ fn benches(c: &mut Criterion) {
         lstm.prepare(&s.ranges, goal);
         b.iter(|| black_box(lstm.infer().unwrap()))
     });
+    let mut split = e2enav::ports::model::load_cnn_lstm_with_head(&repo().join("models/cnn_lstm.json"), StartupStrategy::RepeatFirst, None, HeadMode::Split).unwrap();
+    c.bench_function("cnn_lstm ring step, split head (extractor + head_project on new frame + head_recurrent)", |b| {
+        split.prepare(&s.ranges, goal);
+        b.iter(|| black_box(split.infer().unwrap()))
+    });
     c.bench_function("cnn_lstm naive step (re-encode 8 frames + head)", |b| {
         let mut buf = vec![0f32; SEQ_LEN * FEATURES];
         let mut out = [0f32; 2];
@@ -84,6 +89,7 @@ fn benches(c: &mut Criterion) {
     for (name, policy) in [
         ("full tick: cnn", Box::new(e2enav::ports::model::load_cnn(&repo().join("models/cnn.json")).unwrap()) as Box<dyn Policy>),
         ("full tick: cnn_lstm", Box::new(e2enav::ports::model::load_cnn_lstm(&repo().join("models/cnn_lstm.json"), StartupStrategy::RepeatFirst, None).unwrap())),
+        ("full tick: cnn_lstm, split head", Box::new(e2enav::ports::model::load_cnn_lstm_with_head(&repo().join("models/cnn_lstm.json"), StartupStrategy::RepeatFirst, None, HeadMode::Split).unwrap())),
     ] {
         let mut ctl = Controller::new(policy, GuardsConfig::default(), u64::MAX / 4, 50.0, geometry);
         let inputs = Inputs { scan: Some(s), odom: Some(Odometry { stamp_ns: 1_000, ..Default::default() }), goal: Some(Goal { stamp_ns: 0, id: 1, x: 1.5, y: -0.5, theta: 0.7 }) };

@@ -7,11 +7,12 @@
 //! wheel (`pip install onnxruntime==1.32.0`); without it the bench says so and does nothing.
 //! Run: `cargo bench --bench vs_onnxruntime` (about a minute).
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Instant;
 
 use e2enav::ports::model::{ModelMeta, OnnxModel};
-use e2enav::core::policy::{FEATURES, SEQ_LEN};
+use e2enav::ports::ort_backend::find_onnxruntime;
+use e2enav::core::policy::{FEATURES, GATES, SEQ_LEN};
 use e2enav_msgs::wire::BEAMS;
 use ort::session::builder::GraphOptimizationLevel;
 use ort::session::Session;
@@ -28,20 +29,6 @@ struct Case {
     ort: Session,
     inputs: Vec<(&'static str, Vec<usize>, Vec<f32>)>,
     out_len: usize,
-}
-
-fn find_onnxruntime() -> Option<PathBuf> {
-    if let Some(p) = std::env::var_os("ORT_DYLIB_PATH") {
-        return Some(PathBuf::from(p));
-    }
-    let out = std::process::Command::new("python3")
-        .args(["-c", "import onnxruntime, os; print(os.path.join(os.path.dirname(onnxruntime.__file__), 'capi'))"])
-        .output()
-        .ok()?;
-    let dir = PathBuf::from(String::from_utf8(out.stdout).ok()?.trim());
-    std::fs::read_dir(&dir).ok()?.filter_map(|e| e.ok()).map(|e| e.path()).find(|p| {
-        p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("libonnxruntime.so"))
-    })
 }
 
 /// Deterministic inputs in the range the normalised features take (z-scores, −1 for no return).
@@ -190,6 +177,23 @@ fn main() {
             inputs: vec![("features", vec![1, SEQ_LEN, FEATURES], pseudo(SEQ_LEN * FEATURES, 5))],
             out_len: 2,
         },
+        // The split head (policy.head = "split"): per frame the projection, per tick the recurrence.
+        Case {
+            name: "CNN-LSTM head_project (per frame)",
+            file: "cnn_lstm_head_project.onnx",
+            tract: OnnxModel::load(&lstm, "head_project", &[("features", &[1, FEATURES])], ("gates", &[1, 2 * GATES])).expect("head_project"),
+            ort: ort_session(&lstm.onnx_path("head_project"), &env),
+            inputs: vec![("features", vec![1, FEATURES], pseudo(FEATURES, 7))],
+            out_len: 2 * GATES,
+        },
+        Case {
+            name: "CNN-LSTM head_recurrent (per tick)",
+            file: "cnn_lstm_head_recurrent.onnx",
+            tract: OnnxModel::load(&lstm, "head_recurrent", &[("fw_gates", &[1, SEQ_LEN, GATES]), ("bw_gates", &[1, GATES])], ("cmd", &[1, 2])).expect("head_recurrent"),
+            ort: ort_session(&lstm.onnx_path("head_recurrent"), &env),
+            inputs: vec![("fw_gates", vec![1, SEQ_LEN, GATES], pseudo(SEQ_LEN * GATES, 9)), ("bw_gates", vec![1, GATES], pseudo(GATES, 11))],
+            out_len: 2,
+        },
     ];
 
     // Same answer first: both engines must agree before their speed means anything.
@@ -202,7 +206,7 @@ fn main() {
     }
 
     let mut times: Vec<[Vec<f64>; 2]> = cases.iter().map(|_| [Vec::new(), Vec::new()]).collect();
-    let mut out = vec![0f32; FEATURES];
+    let mut out = vec![0f32; 2 * GATES];
     for _ in 0..PER_ROUND {
         for c in cases.iter_mut() {
             c.run_tract(&mut out[..c.out_len]);
@@ -229,11 +233,12 @@ fn main() {
 
     println!("\ntract 0.23 vs onnxruntime ({}), one thread each, {} interleaved runs per engine and model", lib.display(), ROUNDS * PER_ROUND);
     println!("single-core FP32 peak, measured ({isa}): {peak:.1} GFLOP/s\n");
-    println!("| model | MFLOP | tract median / p99 (ms) | onnxruntime median / p99 (ms) | tract ÷ ort (median) | tract GFLOP/s (% peak) | ort GFLOP/s (% peak) | max |Δ| output |");
-    println!("|---|---|---|---|---|---|---|---|");
+    println!("| model | MFLOP | weights read (MiB) | tract median / p99 (ms) | onnxruntime median / p99 (ms) | tract ÷ ort (median) | tract GFLOP/s (% peak) | ort GFLOP/s (% peak) | max |Δ| output |");
+    println!("|---|---|---|---|---|---|---|---|---|");
     let mut medians = Vec::new();
     for ((c, t), d) in cases.iter().zip(times.iter_mut()).zip(&agree) {
         let fl = flops[c.file]["flops"].as_f64().unwrap_or(f64::NAN);
+        let wb = flops[c.file]["weight_bytes"].as_f64().unwrap_or(f64::NAN) / (1u64 << 20) as f64;
         let mut st = [(0.0, 0.0); 2];
         for (k, v) in t.iter_mut().enumerate() {
             v.sort_by(f64::total_cmp);
@@ -242,9 +247,10 @@ fn main() {
         medians.push((st[0].0, st[1].0));
         let gf = |ms: f64| fl / (ms * 1e-3) / 1e9;
         println!(
-            "| {} | {:.1} | {:.3} / {:.3} | {:.3} / {:.3} | {:.2} | {:.1} ({:.1} %) | {:.1} ({:.1} %) | {:.1e} |",
+            "| {} | {:.1} | {:.1} | {:.3} / {:.3} | {:.3} / {:.3} | {:.2} | {:.1} ({:.1} %) | {:.1} ({:.1} %) | {:.1e} |",
             c.name,
             fl / 1e6,
+            wb,
             st[0].0,
             st[0].1,
             st[1].0,
@@ -257,8 +263,12 @@ fn main() {
             d
         );
     }
-    // The CNN-LSTM's per-tick model time: one extractor run plus one head run (cases 1 and 2).
-    let (tt, to) = (medians[1].0 + medians[2].0, medians[1].1 + medians[2].1);
-    let fl: f64 = cases[1..].iter().filter_map(|c| flops[c.file]["flops"].as_f64()).sum();
-    println!("| CNN-LSTM per tick (extractor + head) | {:.1} | {tt:.3} | {to:.3} | {:.2} | | | |", fl / 1e6, tt / to);
+    // The CNN-LSTM's per-tick model time: one extractor run plus the head, either one graph
+    // (case 2) or split (cases 3 + 4: the newest frame's projection and the recurrence).
+    for (label, parts) in [("extractor + head", &[1usize, 2][..]), ("extractor + head_project + head_recurrent", &[1, 3, 4][..])] {
+        let (tt, to): (f64, f64) = parts.iter().fold((0.0, 0.0), |(a, b), &k| (a + medians[k].0, b + medians[k].1));
+        let fl: f64 = parts.iter().filter_map(|&k| flops[cases[k].file]["flops"].as_f64()).sum();
+        let wb: f64 = parts.iter().filter_map(|&k| flops[cases[k].file]["weight_bytes"].as_f64()).sum::<f64>() / (1u64 << 20) as f64;
+        println!("| CNN-LSTM per tick ({label}) | {:.1} | {wb:.1} | {tt:.3} | {to:.3} | {:.2} | | | |", fl / 1e6, tt / to);
+    }
 }

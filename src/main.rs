@@ -8,7 +8,7 @@ use std::sync::Arc;
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 
-use e2enav::core::policy::StartupStrategy;
+use e2enav::core::policy::{HeadMode, StartupStrategy};
 use e2enav::ports::config::{ClockKind, Config, PolicyKind, Trigger};
 #[cfg(feature = "tools")]
 use e2enav::tools::eval::{EvalJob, EvalPolicy};
@@ -51,6 +51,12 @@ struct Overrides {
     trigger: Option<Trigger>,
     #[arg(long)]
     startup: Option<StartupStrategy>,
+    /// CNN-LSTM head: "split" (each frame projected once) or "full" (default: the config's).
+    #[arg(long)]
+    head: Option<HeadMode>,
+    /// ONNX engine: "tract" or "onnxruntime" (default: the config's).
+    #[arg(long)]
+    backend: Option<e2enav::ports::model::Backend>,
     /// The policy alone: switch the guard stages off (limits and NaN checks stay) and the
     /// progress checker with them.
     #[arg(long)]
@@ -104,6 +110,12 @@ impl Overrides {
         }
         if let Some(s) = self.startup {
             c.startup = s;
+        }
+        if let Some(h) = self.head {
+            c.head = h;
+        }
+        if let Some(b) = self.backend {
+            c.backend = b;
         }
         if self.no_guards {
             c.guards.enabled = false;
@@ -163,6 +175,12 @@ struct EvalArgs {
     /// CNN-LSTM start-up strategy (default: the config's).
     #[arg(long)]
     startup: Option<StartupStrategy>,
+    /// CNN-LSTM head mode, "split" or "full" (default: the config's).
+    #[arg(long)]
+    head: Option<HeadMode>,
+    /// ONNX engine for the learned policies, "tract" or "onnxruntime" (default: the config's).
+    #[arg(long)]
+    backend: Option<e2enav::ports::model::Backend>,
     /// Per-episode reports, traces and runtime summaries go here.
     #[arg(long, default_value = "runs/eval")]
     out: PathBuf,
@@ -333,7 +351,7 @@ fn eval(a: EvalArgs) -> Result<()> {
         for &p in &a.policies {
             let settings: Vec<bool> = if p == EvalPolicy::Expert { vec![true] } else { a.guards.iter().map(|g| *g == GuardSetting::On).collect() };
             for guards in settings {
-                jobs.push(EvalJob { policy: p, guards, world: world.clone(), worlds_dir: a.worlds_dir.clone(), episodes: a.episodes, seed: a.seed, config: config_path(&a.config)?, startup: a.startup, out_dir: a.out.clone(), parallel, route: a.route, route_map: route_map.clone(), task: e2enav::tools::eval::TaskOptions { goal_radius: a.goal_radius, min_goal_distance: a.min_goal_distance, time_limit: a.time_limit, random_episodes: a.random_episodes, dagger: a.dagger_beta.zip(a.dagger_out.clone()).map(|(beta, dir)| e2enav::tools::eval::DaggerOptions { beta, dir }) } });
+                jobs.push(EvalJob { policy: p, guards, world: world.clone(), worlds_dir: a.worlds_dir.clone(), episodes: a.episodes, seed: a.seed, config: config_path(&a.config)?, startup: a.startup, head: a.head, backend: a.backend, out_dir: a.out.clone(), parallel, route: a.route, route_map: route_map.clone(), task: e2enav::tools::eval::TaskOptions { goal_radius: a.goal_radius, min_goal_distance: a.min_goal_distance, time_limit: a.time_limit, random_episodes: a.random_episodes, dagger: a.dagger_beta.zip(a.dagger_out.clone()).map(|(beta, dir)| e2enav::tools::eval::DaggerOptions { beta, dir }) } });
             }
         }
     }

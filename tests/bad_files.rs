@@ -111,3 +111,29 @@ fn an_untrained_export_is_refused_unless_allowed() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && err.contains("refusing to drive"), "{err}");
 }
+
+#[test]
+fn split_head_without_its_graphs_is_refused_by_name() {
+    // A CNN-LSTM export from before the split head (no head_project / head_recurrent).
+    let d = temp_dir("badfiles_nosplit");
+    for f in ["cnn_lstm_extractor.onnx", "cnn_lstm_head.onnx"] {
+        std::fs::copy(repo().join("models").join(f), d.join(f)).unwrap();
+    }
+    let mut meta = load_json("models/cnn_lstm.json");
+    let onnx = meta["onnx"].as_object_mut().unwrap();
+    assert!(onnx.remove("head_project").is_some() && onnx.remove("head_recurrent").is_some(), "the shipped export has the split head");
+    std::fs::write(d.join("cnn_lstm.json"), serde_json::to_string(&meta).unwrap()).unwrap();
+    let p = d.join("cnn_lstm.json");
+    let e = e2enav::ports::model::load_cnn_lstm_with_head(&p, StartupStrategy::RepeatFirst, None, e2enav::core::policy::HeadMode::Split).err().expect("refused").to_string();
+    assert!(e.contains("onnx.head_project") && e.contains("--add-head-split") && e.contains("policy.head"), "{e}");
+    // The one-graph head still loads from the same export.
+    assert!(e2enav::ports::model::load_cnn_lstm(&p, StartupStrategy::RepeatFirst, None).is_ok());
+    // A split graph with the wrong signature (the head file under the projection's name).
+    std::fs::copy(repo().join("models/cnn_lstm_head.onnx"), d.join("cnn_lstm_head_project.onnx")).unwrap();
+    let mut meta = load_json("models/cnn_lstm.json");
+    meta["onnx"]["head_project"]["sha256"] = sha(&std::fs::read(repo().join("models/cnn_lstm_head.onnx")).unwrap()).into();
+    std::fs::copy(repo().join("models/cnn_lstm_head_recurrent.onnx"), d.join("cnn_lstm_head_recurrent.onnx")).unwrap();
+    std::fs::write(&p, serde_json::to_string(&meta).unwrap()).unwrap();
+    let e = e2enav::ports::model::load_cnn_lstm_with_head(&p, StartupStrategy::RepeatFirst, None, e2enav::core::policy::HeadMode::Split).err().expect("refused").to_string();
+    assert!(e.contains("cnn_lstm_head_project.onnx"), "{e}");
+}

@@ -3,9 +3,11 @@
     python -m e2enav_train.export --ckpt runs/cnn            # best.pt of a run -> models/cnn.{onnx,json}
     python -m e2enav_train.export --ckpt runs/cnn_lstm       # -> cnn_lstm_{extractor,head}.onnx, cnn_lstm.json
     python -m e2enav_train.export --random-init --seed 0 [--data ../data/synthetic]   # both, random weights
+    python -m e2enav_train.export --add-head-split ../models/cnn_lstm.json   # split head for an existing export
 
 Outputs (to --out, default models/): cnn.onnx, cnn.json, cnn_lstm_extractor.onnx, cnn_lstm_head.onnx,
-cnn_lstm.json, and fixtures/cnn_reference.json, fixtures/cnn_lstm_reference.json.
+cnn_lstm_head_project.onnx + cnn_lstm_head_recurrent.onnx (the head split so each frame's input
+projections are computed once), cnn_lstm.json, and fixtures/cnn_reference.json, fixtures/cnn_lstm_reference.json.
 """
 from __future__ import annotations
 
@@ -21,7 +23,7 @@ import torch.nn as nn
 from . import FORMAT
 from .common import MODELS_DIR, f32list, set_threads, sha256_file, seed_all
 from .data import load_split, split_stats
-from .nets import FEATURE_SIZE, SEQ_LEN, DeployHead, build_model, default_config
+from .nets import FEATURE_SIZE, SEQ_LEN, DeployHead, HeadProjection, HeadRecurrence, build_model, default_config
 from .preprocess import (ANGLE_INCREMENT, ANGLE_MIN, BEAMS, NO_RETURN_SENTINEL, RANGE_MAX, RANGE_MIN, V_MAX, W_MAX,
                          denormalize_cmd, identity_stats, normalize_cmd, preprocess_goal, preprocess_lidar)
 
@@ -230,6 +232,48 @@ def export_cnn(model, stats, out: Path, fixtures: Path, training, data_root, see
     return {"cnn_ort_err": err}
 
 
+def export_head_split(deploy: DeployHead, out: Path, seed: int = 0, n: int = 16) -> tuple[dict, float]:
+    """The deployment head in two graphs (issue 15): ``cnn_lstm_head_project.onnx`` (per frame,
+    once: both directions' input projections) and ``cnn_lstm_head_recurrent.onnx`` (per tick: the
+    recurrent part over the window of projections). Returns their metadata entries and the max
+    |onnxruntime(split) − DeployHead| on random windows; refuses a split that differs by > 1e-5."""
+    h = deploy.hidden
+    proj, rec = HeadProjection(deploy).eval(), HeadRecurrence(deploy).eval()
+    pp, pr = out / "cnn_lstm_head_project.onnx", out / "cnn_lstm_head_recurrent.onnx"
+    onnx_export(proj, (torch.zeros(1, FEATURE_SIZE),), pp, ["features"], ["gates"])
+    onnx_export(rec, (torch.zeros(1, SEQ_LEN, 4 * h), torch.zeros(1, 4 * h)), pr, ["fw_gates", "bw_gates"], ["cmd"])
+    g = torch.Generator().manual_seed(seed)
+    x = torch.rand(n, SEQ_LEN, FEATURE_SIZE, generator=g) * 2 - 1
+    with torch.no_grad():
+        ref = deploy(x).numpy()
+    sp, sr = ort_session(pp), ort_session(pr)
+    gates = sp.run(None, {"features": x.reshape(n * SEQ_LEN, FEATURE_SIZE).numpy()})[0].reshape(n, SEQ_LEN, 8 * h)
+    got = sr.run(None, {"fw_gates": np.ascontiguousarray(gates[:, :, :4 * h]),
+                        "bw_gates": np.ascontiguousarray(gates[:, -1, 4 * h:])})[0]
+    err = float(np.abs(got - ref).max())
+    if err > HEAD_SPLIT_TOL:
+        raise SystemExit(f"split head (project + recurrent) differs from the deployment head: {err:.3e} > {HEAD_SPLIT_TOL}")
+    entries = {"head_project": io_entry(pp, [("features", [1, FEATURE_SIZE])], [("gates", [1, 8 * h])]),
+               "head_recurrent": io_entry(pr, [("fw_gates", [1, SEQ_LEN, 4 * h]), ("bw_gates", [1, 4 * h])],
+                                          [("cmd", [1, 2])])}
+    return entries, err
+
+
+def add_head_split(json_path) -> float:
+    """Add the split head to an existing CNN-LSTM export (weights read back from its ONNX files,
+    ``onnx_import``): writes the two graphs beside it and their entries into its metadata."""
+    from .onnx_import import import_model
+    jp = Path(json_path)
+    model, _, meta = import_model(jp)
+    if meta["kind"] != "cnn_lstm":
+        raise SystemExit(f"{jp}: field 'kind' is {meta['kind']!r}, expected 'cnn_lstm'")
+    entries, err = export_head_split(DeployHead(model.head).eval(), jp.parent)
+    meta["onnx"].update(entries)
+    write_json(jp, meta)
+    print(f"{jp}: split head added (max |split − deployment head| {err:.2e})")
+    return err
+
+
 def export_cnn_lstm(model, stats, out: Path, fixtures: Path, training, data_root, seed):
     model.eval()
     deploy = DeployHead(model.head).eval()
@@ -249,17 +293,19 @@ def export_cnn_lstm(model, stats, out: Path, fixtures: Path, training, data_root
     f_ort = ort_session(pe).run(None, {"lidar": lid.numpy(), "goal": gl.numpy()})[0]
     c_ort = ort_session(ph).run(None, {"features": f_ref.unsqueeze(0).numpy()})[0]
     e_err, h_err = float(np.abs(f_ort - f_ref.numpy()).max()), float(np.abs(c_ort - c_ref).max())
+    split_entries, s_err = export_head_split(deploy, out, seed)
     meta = {"format": FORMAT, "kind": "cnn_lstm", "trained": training is not None,
             "onnx": {"extractor": io_entry(pe, [("lidar", [1, BEAMS]), ("goal", [1, 3])],
                                            [("features", [1, FEATURE_SIZE])]),
-                     "head": io_entry(ph, [("features", [1, SEQ_LEN, FEATURE_SIZE])], [("cmd", [1, 2])])},
+                     "head": io_entry(ph, [("features", [1, SEQ_LEN, FEATURE_SIZE])], [("cmd", [1, 2])]),
+                     **split_entries},
             "lidar": lidar_meta(), "normalization": stats, "sequence_length": SEQ_LEN, "feature_size": FEATURE_SIZE,
             "robot_limits": {"v_max": V_MAX, "w_max": W_MAX}, "training": training}
     write_json(out / "cnn_lstm.json", meta)
     write_cnn_lstm_fixture(model, deploy, stats, fixtures / "cnn_lstm_reference.json", data_root, seed)
     print(f"cnn_lstm: {pe}, {ph} (head split err {split_err:.2e}; ort vs torch: extractor {e_err:.2e}, "
           f"head {h_err:.2e})")
-    return {"head_split_err": split_err, "extractor_ort_err": e_err, "head_ort_err": h_err}
+    return {"head_split_err": split_err, "extractor_ort_err": e_err, "head_ort_err": h_err, "head_project_recurrent_err": s_err}
 
 
 def load_checkpoint(path) -> dict:
@@ -273,6 +319,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--ckpt", action="append", default=[], help="run dir (uses best.pt) or .pt file; repeatable")
     ap.add_argument("--random-init", action="store_true", help="export random weights (runtime tests)")
+    ap.add_argument("--add-head-split", metavar="CNN_LSTM_JSON", default=None,
+                    help="only add the split head (project + recurrent graphs) to an existing CNN-LSTM export")
     ap.add_argument("--model", choices=["cnn", "cnn_lstm", "all"], default="all", help="with --random-init")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--data", default=None, help="dataset root: normalisation for --random-init, fixture frames")
@@ -280,6 +328,8 @@ def main(argv=None):
     ap.add_argument("--fixtures", default=None, help="fixture dir (default <out>/fixtures)")
     a = ap.parse_args(argv)
     set_threads(2)
+    if a.add_head_split:
+        return {"head_project_recurrent_err": add_head_split(a.add_head_split)}
     out = Path(a.out)
     fixtures = Path(a.fixtures) if a.fixtures else out / "fixtures"
     out.mkdir(parents=True, exist_ok=True)

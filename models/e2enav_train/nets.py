@@ -147,6 +147,52 @@ class DeployHead(nn.Module):
         return self.out(torch.cat([h_fw, h_bw], dim=1))
 
 
+class HeadProjection(nn.Module):
+    """The per-frame part of :class:`DeployHead`: both directions' input projections
+    ``W_ih·x + b_ih + b_hh``. They depend on one frame only, so the runtime computes them once,
+    when the frame arrives, and keeps them in its ring beside the features.
+    features [B,512] -> gates [B,8H] = [forward gates 4H | backward gates 4H] (PyTorch order i,f,g,o)."""
+
+    def __init__(self, deploy: DeployHead):
+        super().__init__()
+        h = deploy.hidden
+        self.proj = nn.Linear(FEATURE_SIZE, 8 * h)
+        with torch.no_grad():
+            self.proj.weight.copy_(torch.cat([deploy.fw.weight_ih_l0, deploy.bw_cell.weight], dim=0))
+            self.proj.bias.copy_(torch.cat([deploy.fw.bias_ih_l0 + deploy.fw.bias_hh_l0, deploy.bw_cell.bias]))
+
+    def forward(self, feats: torch.Tensor) -> torch.Tensor:
+        return self.proj(feats)
+
+
+class HeadRecurrence(nn.Module):
+    """The per-tick rest of :class:`DeployHead` on projected frames: the forward LSTM's recurrent
+    part over the window (step 0 starts from h = c = 0, so its recurrent matmul vanishes), the one
+    backward cell step from the newest frame's backward gates, and the output MLP.
+    fw_gates [B,T,4H] (oldest first), bw_gates [B,4H] -> cmd [B,2]. Exported with T unrolled."""
+
+    def __init__(self, deploy: DeployHead):
+        super().__init__()
+        self.hidden = deploy.hidden
+        self.w_hh_t = nn.Parameter(deploy.fw.weight_hh_l0.detach().t().contiguous().clone())  # [H,4H]
+        self.out = deploy.out
+
+    def _cell(self, g: torch.Tensor, c):
+        h = self.hidden
+        i = torch.sigmoid(g[:, 0:h])
+        gg = torch.tanh(g[:, 2 * h:3 * h])
+        o = torch.sigmoid(g[:, 3 * h:4 * h])
+        c = i * gg if c is None else torch.sigmoid(g[:, h:2 * h]) * c + i * gg
+        return o * torch.tanh(c), c
+
+    def forward(self, fw_gates: torch.Tensor, bw_gates: torch.Tensor) -> torch.Tensor:
+        h_fw, c = self._cell(fw_gates[:, 0], None)
+        for t in range(1, fw_gates.shape[1]):
+            h_fw, c = self._cell(fw_gates[:, t] + h_fw @ self.w_hh_t, c)
+        h_bw, _ = self._cell(bw_gates, None)
+        return self.out(torch.cat([h_fw, h_bw], dim=1))
+
+
 def build_model(config: dict) -> nn.Module:
     kind = config["kind"]
     if kind == "cnn":

@@ -13,6 +13,10 @@ use e2enav_msgs::wire::BEAMS;
 pub const SEQ_LEN: usize = 8;
 /// Features per frame.
 pub const FEATURES: usize = 512;
+/// LSTM hidden units per direction.
+pub const HIDDEN: usize = 256;
+/// Gate pre-activations per direction and frame (i, f, g, o).
+pub const GATES: usize = 4 * HIDDEN;
 
 /// A failed network run (an engine error, a caught panic): the tick stops and says so.
 #[derive(Debug, Clone, thiserror::Error)]
@@ -66,6 +70,44 @@ impl std::str::FromStr for StartupStrategy {
     fn from_str(s: &str) -> Result<Self, String> {
         Self::ALL.into_iter().find(|k| k.name() == s).ok_or_else(|| format!("unknown start-up strategy {s:?}: expected one of cnn_fallback, repeat_first"))
     }
+}
+
+/// How the CNN-LSTM runs its head each tick.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HeadMode {
+    /// One graph on the window of 8 feature vectors: every tick recomputes the input
+    /// projections of the 7 frames that were already in the window.
+    Full,
+    /// Two graphs: `head_project` once per frame (both directions' input projections, kept in a
+    /// ring beside the features), `head_recurrent` per tick (only the recurrent part).
+    Split,
+}
+
+impl HeadMode {
+    pub const ALL: [HeadMode; 2] = [Self::Full, Self::Split];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Full => "full",
+            Self::Split => "split",
+        }
+    }
+}
+
+impl std::str::FromStr for HeadMode {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Self::ALL.into_iter().find(|k| k.name() == s).ok_or_else(|| format!("unknown head mode {s:?}: expected one of full, split"))
+    }
+}
+
+/// The head split in two networks (see [`HeadMode::Split`]).
+pub struct SplitHead {
+    /// features [1, FEATURES] → gates [1, 2·GATES] (forward | backward direction).
+    pub project: Box<dyn Network>,
+    /// fw_gates [1, SEQ_LEN, GATES] (oldest first) + bw_gates [1, GATES] of the newest frame → cmd [1, 2].
+    pub recurrent: Box<dyn Network>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -141,14 +183,22 @@ impl Policy for CnnPolicy {
 
 /// The CNN-LSTM: the extractor (lidar [1, 360] + goal [1, 3] → features [1, 512]) runs once
 /// per tick on the new frame only; the head (features [1, 8, 512] → cmd [1, 2]) runs the
-/// bidirectional LSTM over the ordered window of the last 8 feature vectors.
+/// bidirectional LSTM over the ordered window of the last 8 feature vectors. With a
+/// [`SplitHead`], each frame's input projections are computed once, when it arrives, and the
+/// tick runs only the recurrent part over the ring of projections.
 pub struct CnnLstmPolicy {
     extractor: Box<dyn Network>,
     head: Box<dyn Network>,
+    split: Option<SplitHead>,
     pre: Preprocessor,
     window: FeatureWindow<SEQ_LEN, FEATURES>,
     window_buf: Box<[f32; SEQ_LEN * FEATURES]>,
     features: [f32; FEATURES],
+    /// Forward-direction gate pre-activations of the last `SEQ_LEN` frames (split head only).
+    gates_window: Box<FeatureWindow<SEQ_LEN, GATES>>,
+    gates_buf: Box<[f32; SEQ_LEN * GATES]>,
+    /// The newest frame's projections: forward | backward.
+    gates: Box<[f32; 2 * GATES]>,
     lidar: [f32; BEAMS],
     goal: [f32; 3],
     startup: StartupStrategy,
@@ -163,15 +213,34 @@ impl CnnLstmPolicy {
         Self {
             extractor,
             head,
+            split: None,
             pre,
             window: FeatureWindow::new(),
             window_buf: Box::new([0.0; SEQ_LEN * FEATURES]),
             features: [0.0; FEATURES],
+            gates_window: Box::new(FeatureWindow::new()),
+            gates_buf: Box::new([0.0; SEQ_LEN * GATES]),
+            gates: Box::new([0.0; 2 * GATES]),
             lidar: [0.0; BEAMS],
             goal: [0.0; 3],
             startup,
             fallback: if startup == StartupStrategy::CnnFallback { fallback } else { None },
             raw: ([0.0; BEAMS], [0.0; 3]),
+        }
+    }
+
+    /// Run the head split (see [`HeadMode::Split`]); the window starts empty.
+    pub fn with_split_head(mut self, split: SplitHead) -> Self {
+        self.split = Some(split);
+        self.reset();
+        self
+    }
+
+    pub fn head_mode(&self) -> HeadMode {
+        if self.split.is_some() {
+            HeadMode::Split
+        } else {
+            HeadMode::Full
         }
     }
 
@@ -183,16 +252,53 @@ impl CnnLstmPolicy {
         self.window.len()
     }
 
-    /// Extractor on the prepared frame → features (normalised space), pushed into the window.
+    /// Extractor on the prepared frame → features (normalised space), pushed into the window;
+    /// with a split head also the frame's projections, pushed into their ring.
     pub fn encode_frame(&mut self) -> Result<&[f32; FEATURES], InferenceError> {
         self.extractor.run(&[&self.lidar, &self.goal], &mut self.features)?;
         self.window.push(&self.features);
+        if let Some(split) = &self.split {
+            split.project.run(&[&self.features], &mut self.gates[..])?;
+            let fw: &[f32; GATES] = self.gates[..GATES].try_into().expect("GATES floats");
+            self.gates_window.push(fw);
+        }
         Ok(&self.features)
     }
 
-    /// Head on an explicit `SEQ_LEN × FEATURES` window (oldest first) → normalised (v, ω).
+    /// Head on an explicit `SEQ_LEN × FEATURES` window (oldest first) → normalised (v, ω),
+    /// always through the one-graph head.
     pub fn run_head(&self, window: &[f32], out: &mut [f32; 2]) -> Result<(), InferenceError> {
         self.head.run(&[window], out)
+    }
+
+    /// The split head on an explicit window (oldest first): each frame projected, then the
+    /// recurrent part. For parity tests against [`Self::run_head`]; allocates.
+    pub fn run_split_head(&self, window: &[f32], out: &mut [f32; 2]) -> Result<(), InferenceError> {
+        let split = self.split.as_ref().ok_or_else(|| InferenceError { model: "head_recurrent", message: "this policy has no split head".into() })?;
+        if window.len() != SEQ_LEN * FEATURES {
+            return Err(InferenceError { model: "head_recurrent", message: format!("window has {} values, expected {}", window.len(), SEQ_LEN * FEATURES) });
+        }
+        let mut fw = vec![0f32; SEQ_LEN * GATES];
+        let mut g = vec![0f32; 2 * GATES];
+        for (k, frame) in window.chunks_exact(FEATURES).enumerate() {
+            split.project.run(&[frame], &mut g)?;
+            fw[k * GATES..(k + 1) * GATES].copy_from_slice(&g[..GATES]);
+        }
+        split.recurrent.run(&[&fw, &g[GATES..]], out)
+    }
+
+    /// The head on the current ring(s) → normalised (v, ω).
+    fn head_on_window(&mut self, out: &mut [f32; 2]) -> Result<(), InferenceError> {
+        match &self.split {
+            Some(split) => {
+                self.gates_window.write_ordered(&mut self.gates_buf[..]);
+                split.recurrent.run(&[&self.gates_buf[..], &self.gates[GATES..]], out)
+            }
+            None => {
+                self.window.write_ordered(&mut self.window_buf[..]);
+                self.head.run(&[&self.window_buf[..]], out)
+            }
+        }
     }
 }
 
@@ -202,6 +308,7 @@ impl Policy for CnnLstmPolicy {
     }
     fn reset(&mut self) {
         self.window.reset();
+        self.gates_window.reset();
     }
     fn prepare(&mut self, ranges: &[f32; BEAMS], goal_robot: [f64; 3]) {
         self.pre.lidar(ranges, &mut self.lidar);
@@ -219,19 +326,25 @@ impl Policy for CnnLstmPolicy {
                 return Ok(PolicyOutput { source: Source::StartupCnn, ..o });
             }
         }
-        self.window.write_ordered(&mut self.window_buf[..]);
         let mut out = [0f32; 2];
-        self.head.run(&[&self.window_buf[..]], &mut out)?;
+        self.head_on_window(&mut out)?;
         let (v, w) = self.pre.denormalize(out);
         Ok(PolicyOutput { v, w, source: Source::CnnLstm })
     }
     fn warm(&mut self) -> Result<(), InferenceError> {
-        // The extractor writes into a scratch copy, the head reads the last ordered window:
-        // the ring and the output stay as they were.
+        // The extractor (and projection) write into scratch copies, the head reads the last
+        // ordered window: the rings and the output stay as they were.
         let mut scratch = self.features;
         self.extractor.run(&[&self.lidar, &self.goal], &mut scratch)?;
         let mut out = [0f32; 2];
-        self.head.run(&[&self.window_buf[..]], &mut out)?;
+        match &self.split {
+            Some(split) => {
+                let mut g = *self.gates;
+                split.project.run(&[&scratch], &mut g[..])?;
+                split.recurrent.run(&[&self.gates_buf[..], &self.gates[GATES..]], &mut out)?;
+            }
+            None => self.head.run(&[&self.window_buf[..]], &mut out)?,
+        }
         if !self.window.is_full() {
             if let Some(cnn) = self.fallback.as_mut() {
                 cnn.warm()?;
@@ -303,6 +416,66 @@ mod tests {
         assert_eq!(p.infer().unwrap().source, Source::StartupCnn);
     }
 
+    /// A network computed by a closure over its inputs (counts its runs).
+    struct FnNet<F: Fn(&[&[f32]], &mut [f32])>(F, Rc<Cell<u32>>);
+
+    impl<F: Fn(&[&[f32]], &mut [f32])> Network for FnNet<F> {
+        fn run(&self, inputs: &[&[f32]], out: &mut [f32]) -> Result<(), InferenceError> {
+            self.1.set(self.1.get() + 1);
+            (self.0)(inputs, out);
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn split_head_projects_each_frame_once_and_sees_the_window_oldest_first() {
+        // Extractor: features = the frame's goal x (1, 2, 3, …). Projection: forward gates =
+        // features[0], backward gates = −features[0]. Recurrent: cmd = (Σ over the window of
+        // position-weighted forward gates, the backward gates' value) — order-sensitive.
+        let ex_runs = Rc::new(Cell::new(0));
+        let proj_runs = Rc::new(Cell::new(0));
+        let rec_runs = Rc::new(Cell::new(0));
+        let ext = FnNet(|i: &[&[f32]], o: &mut [f32]| o.fill(i[1][0]), ex_runs.clone());
+        let project = FnNet(
+            |i: &[&[f32]], o: &mut [f32]| {
+                o[..GATES].fill(i[0][0]);
+                o[GATES..].fill(-i[0][0]);
+            },
+            proj_runs.clone(),
+        );
+        let recurrent = FnNet(
+            |i: &[&[f32]], o: &mut [f32]| {
+                assert_eq!((i[0].len(), i[1].len()), (SEQ_LEN * GATES, GATES));
+                o[0] = i[0].chunks_exact(GATES).enumerate().map(|(k, g)| (k + 1) as f32 * g[GATES - 1]).sum();
+                o[1] = i[1][0];
+            },
+            rec_runs.clone(),
+        );
+        let (head, head_runs) = net(9.0, false);
+        let split = SplitHead { project: Box::new(project), recurrent: Box::new(recurrent) };
+        let mut p = CnnLstmPolicy::new(Box::new(ext), head, pre(), StartupStrategy::RepeatFirst, None).with_split_head(split);
+        assert_eq!(p.head_mode(), HeadMode::Split);
+        let ranges = [1.0f32; BEAMS];
+        let weighted = |frames: &[f32]| -> f32 { frames.iter().enumerate().map(|(k, f)| (k + 1) as f32 * f).sum() };
+        for tick in 1..=SEQ_LEN + 3 {
+            p.prepare(&ranges, [tick as f64, 0.0, 0.0]);
+            let o = p.infer().unwrap();
+            // The window oldest first, padded at the front with the oldest frame.
+            let first = tick.saturating_sub(SEQ_LEN) + 1;
+            let mut frames: Vec<f32> = (first..=tick).map(|t| t as f32).collect();
+            while frames.len() < SEQ_LEN {
+                frames.insert(0, first as f32);
+            }
+            assert_eq!((o.v as f32, o.w as f32), (weighted(&frames), -(tick as f32)), "tick {tick}");
+        }
+        let n = SEQ_LEN as u32 + 3;
+        assert_eq!((ex_runs.get(), proj_runs.get(), rec_runs.get(), head_runs.get()), (n, n, n, 0));
+        // A reset empties the projection ring too: the next window is the new frame repeated.
+        p.reset();
+        p.prepare(&ranges, [50.0, 0.0, 0.0]);
+        assert_eq!(p.infer().unwrap().v as f32, weighted(&[50.0; SEQ_LEN]));
+    }
+
     #[test]
     fn repeat_first_uses_the_head_from_the_first_frame_and_errors_propagate() {
         let (ext, _) = net(0.0, false);
@@ -313,5 +486,7 @@ mod tests {
         assert_eq!(e.model, "head");
         assert_eq!("repeat_first".parse::<StartupStrategy>(), Ok(StartupStrategy::RepeatFirst));
         assert!("thesis".parse::<StartupStrategy>().unwrap_err().contains("cnn_fallback"));
+        assert_eq!("split".parse::<HeadMode>(), Ok(HeadMode::Split));
+        assert!("half".parse::<HeadMode>().unwrap_err().contains("full, split"));
     }
 }

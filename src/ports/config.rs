@@ -10,7 +10,7 @@ use serde::Deserialize;
 use crate::core::guards::{GuardsConfig, Limits, RawGuards};
 use crate::core::progress::ProgressConfig;
 use crate::core::route::RouteConfig;
-use crate::core::policy::StartupStrategy;
+use crate::core::policy::{HeadMode, StartupStrategy};
 
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
@@ -108,6 +108,8 @@ struct RawPolicy {
     cnn_model: PathBuf,
     cnn_lstm_model: PathBuf,
     startup: StartupStrategy,
+    head: HeadMode,
+    backend: crate::ports::model::Backend,
 }
 
 #[derive(Debug, Deserialize)]
@@ -171,6 +173,10 @@ pub struct Config {
     pub cnn_model: PathBuf,
     pub cnn_lstm_model: PathBuf,
     pub startup: StartupStrategy,
+    /// How the CNN-LSTM runs its head (`policy.head`).
+    pub head: HeadMode,
+    /// The engine that runs the ONNX graphs (`policy.backend`).
+    pub backend: crate::ports::model::Backend,
     pub guards: GuardsConfig,
     pub progress: ProgressConfig,
     pub route: RouteConfig,
@@ -306,6 +312,8 @@ impl Config {
             cnn_model: base.join(raw.policy.cnn_model),
             cnn_lstm_model: base.join(raw.policy.cnn_lstm_model),
             startup: raw.policy.startup,
+            head: raw.policy.head,
+            backend: raw.policy.backend,
             guards,
             progress,
             route,

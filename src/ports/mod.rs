@@ -7,6 +7,8 @@ pub mod alloc_probe;
 pub mod config;
 pub mod ipc;
 pub mod model;
+#[cfg(feature = "onnxruntime")]
+pub mod ort_backend;
 pub mod planner;
 pub mod realtime;
 pub mod record;

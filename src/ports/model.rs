@@ -11,7 +11,7 @@ use tract_onnx::prelude::*;
 use e2enav_msgs::wire::BEAMS;
 
 use crate::core::control::ScanGeometry;
-use crate::core::policy::{CnnLstmPolicy, CnnPolicy, InferenceError, Network, Policy, StartupStrategy, FEATURES, SEQ_LEN};
+use crate::core::policy::{CnnLstmPolicy, CnnPolicy, HeadMode, InferenceError, Network, Policy, SplitHead, StartupStrategy, FEATURES, GATES, SEQ_LEN};
 use crate::core::preprocess::Preprocessor;
 use crate::ports::config::{Config, PolicyKind};
 
@@ -32,8 +32,38 @@ pub enum ModelError {
     Signature { path: PathBuf, what: String, expected: String, found: String },
     #[error(transparent)]
     Inference(#[from] InferenceError),
+    #[error("ONNX file {path} cannot be run by the {backend} backend: {message}")]
+    Backend { path: PathBuf, backend: &'static str, message: String },
     #[error("model metadata {path} says \"trained\": false (random weights); refusing to drive with it (pass --allow-untrained for tests)")]
     Untrained { path: PathBuf },
+}
+
+/// Which engine runs the ONNX graphs (`policy.backend`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Backend {
+    /// tract, pure Rust, linked in (the default).
+    Tract,
+    /// onnxruntime, loaded at run time from its shared library (cargo feature `onnxruntime`).
+    Onnxruntime,
+}
+
+impl Backend {
+    pub const ALL: [Backend; 2] = [Self::Tract, Self::Onnxruntime];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Tract => "tract",
+            Self::Onnxruntime => "onnxruntime",
+        }
+    }
+}
+
+impl std::str::FromStr for Backend {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Self::ALL.into_iter().find(|k| k.name() == s).ok_or_else(|| format!("unknown backend {s:?}: expected one of tract, onnxruntime"))
+    }
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -195,26 +225,59 @@ fn build_plan(path: &Path, bytes: &[u8], expected_inputs: &[(&str, &[usize])], e
     Ok(plan)
 }
 
+/// Read `meta.onnx[role]`'s file and check it against the metadata (checksum, the signature this
+/// runtime feeds): what every backend does before it builds anything. Returns the path and bytes.
+fn checked_onnx(meta: &ModelMeta, role: &'static str, expected_inputs: &[(&str, &[usize])], expected_output: (&str, &[usize])) -> Result<(PathBuf, Vec<u8>), ModelError> {
+    let spec = meta.onnx.get(role).ok_or_else(|| ModelError::Meta { path: meta.path.clone(), message: format!("field `onnx.{role}`: missing") })?;
+    let path = meta.onnx_path(role);
+    let bytes = std::fs::read(&path).map_err(|source| ModelError::ReadOnnx { path: path.clone(), source })?;
+    let actual = sha256_hex(&bytes);
+    if !actual.eq_ignore_ascii_case(&spec.sha256) {
+        return Err(ModelError::Checksum { path, meta: meta.path.clone(), expected: spec.sha256.clone(), actual });
+    }
+    // The metadata must describe the signature this runtime feeds.
+    let meta_in: Vec<(&str, &[usize])> = spec.inputs.iter().map(|t| (t.name.as_str(), t.shape.as_slice())).collect();
+    if meta_in != expected_inputs {
+        return Err(ModelError::Meta { path: meta.path.clone(), message: format!("field `onnx.{role}.inputs`: expected {expected_inputs:?}, found {meta_in:?}") });
+    }
+    let meta_out: Vec<(&str, &[usize])> = spec.outputs.iter().map(|t| (t.name.as_str(), t.shape.as_slice())).collect();
+    if meta_out != [expected_output] {
+        return Err(ModelError::Meta { path: meta.path.clone(), message: format!("field `onnx.{role}.outputs`: expected {:?}, found {meta_out:?}", [expected_output]) });
+    }
+    Ok((path, bytes))
+}
+
+/// `meta.onnx[role]` run by `backend`, checked against the metadata and, for onnxruntime, by one
+/// run on zero inputs (it checks shapes only when it runs).
+pub fn load_network(meta: &ModelMeta, role: &'static str, expected_inputs: &[(&str, &[usize])], expected_output: (&str, &[usize]), backend: Backend) -> Result<Box<dyn Network>, ModelError> {
+    match backend {
+        Backend::Tract => Ok(Box::new(OnnxModel::load(meta, role, expected_inputs, expected_output)?)),
+        Backend::Onnxruntime => load_ort(meta, role, expected_inputs, expected_output),
+    }
+}
+
+#[cfg(feature = "onnxruntime")]
+fn load_ort(meta: &ModelMeta, role: &'static str, expected_inputs: &[(&str, &[usize])], expected_output: (&str, &[usize])) -> Result<Box<dyn Network>, ModelError> {
+    let (path, _) = checked_onnx(meta, role, expected_inputs, expected_output)?;
+    let bad = |message: String| ModelError::Backend { path: path.clone(), backend: "onnxruntime", message };
+    let model = crate::ports::ort_backend::OrtModel::load(&path, role, expected_inputs, expected_output).map_err(bad)?;
+    let zeros: Vec<Vec<f32>> = expected_inputs.iter().map(|(_, s)| vec![0.0; s.iter().product()]).collect();
+    let ins: Vec<&[f32]> = zeros.iter().map(|v| v.as_slice()).collect();
+    let mut out = vec![0f32; expected_output.1.iter().product()];
+    model.run(&ins, &mut out).map_err(|e| bad(format!("a run on zero inputs of the expected shapes failed: {}", e.message)))?;
+    Ok(Box::new(model))
+}
+
+#[cfg(not(feature = "onnxruntime"))]
+fn load_ort(meta: &ModelMeta, role: &'static str, _: &[(&str, &[usize])], _: (&str, &[usize])) -> Result<Box<dyn Network>, ModelError> {
+    Err(ModelError::Backend { path: meta.onnx_path(role), backend: "onnxruntime", message: "this build has no onnxruntime backend (cargo feature `onnxruntime`)".into() })
+}
+
 impl OnnxModel {
     /// Load `meta.onnx[role]`: verify the checksum, the input/output names and shapes, and
     /// build an optimised single-threaded plan for batch 1.
     pub fn load(meta: &ModelMeta, role: &'static str, expected_inputs: &[(&str, &[usize])], expected_output: (&str, &[usize])) -> Result<Self, ModelError> {
-        let spec = &meta.onnx[role];
-        let path = meta.onnx_path(role);
-        let bytes = std::fs::read(&path).map_err(|source| ModelError::ReadOnnx { path: path.clone(), source })?;
-        let actual = sha256_hex(&bytes);
-        if !actual.eq_ignore_ascii_case(&spec.sha256) {
-            return Err(ModelError::Checksum { path, meta: meta.path.clone(), expected: spec.sha256.clone(), actual });
-        }
-        // The metadata must describe the signature this runtime feeds.
-        let meta_in: Vec<(&str, &[usize])> = spec.inputs.iter().map(|t| (t.name.as_str(), t.shape.as_slice())).collect();
-        if meta_in != expected_inputs {
-            return Err(ModelError::Meta { path: meta.path.clone(), message: format!("field `onnx.{role}.inputs`: expected {expected_inputs:?}, found {meta_in:?}") });
-        }
-        let meta_out: Vec<(&str, &[usize])> = spec.outputs.iter().map(|t| (t.name.as_str(), t.shape.as_slice())).collect();
-        if meta_out != [expected_output] {
-            return Err(ModelError::Meta { path: meta.path.clone(), message: format!("field `onnx.{role}.outputs`: expected {:?}, found {meta_out:?}", [expected_output]) });
-        }
+        let (path, bytes) = checked_onnx(meta, role, expected_inputs, expected_output)?;
         // tract's ONNX front end can panic on malformed graphs (fuzzing found a corrupted
         // Unsqueeze `axes` that indexes past a shape); a bad file must be an error, not a crash.
         let plan = std::panic::catch_unwind(|| build_plan(&path, &bytes, expected_inputs, expected_output)).unwrap_or_else(|panic| {
@@ -261,30 +324,61 @@ impl Network for OnnxModel {
     }
 }
 
-/// The CNN described by `meta_path`: metadata checked, ONNX verified and planned.
+/// The CNN described by `meta_path`: metadata checked, ONNX verified and planned (tract).
 pub fn load_cnn(meta_path: &Path) -> Result<CnnPolicy, ModelError> {
-    let (policy, _) = load_cnn_with_meta(meta_path)?;
+    load_cnn_with(meta_path, Backend::Tract)
+}
+
+/// [`load_cnn`] run by `backend`.
+pub fn load_cnn_with(meta_path: &Path, backend: Backend) -> Result<CnnPolicy, ModelError> {
+    let (policy, _) = load_cnn_with_meta(meta_path, backend)?;
     Ok(policy)
 }
 
-fn load_cnn_with_meta(meta_path: &Path) -> Result<(CnnPolicy, ModelMeta), ModelError> {
+fn load_cnn_with_meta(meta_path: &Path, backend: Backend) -> Result<(CnnPolicy, ModelMeta), ModelError> {
     let meta = ModelMeta::load(meta_path)?;
     if meta.kind != ModelKind::Cnn {
         return Err(ModelError::Meta { path: meta.path.clone(), message: format!("field `kind`: expected \"cnn\", found {:?}", meta.kind) });
     }
-    let model = OnnxModel::load(&meta, "model", &[("lidar", &[1, BEAMS]), ("goal", &[1, 3])], ("cmd", &[1, 2]))?;
+    let model = load_network(&meta, "model", &[("lidar", &[1, BEAMS]), ("goal", &[1, 3])], ("cmd", &[1, 2]), backend)?;
     let pre = Preprocessor::new(&meta.lidar, &meta.normalization);
-    Ok((CnnPolicy::new(Box::new(model), pre), meta))
+    Ok((CnnPolicy::new(model, pre), meta))
 }
 
-/// The CNN-LSTM described by `meta_path`; `cnn_meta` is required for
+/// The CNN-LSTM described by `meta_path` with the one-graph head; `cnn_meta` is required for
 /// [`StartupStrategy::CnnFallback`].
 pub fn load_cnn_lstm(meta_path: &Path, startup: StartupStrategy, cnn_meta: Option<&Path>) -> Result<CnnLstmPolicy, ModelError> {
-    let (policy, _) = load_cnn_lstm_with_meta(meta_path, startup, cnn_meta)?;
+    load_cnn_lstm_with_head(meta_path, startup, cnn_meta, HeadMode::Full)
+}
+
+/// [`load_cnn_lstm`] with the head run as `head` says ([`HeadMode::Split`] needs the
+/// `head_project` and `head_recurrent` graphs in the metadata).
+pub fn load_cnn_lstm_with_head(meta_path: &Path, startup: StartupStrategy, cnn_meta: Option<&Path>, head: HeadMode) -> Result<CnnLstmPolicy, ModelError> {
+    load_cnn_lstm_with(meta_path, startup, cnn_meta, head, Backend::Tract)
+}
+
+/// [`load_cnn_lstm_with_head`] run by `backend` (the CNN fallback too).
+pub fn load_cnn_lstm_with(meta_path: &Path, startup: StartupStrategy, cnn_meta: Option<&Path>, head: HeadMode, backend: Backend) -> Result<CnnLstmPolicy, ModelError> {
+    let (policy, _) = load_cnn_lstm_with_meta(meta_path, startup, cnn_meta, head, backend)?;
     Ok(policy)
 }
 
-fn load_cnn_lstm_with_meta(meta_path: &Path, startup: StartupStrategy, cnn_meta: Option<&Path>) -> Result<(CnnLstmPolicy, ModelMeta), ModelError> {
+/// The split head's two graphs, checked against the shapes this runtime feeds.
+fn load_split_head(meta: &ModelMeta, backend: Backend) -> Result<SplitHead, ModelError> {
+    for role in ["head_project", "head_recurrent"] {
+        if !meta.onnx.contains_key(role) {
+            return Err(ModelError::Meta {
+                path: meta.path.clone(),
+                message: format!("field `onnx.{role}`: missing, and the split head needs it (add it with `python -m e2enav_train.export --add-head-split {}`, or set policy.head = \"full\")", meta.path.display()),
+            });
+        }
+    }
+    let project = load_network(meta, "head_project", &[("features", &[1, FEATURES])], ("gates", &[1, 2 * GATES]), backend)?;
+    let recurrent = load_network(meta, "head_recurrent", &[("fw_gates", &[1, SEQ_LEN, GATES]), ("bw_gates", &[1, GATES])], ("cmd", &[1, 2]), backend)?;
+    Ok(SplitHead { project, recurrent })
+}
+
+fn load_cnn_lstm_with_meta(meta_path: &Path, startup: StartupStrategy, cnn_meta: Option<&Path>, head_mode: HeadMode, backend: Backend) -> Result<(CnnLstmPolicy, ModelMeta), ModelError> {
     let meta = ModelMeta::load(meta_path)?;
     if meta.kind != ModelKind::CnnLstm {
         return Err(ModelError::Meta { path: meta.path.clone(), message: format!("field `kind`: expected \"cnn_lstm\", found {:?}", meta.kind) });
@@ -295,15 +389,19 @@ fn load_cnn_lstm_with_meta(meta_path: &Path, startup: StartupStrategy, cnn_meta:
             message: format!("fields `sequence_length`/`feature_size`: this runtime is built for {SEQ_LEN} × {FEATURES}, found {:?} × {:?}", meta.sequence_length, meta.feature_size),
         });
     }
-    let extractor = OnnxModel::load(&meta, "extractor", &[("lidar", &[1, BEAMS]), ("goal", &[1, 3])], ("features", &[1, FEATURES]))?;
-    let head = OnnxModel::load(&meta, "head", &[("features", &[1, SEQ_LEN, FEATURES])], ("cmd", &[1, 2]))?;
+    let extractor = load_network(&meta, "extractor", &[("lidar", &[1, BEAMS]), ("goal", &[1, 3])], ("features", &[1, FEATURES]), backend)?;
+    let head = load_network(&meta, "head", &[("features", &[1, SEQ_LEN, FEATURES])], ("cmd", &[1, 2]), backend)?;
     let fallback = match (startup, cnn_meta) {
-        (StartupStrategy::CnnFallback, Some(p)) => Some(load_cnn(p)?),
+        (StartupStrategy::CnnFallback, Some(p)) => Some(load_cnn_with(p, backend)?),
         (StartupStrategy::CnnFallback, None) => return Err(ModelError::Meta { path: meta.path.clone(), message: "start-up strategy `cnn_fallback` needs the CNN model (policy.cnn_model)".into() }),
         (StartupStrategy::RepeatFirst, _) => None,
     };
     let pre = Preprocessor::new(&meta.lidar, &meta.normalization);
-    Ok((CnnLstmPolicy::new(Box::new(extractor), Box::new(head), pre, startup, fallback), meta))
+    let mut policy = CnnLstmPolicy::new(extractor, head, pre, startup, fallback);
+    if head_mode == HeadMode::Split {
+        policy = policy.with_split_head(load_split_head(&meta, backend)?);
+    }
+    Ok((policy, meta))
 }
 
 /// The model metadata files the config's policy loads (the CNN-LSTM's, and the CNN's for its
@@ -329,11 +427,11 @@ pub fn load_policy(cfg: &Config) -> Result<(Box<dyn Policy>, ScanGeometry), Mode
     let geometry = |meta: &ModelMeta| ScanGeometry { angle_min: meta.lidar.angle_min as f32, angle_increment: meta.lidar.angle_increment as f32 };
     match cfg.policy {
         PolicyKind::Cnn => {
-            let (p, meta) = load_cnn_with_meta(&cfg.cnn_model)?;
+            let (p, meta) = load_cnn_with_meta(&cfg.cnn_model, cfg.backend)?;
             Ok((Box::new(p), geometry(&meta)))
         }
         PolicyKind::CnnLstm => {
-            let (p, meta) = load_cnn_lstm_with_meta(&cfg.cnn_lstm_model, cfg.startup, Some(&cfg.cnn_model))?;
+            let (p, meta) = load_cnn_lstm_with_meta(&cfg.cnn_lstm_model, cfg.startup, Some(&cfg.cnn_model), cfg.head, cfg.backend)?;
             Ok((Box::new(p), geometry(&meta)))
         }
     }

@@ -20,8 +20,8 @@ pub fn check(cfg: &Config) -> Result<String, CheckError> {
     let mut r = String::new();
     let _ = writeln!(r, "namespace {:?}, {} Hz ({} clock, {} trigger), stale after {} ms, goals up to {} m", cfg.namespace, 1e9 / cfg.period_ns as f64, cfg.clock.name(), cfg.trigger.name(), cfg.stale_timeout_ns / 1_000_000, cfg.max_goal_distance_m);
     let policy = match cfg.policy {
-        PolicyKind::Cnn => "cnn".to_string(),
-        PolicyKind::CnnLstm => format!("cnn_lstm (start-up: {})", cfg.startup.name()),
+        PolicyKind::Cnn => format!("cnn (backend: {})", cfg.backend.name()),
+        PolicyKind::CnnLstm => format!("cnn_lstm (start-up: {}, head: {}, backend: {})", cfg.startup.name(), cfg.head.name(), cfg.backend.name()),
     };
     let _ = writeln!(r, "policy {policy}");
     for path in configured_models(cfg) {

@@ -437,6 +437,8 @@ pub struct EvalJob {
     pub seed: u64,
     pub config: PathBuf,
     pub startup: Option<crate::core::policy::StartupStrategy>,
+    pub head: Option<crate::core::policy::HeadMode>,
+    pub backend: Option<crate::ports::model::Backend>,
     pub out_dir: PathBuf,
     /// Sim + runtime pairs run side by side (episode shards).
     pub parallel: u64,
@@ -581,6 +583,12 @@ fn run_shard(job: &EvalJob, sim_bin: &Path, name: &str, first: u64, count: u64, 
             }
             if let Some(s) = job.startup {
                 c.args(["--startup", s.name()]);
+            }
+            if let Some(h) = job.head {
+                c.args(["--head", h.name()]);
+            }
+            if let Some(b) = job.backend {
+                c.args(["--backend", b.name()]);
             }
             c.arg("--summary").arg(job.out_dir.join(format!("{name}.runtime.json")));
             c.stdout(Stdio::null()).stderr(Stdio::piped());
