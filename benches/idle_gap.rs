@@ -95,7 +95,7 @@ fn main() {
     }
     let mut rows: Vec<(String, Vec<f64>)> = Vec::new();
     // The head as one graph against the split head (each frame projected once), interleaved.
-    let mut split = e2enav::ports::model::load_cnn_lstm_with_head(&repo.join("models/cnn_lstm.json"), StartupStrategy::RepeatFirst, None, HeadMode::Split).unwrap();
+    let mut split = e2enav::ports::model::load_cnn_lstm_with(&repo.join("models/cnn_lstm.json"), StartupStrategy::RepeatFirst, None, HeadMode::Split, e2enav::ports::model::Backend::Tract).unwrap();
     for _ in 0..20 {
         run(&mut split, Gap::None, 1);
     }

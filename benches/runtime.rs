@@ -62,7 +62,7 @@ fn benches(c: &mut Criterion) {
         lstm.prepare(&s.ranges, goal);
         b.iter(|| black_box(lstm.infer().unwrap()))
     });
-    let mut split = e2enav::ports::model::load_cnn_lstm_with_head(&repo().join("models/cnn_lstm.json"), StartupStrategy::RepeatFirst, None, HeadMode::Split).unwrap();
+    let mut split = e2enav::ports::model::load_cnn_lstm_with(&repo().join("models/cnn_lstm.json"), StartupStrategy::RepeatFirst, None, HeadMode::Split, e2enav::ports::model::Backend::Tract).unwrap();
     c.bench_function("cnn_lstm ring step, split head (extractor + head_project on new frame + head_recurrent)", |b| {
         split.prepare(&s.ranges, goal);
         b.iter(|| black_box(split.infer().unwrap()))
@@ -89,7 +89,7 @@ fn benches(c: &mut Criterion) {
     for (name, policy) in [
         ("full tick: cnn", Box::new(e2enav::ports::model::load_cnn(&repo().join("models/cnn.json")).unwrap()) as Box<dyn Policy>),
         ("full tick: cnn_lstm", Box::new(e2enav::ports::model::load_cnn_lstm(&repo().join("models/cnn_lstm.json"), StartupStrategy::RepeatFirst, None).unwrap())),
-        ("full tick: cnn_lstm, split head", Box::new(e2enav::ports::model::load_cnn_lstm_with_head(&repo().join("models/cnn_lstm.json"), StartupStrategy::RepeatFirst, None, HeadMode::Split).unwrap())),
+        ("full tick: cnn_lstm, split head", Box::new(e2enav::ports::model::load_cnn_lstm_with(&repo().join("models/cnn_lstm.json"), StartupStrategy::RepeatFirst, None, HeadMode::Split, e2enav::ports::model::Backend::Tract).unwrap())),
     ] {
         let mut ctl = Controller::new(policy, GuardsConfig::default(), u64::MAX / 4, 50.0, geometry);
         let inputs = Inputs { scan: Some(s), odom: Some(Odometry { stamp_ns: 1_000, ..Default::default() }), goal: Some(Goal { stamp_ns: 0, id: 1, x: 1.5, y: -0.5, theta: 0.7 }) };

@@ -3,20 +3,17 @@
 //! models' FLOPs (`models/flops.json`, from `models/e2enav_train/flops.py`) against this core's
 //! measured FP32 FMA peak. Prints a table of medians, p99s and ratios.
 //!
-//! onnxruntime is loaded at run time (ort's `load-dynamic`), from `ORT_DYLIB_PATH` or the pip
-//! wheel (`pip install onnxruntime==1.32.0`); without it the bench says so and does nothing.
+//! onnxruntime runs through the runtime's own backend (`src/ports/ort_backend.rs`), loaded at run
+//! time (ort's `load-dynamic`) from `ORT_DYLIB_PATH` or the pip wheel (`pip install onnxruntime==1.32.0`); without it the bench says so and does nothing.
 //! Run: `cargo bench --bench vs_onnxruntime` (about a minute).
 
 use std::path::Path;
 use std::time::Instant;
 
-use e2enav::ports::model::{ModelMeta, OnnxModel};
+use e2enav::ports::model::{load_network, Backend, ModelMeta, OnnxModel};
 use e2enav::ports::ort_backend::find_onnxruntime;
-use e2enav::core::policy::{FEATURES, GATES, SEQ_LEN};
+use e2enav::core::policy::{Network, FEATURES, GATES, SEQ_LEN};
 use e2enav_msgs::wire::BEAMS;
-use ort::session::builder::GraphOptimizationLevel;
-use ort::session::Session;
-use ort::value::TensorRef;
 
 const ROUNDS: usize = 40;
 const PER_ROUND: usize = 25;
@@ -26,7 +23,7 @@ struct Case {
     name: &'static str,
     file: &'static str,
     tract: OnnxModel,
-    ort: Session,
+    ort: Box<dyn Network>,
     inputs: Vec<(&'static str, Vec<usize>, Vec<f32>)>,
     out_len: usize,
 }
@@ -44,34 +41,16 @@ fn pseudo(n: usize, seed: u32) -> Vec<f32> {
         .collect()
 }
 
-fn ort_session(path: &Path, env: &ort::environment::Environment) -> Session {
-    let build = || -> ort::Result<Session> {
-        Session::builder(env)?
-            .with_intra_threads(1)?
-            .with_inter_threads(1)?
-            .with_parallel_execution(false)?
-            .with_intra_op_spinning(false)?
-            .with_optimization_level(GraphOptimizationLevel::Level3)?
-            .commit_from_file(path)
-    };
-    build().unwrap_or_else(|e| panic!("onnxruntime session for {}: {e}", path.display()))
-}
-
 impl Case {
     fn run_tract(&self, out: &mut [f32]) {
         let ins: Vec<&[f32]> = self.inputs.iter().map(|(_, _, d)| d.as_slice()).collect();
         self.tract.run(&ins, out).expect("tract run");
     }
 
+    /// onnxruntime through the runtime's own backend (`policy.backend = "onnxruntime"`).
     fn run_ort(&mut self, out: &mut [f32]) {
-        let values: Vec<(std::borrow::Cow<'_, str>, ort::session::SessionInputValue<'_>)> = self
-            .inputs
-            .iter()
-            .map(|(n, s, d)| ((*n).into(), TensorRef::from_array_view((s.clone(), d.as_slice())).expect("ort tensor").into()))
-            .collect();
-        let outputs = self.ort.run(values).expect("ort run");
-        let (_, data) = outputs[0].try_extract_tensor::<f32>().expect("ort output");
-        out.copy_from_slice(&data[..self.out_len]);
+        let ins: Vec<&[f32]> = self.inputs.iter().map(|(_, _, d)| d.as_slice()).collect();
+        self.ort.run(&ins, out).expect("onnxruntime run");
     }
 }
 
@@ -142,11 +121,6 @@ fn main() {
         println!("vs_onnxruntime: onnxruntime not found (set ORT_DYLIB_PATH or `pip install onnxruntime==1.32.0`); nothing measured");
         return;
     };
-    let env = ort::init_from(&lib)
-        .unwrap_or_else(|e| panic!("loading {}: {e}", lib.display()))
-        .with_name("e2enav-bench")
-        .build()
-        .unwrap_or_else(|e| panic!("onnxruntime environment: {e}"));
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let flops: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(root.join("models/flops.json")).expect("models/flops.json")).expect("flops.json");
     let cnn = ModelMeta::load(&root.join("models/cnn.json")).expect("models/cnn.json");
@@ -157,7 +131,7 @@ fn main() {
             name: "CNN",
             file: "cnn.onnx",
             tract: OnnxModel::load(&cnn, "model", &[("lidar", &[1, BEAMS]), ("goal", &[1, 3])], ("cmd", &[1, 2])).expect("cnn"),
-            ort: ort_session(&cnn.onnx_path("model"), &env),
+            ort: load_network(&cnn, "model", &[("lidar", &[1, BEAMS]), ("goal", &[1, 3])], ("cmd", &[1, 2]), Backend::Onnxruntime).expect("cnn"),
             inputs: frame(1),
             out_len: 2,
         },
@@ -165,7 +139,7 @@ fn main() {
             name: "CNN-LSTM extractor",
             file: "cnn_lstm_extractor.onnx",
             tract: OnnxModel::load(&lstm, "extractor", &[("lidar", &[1, BEAMS]), ("goal", &[1, 3])], ("features", &[1, FEATURES])).expect("extractor"),
-            ort: ort_session(&lstm.onnx_path("extractor"), &env),
+            ort: load_network(&lstm, "extractor", &[("lidar", &[1, BEAMS]), ("goal", &[1, 3])], ("features", &[1, FEATURES]), Backend::Onnxruntime).expect("extractor"),
             inputs: frame(3),
             out_len: FEATURES,
         },
@@ -173,7 +147,7 @@ fn main() {
             name: "CNN-LSTM head",
             file: "cnn_lstm_head.onnx",
             tract: OnnxModel::load(&lstm, "head", &[("features", &[1, SEQ_LEN, FEATURES])], ("cmd", &[1, 2])).expect("head"),
-            ort: ort_session(&lstm.onnx_path("head"), &env),
+            ort: load_network(&lstm, "head", &[("features", &[1, SEQ_LEN, FEATURES])], ("cmd", &[1, 2]), Backend::Onnxruntime).expect("head"),
             inputs: vec![("features", vec![1, SEQ_LEN, FEATURES], pseudo(SEQ_LEN * FEATURES, 5))],
             out_len: 2,
         },
@@ -182,7 +156,7 @@ fn main() {
             name: "CNN-LSTM head_project (per frame)",
             file: "cnn_lstm_head_project.onnx",
             tract: OnnxModel::load(&lstm, "head_project", &[("features", &[1, FEATURES])], ("gates", &[1, 2 * GATES])).expect("head_project"),
-            ort: ort_session(&lstm.onnx_path("head_project"), &env),
+            ort: load_network(&lstm, "head_project", &[("features", &[1, FEATURES])], ("gates", &[1, 2 * GATES]), Backend::Onnxruntime).expect("head_project"),
             inputs: vec![("features", vec![1, FEATURES], pseudo(FEATURES, 7))],
             out_len: 2 * GATES,
         },
@@ -190,7 +164,7 @@ fn main() {
             name: "CNN-LSTM head_recurrent (per tick)",
             file: "cnn_lstm_head_recurrent.onnx",
             tract: OnnxModel::load(&lstm, "head_recurrent", &[("fw_gates", &[1, SEQ_LEN, GATES]), ("bw_gates", &[1, GATES])], ("cmd", &[1, 2])).expect("head_recurrent"),
-            ort: ort_session(&lstm.onnx_path("head_recurrent"), &env),
+            ort: load_network(&lstm, "head_recurrent", &[("fw_gates", &[1, SEQ_LEN, GATES]), ("bw_gates", &[1, GATES])], ("cmd", &[1, 2]), Backend::Onnxruntime).expect("head_recurrent"),
             inputs: vec![("fw_gates", vec![1, SEQ_LEN, GATES], pseudo(SEQ_LEN * GATES, 9)), ("bw_gates", vec![1, GATES], pseudo(GATES, 11))],
             out_len: 2,
         },

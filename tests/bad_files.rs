@@ -124,7 +124,7 @@ fn split_head_without_its_graphs_is_refused_by_name() {
     assert!(onnx.remove("head_project").is_some() && onnx.remove("head_recurrent").is_some(), "the shipped export has the split head");
     std::fs::write(d.join("cnn_lstm.json"), serde_json::to_string(&meta).unwrap()).unwrap();
     let p = d.join("cnn_lstm.json");
-    let e = e2enav::ports::model::load_cnn_lstm_with_head(&p, StartupStrategy::RepeatFirst, None, e2enav::core::policy::HeadMode::Split).err().expect("refused").to_string();
+    let e = e2enav::ports::model::load_cnn_lstm_with(&p, StartupStrategy::RepeatFirst, None, e2enav::core::policy::HeadMode::Split, e2enav::ports::model::Backend::Tract).err().expect("refused").to_string();
     assert!(e.contains("onnx.head_project") && e.contains("--add-head-split") && e.contains("policy.head"), "{e}");
     // The one-graph head still loads from the same export.
     assert!(e2enav::ports::model::load_cnn_lstm(&p, StartupStrategy::RepeatFirst, None).is_ok());
@@ -134,6 +134,6 @@ fn split_head_without_its_graphs_is_refused_by_name() {
     meta["onnx"]["head_project"]["sha256"] = sha(&std::fs::read(repo().join("models/cnn_lstm_head.onnx")).unwrap()).into();
     std::fs::copy(repo().join("models/cnn_lstm_head_recurrent.onnx"), d.join("cnn_lstm_head_recurrent.onnx")).unwrap();
     std::fs::write(&p, serde_json::to_string(&meta).unwrap()).unwrap();
-    let e = e2enav::ports::model::load_cnn_lstm_with_head(&p, StartupStrategy::RepeatFirst, None, e2enav::core::policy::HeadMode::Split).err().expect("refused").to_string();
+    let e = e2enav::ports::model::load_cnn_lstm_with(&p, StartupStrategy::RepeatFirst, None, e2enav::core::policy::HeadMode::Split, e2enav::ports::model::Backend::Tract).err().expect("refused").to_string();
     assert!(e.contains("cnn_lstm_head_project.onnx"), "{e}");
 }

@@ -16,7 +16,7 @@ use e2enav_msgs::frames::goal_in_robot_frame;
 const TOL: f32 = 1e-5;
 
 fn load(head: HeadMode) -> CnnLstmPolicy {
-    e2enav::ports::model::load_cnn_lstm_with_head(&repo().join("models/cnn_lstm.json"), StartupStrategy::RepeatFirst, None, head).expect("models/cnn_lstm.json")
+    e2enav::ports::model::load_cnn_lstm_with(&repo().join("models/cnn_lstm.json"), StartupStrategy::RepeatFirst, None, head, e2enav::ports::model::Backend::Tract).expect("models/cnn_lstm.json")
 }
 
 #[test]

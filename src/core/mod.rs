@@ -14,3 +14,25 @@ pub mod preprocess;
 pub mod progress;
 pub mod route;
 pub mod window;
+
+/// `name()`, `ALL` and `FromStr` for a config enum: the names of the config file, so the CLI
+/// parses the same words (without the core depending on a CLI crate).
+macro_rules! named_enum {
+    ($t:ident { $($v:ident => $n:literal),+ $(,)? }) => {
+        impl $t {
+            pub const ALL: &'static [$t] = &[$($t::$v),+];
+            pub fn name(self) -> &'static str {
+                match self { $($t::$v => $n),+ }
+            }
+        }
+        impl std::str::FromStr for $t {
+            type Err = String;
+            fn from_str(s: &str) -> Result<Self, String> {
+                Self::ALL.iter().copied().find(|k| k.name() == s).ok_or_else(|| {
+                    format!("unknown value {s:?}: expected one of {}", Self::ALL.iter().map(|k| k.name()).collect::<Vec<_>>().join(", "))
+                })
+            }
+        }
+    };
+}
+pub(crate) use named_enum;

@@ -53,24 +53,7 @@ pub enum StartupStrategy {
     RepeatFirst,
 }
 
-impl StartupStrategy {
-    pub const ALL: [StartupStrategy; 2] = [Self::CnnFallback, Self::RepeatFirst];
-
-    /// The name in config files and on the command line.
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::CnnFallback => "cnn_fallback",
-            Self::RepeatFirst => "repeat_first",
-        }
-    }
-}
-
-impl std::str::FromStr for StartupStrategy {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        Self::ALL.into_iter().find(|k| k.name() == s).ok_or_else(|| format!("unknown start-up strategy {s:?}: expected one of cnn_fallback, repeat_first"))
-    }
-}
+crate::core::named_enum!(StartupStrategy { CnnFallback => "cnn_fallback", RepeatFirst => "repeat_first" });
 
 /// How the CNN-LSTM runs its head each tick.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
@@ -84,23 +67,7 @@ pub enum HeadMode {
     Split,
 }
 
-impl HeadMode {
-    pub const ALL: [HeadMode; 2] = [Self::Full, Self::Split];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Full => "full",
-            Self::Split => "split",
-        }
-    }
-}
-
-impl std::str::FromStr for HeadMode {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        Self::ALL.into_iter().find(|k| k.name() == s).ok_or_else(|| format!("unknown head mode {s:?}: expected one of full, split"))
-    }
-}
+crate::core::named_enum!(HeadMode { Full => "full", Split => "split" });
 
 /// The head split in two networks (see [`HeadMode::Split`]).
 pub struct SplitHead {

@@ -47,29 +47,9 @@ pub enum Trigger {
     Deadline,
 }
 
-/// `name()`, `ALL` and `FromStr` for a config enum: the names of the config file, so the CLI
-/// parses the same words (without the core depending on a CLI crate).
-macro_rules! named_enum {
-    ($t:ident { $($v:ident => $n:literal),+ $(,)? }) => {
-        impl $t {
-            pub const ALL: &'static [$t] = &[$($t::$v),+];
-            pub fn name(self) -> &'static str {
-                match self { $($t::$v => $n),+ }
-            }
-        }
-        impl std::str::FromStr for $t {
-            type Err = String;
-            fn from_str(s: &str) -> Result<Self, String> {
-                Self::ALL.iter().copied().find(|k| k.name() == s).ok_or_else(|| {
-                    format!("unknown value {s:?}: expected one of {}", Self::ALL.iter().map(|k| k.name()).collect::<Vec<_>>().join(", "))
-                })
-            }
-        }
-    };
-}
-named_enum!(PolicyKind { Cnn => "cnn", CnnLstm => "cnn_lstm" });
-named_enum!(ClockKind { Realtime => "realtime", Lockstep => "lockstep" });
-named_enum!(Trigger { Scan => "scan", Deadline => "deadline" });
+crate::core::named_enum!(PolicyKind { Cnn => "cnn", CnnLstm => "cnn_lstm" });
+crate::core::named_enum!(ClockKind { Realtime => "realtime", Lockstep => "lockstep" });
+crate::core::named_enum!(Trigger { Scan => "scan", Deadline => "deadline" });
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]

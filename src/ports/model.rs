@@ -48,23 +48,7 @@ pub enum Backend {
     Onnxruntime,
 }
 
-impl Backend {
-    pub const ALL: [Backend; 2] = [Self::Tract, Self::Onnxruntime];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Tract => "tract",
-            Self::Onnxruntime => "onnxruntime",
-        }
-    }
-}
-
-impl std::str::FromStr for Backend {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        Self::ALL.into_iter().find(|k| k.name() == s).ok_or_else(|| format!("unknown backend {s:?}: expected one of tract, onnxruntime"))
-    }
-}
+crate::core::named_enum!(Backend { Tract => "tract", Onnxruntime => "onnxruntime" });
 
 #[derive(Debug, Clone, Deserialize)]
 pub struct TensorSpec {
@@ -348,16 +332,11 @@ fn load_cnn_with_meta(meta_path: &Path, backend: Backend) -> Result<(CnnPolicy, 
 /// The CNN-LSTM described by `meta_path` with the one-graph head; `cnn_meta` is required for
 /// [`StartupStrategy::CnnFallback`].
 pub fn load_cnn_lstm(meta_path: &Path, startup: StartupStrategy, cnn_meta: Option<&Path>) -> Result<CnnLstmPolicy, ModelError> {
-    load_cnn_lstm_with_head(meta_path, startup, cnn_meta, HeadMode::Full)
+    load_cnn_lstm_with(meta_path, startup, cnn_meta, HeadMode::Full, Backend::Tract)
 }
 
 /// [`load_cnn_lstm`] with the head run as `head` says ([`HeadMode::Split`] needs the
-/// `head_project` and `head_recurrent` graphs in the metadata).
-pub fn load_cnn_lstm_with_head(meta_path: &Path, startup: StartupStrategy, cnn_meta: Option<&Path>, head: HeadMode) -> Result<CnnLstmPolicy, ModelError> {
-    load_cnn_lstm_with(meta_path, startup, cnn_meta, head, Backend::Tract)
-}
-
-/// [`load_cnn_lstm_with_head`] run by `backend` (the CNN fallback too).
+/// `head_project` and `head_recurrent` graphs in the metadata), by `backend` (the CNN fallback too).
 pub fn load_cnn_lstm_with(meta_path: &Path, startup: StartupStrategy, cnn_meta: Option<&Path>, head: HeadMode, backend: Backend) -> Result<CnnLstmPolicy, ModelError> {
     let (policy, _) = load_cnn_lstm_with_meta(meta_path, startup, cnn_meta, head, backend)?;
     Ok(policy)

@@ -90,7 +90,7 @@ impl Network for OrtModel {
         }
         let mut values: Vec<(std::borrow::Cow<'_, str>, ort::session::SessionInputValue<'_>)> = Vec::with_capacity(inputs.len());
         for (data, (name, shape)) in inputs.iter().zip(&self.inputs) {
-            let t = TensorRef::from_array_view((shape.clone(), *data)).map_err(|e| err(format!("input {name:?}: {e}")))?;
+            let t = TensorRef::from_array_view((shape.as_slice(), *data)).map_err(|e| err(format!("input {name:?}: {e}")))?;
             values.push((name.as_str().into(), t.into()));
         }
         let mut session = self.session.lock().map_err(|_| err("session lock poisoned by an earlier panic".into()))?;

@@ -660,10 +660,11 @@ pub fn command_table(label: &str, trace: &[TraceStep], episode: u64, max_rows: u
 
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
-    fn row(outcome: &str, t: f64, p: f64, l: f64) -> EpisodeReport {
+    /// An episode report for tests (also `eval_report`'s): outcome, time, path and reference length.
+    pub(crate) fn row(outcome: &str, t: f64, p: f64, l: f64) -> EpisodeReport {
         EpisodeReport {
             world: "w".into(),
             episode: 0,

@@ -163,27 +163,7 @@ mod tests {
     use crate::tools::eval::EpisodeReport;
 
     fn row(world: &str, outcome: &str) -> EpisodeReport {
-        EpisodeReport {
-            world: world.into(),
-            episode: 0,
-            hard: false,
-            outcome: outcome.into(),
-            steps: 100,
-            sim_time_s: 91.0,
-            path_length_m: 10.5,
-            shortest_path_m: 10.0,
-            grid_path_m: 10.4,
-            first_motion_s: Some(0.0),
-            start: [0.0; 3],
-            goal: [0.0; 3],
-            final_pose: [0.0; 3],
-            spun_at_goal: false,
-            rotation_in_goal_rad: 0.0,
-            sum_abs_dw: 0.0,
-            missed_commands: 0,
-            startup_errors: 0,
-            startup_w_error: 0.0,
-        }
+        EpisodeReport { world: world.into(), steps: 100, grid_path_m: 10.4, sum_abs_dw: 0.0, ..crate::tools::eval::tests::row(outcome, 91.0, 10.5, 10.0) }
     }
 
     fn set_dir(tag: &str) -> PathBuf {
