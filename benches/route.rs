@@ -11,7 +11,7 @@ use e2enav::core::clock::ManualClock;
 use e2enav::core::control::{Controller, Inputs, ScanGeometry};
 use e2enav::core::guards::GuardsConfig;
 use e2enav::core::policy::StartupStrategy;
-use e2enav::core::route::{plan, PlanRequest, PriorMap, RouteConfig, RouteLayer};
+use e2enav::core::route::{plan, PlanOutcome, PlanRequest, PriorMap, RouteConfig, RouteLayer};
 use e2enav::ports::planner::ThreadPlanner;
 use e2enav_msgs::wire::{Goal, LaserScan, Odometry, BEAMS};
 
@@ -62,7 +62,7 @@ fn main() {
         let t0 = Instant::now();
         let p = plan(&req, &cfg, Some(&prior));
         times.push(t0.elapsed().as_secs_f64() * 1e3);
-        found += usize::from(p.is_some());
+        found += usize::from(matches!(p, PlanOutcome::Path(_)));
     }
     println!("route plan on the warehouse map as the prior map ({} × {} cells at {} m) with the {} × {} rolling window, 30 free pairs 5–20 m apart, {found} with a path:", prior.width, prior.height, prior.resolution, req.cells, req.cells);
     let (p50, p99, max) = (pct(&mut times, 0.5), pct(&mut times, 0.99), pct(&mut times, 1.0));

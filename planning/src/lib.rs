@@ -246,6 +246,23 @@ impl NavGrid {
         (0..=n).all(|k| self.clearance_at(a + (b - a) * (k as f64 / n as f64)) >= min_clearance)
     }
 
+    /// What A* would pay for driving along `points` (m, with the same near-obstacle penalty
+    /// as [`NavGrid::astar`], taken at each segment's end), or `None` when any part of it
+    /// comes closer than `min_clearance` to an obstacle. Compares a path planned earlier with a
+    /// new plan on today's grid (the route layer keeps its path unless the new one is cheaper).
+    pub fn path_cost(&self, points: &[[f64; 2]], min_clearance: f64, inflation: f64, penalty: f64) -> Option<f64> {
+        let mut cost = 0.0;
+        for w in points.windows(2) {
+            let (a, b) = (Vec2::new(w[0][0], w[0][1]), Vec2::new(w[1][0], w[1][1]));
+            if !self.line_of_sight(a, b, min_clearance) {
+                return None;
+            }
+            let c = self.clearance_at(b);
+            cost += (b - a).norm() * (1.0 + penalty * ((inflation - c).max(0.0) / inflation));
+        }
+        Some(cost)
+    }
+
     /// The any-angle shortest path (Theta*, Nash et al. 2007) from `start` to `goal` for a
     /// disc that needs `min_clearance` from every obstacle: way-points are free cell centres,
     /// a node's parent may be any ancestor in line of sight. Its length is the reference
@@ -431,5 +448,28 @@ mod tests {
         let closed: Vec<bool> = (0..w * h).map(|i| i % w == 40).collect();
         let grid = NavGrid::from_clearance(Vec2::zeros(), res, w, h, clearance_from_occupancy(&closed, w, h, res, NavGrid::CAP));
         assert!(grid.astar(a, b, 0.1, 0.3, 2.0).is_none());
+    }
+
+    /// A path's cost: its length in the open, more near obstacles, none through them.
+    #[test]
+    fn path_cost_prices_the_clearance_and_refuses_a_path_through_a_wall() {
+        let (w, h, res) = (80, 60, 0.05);
+        let mut occ = vec![false; w * h];
+        for r in 0..h {
+            if !(40..48).contains(&r) {
+                occ[r * w + 40] = true;
+            }
+        }
+        let grid = NavGrid::from_clearance(Vec2::zeros(), res, w, h, clearance_from_occupancy(&occ, w, h, res, NavGrid::CAP));
+        let open = [[0.5, 2.8], [1.0, 2.8], [1.5, 2.8]];
+        assert!((grid.path_cost(&open, 0.1, 0.3, 2.0).unwrap() - 1.0).abs() < 1e-9, "1 m in the open costs 1 m");
+        // Along the wall at 0.2 m: inside the inflation, so dearer than its length.
+        let near = [[1.825, 0.5], [1.825, 1.0], [1.825, 1.5]];
+        let c = grid.path_cost(&near, 0.1, 0.3, 2.0).unwrap();
+        assert!(c > 1.5 && c < 2.0, "{c}");
+        assert!(grid.path_cost(&[[0.5, 0.5], [3.5, 0.5]], 0.1, 0.3, 2.0).is_none(), "through the wall");
+        let through_gap = grid.astar(Vec2::new(0.5, 0.5), Vec2::new(3.5, 0.5), 0.1, 0.3, 2.0).unwrap();
+        let pts: Vec<[f64; 2]> = through_gap.points.iter().map(|p| [p.x, p.y]).collect();
+        assert!(grid.path_cost(&pts, 0.1, 0.3, 2.0).unwrap() >= through_gap.length);
     }
 }

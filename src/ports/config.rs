@@ -112,6 +112,7 @@ struct RawRoute {
     penalty: f64,
     lookahead_m: f64,
     replan_period_s: f64,
+    min_switch_saving: f64,
     /// Prior map (map_server YAML, relative to this file); "" = none.
     map: String,
 }
@@ -248,6 +249,7 @@ impl Config {
             penalty: check("route.penalty", ro.penalty, 0.0, 100.0, "")?,
             lookahead_m: check("route.lookahead_m", ro.lookahead_m, 0.3, 3.0, "m (inside the policies' training range, goals ≤ 3 m)")?,
             replan_period_ns: (check("route.replan_period_s", ro.replan_period_s, 0.1, 60.0, "s")? * 1e9).round() as u64,
+            min_switch_saving: check("route.min_switch_saving", ro.min_switch_saving, 0.0, 0.9, "(a fraction of the current path's cost)")?,
         };
         let route_map = match ro.map.as_str() {
             "" => None,

@@ -26,8 +26,8 @@ impl ThreadPlanner {
         let handle = std::thread::Builder::new().name("planner".into()).spawn(move || {
             for req in requests.iter() {
                 let t0 = Instant::now();
-                let path = plan(&req, &cfg, prior.as_deref());
-                let result = PlanResult { path, goal_id: req.goal_id, plan_ns: t0.elapsed().as_nanos() as u64 };
+                let outcome = plan(&req, &cfg, prior.as_deref());
+                let result = PlanResult { outcome, goal_id: req.goal_id, plan_ns: t0.elapsed().as_nanos() as u64 };
                 if results.send((result, req)).is_err() {
                     break;
                 }
@@ -75,6 +75,7 @@ impl Drop for ThreadPlanner {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::core::route::PlanOutcome;
 
     #[test]
     fn plans_on_its_thread_and_hands_results_back_without_blocking() {
@@ -98,7 +99,7 @@ mod tests {
             std::thread::sleep(std::time::Duration::from_millis(1));
         };
         assert_eq!(r.goal_id, 4);
-        let path = r.path.unwrap();
+        let PlanOutcome::Path(path) = r.outcome else { panic!("no path: {:?}", r.outcome) };
         assert!((path[0][0], path[0][1]) == (0.0, 0.0) && *path.last().unwrap() == [3.0, 1.0]);
         assert!(r.plan_ns > 0);
         // The buffer came back: the next request goes out.

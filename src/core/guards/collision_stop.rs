@@ -45,7 +45,7 @@ mod tests {
     use e2enav_msgs::wire::BEAMS;
 
     fn stage(v: f64, w: f64, ranges: &[f32; BEAMS]) -> Tick {
-        let cfg = GuardsConfig::default();
+        let cfg = wide();
         let inp = input([2.0, 0.0, 0.0], ranges);
         let mut d = dirs(&inp);
         let scan = Scan { input: &inp, dirs: d.update(inp.angle_min, inp.angle_increment) };
@@ -94,12 +94,36 @@ mod tests {
         assert!(!stage(0.2, 0.0, &r).blocked);
     }
 
+    /// The shipped corridor: 0.20 m ahead, as wide as the footprint (0.105 m to each side).
+    #[test]
+    fn the_shipped_corridor_is_the_footprint_swept_0_2_m_ahead() {
+        let cfg = GuardsConfig::default();
+        let run = |r: &[f32; BEAMS]| {
+            let inp = input([2.0, 0.0, 0.0], r);
+            let mut d = dirs(&inp);
+            let scan = Scan { input: &inp, dirs: d.update(inp.angle_min, inp.angle_increment) };
+            let mut t = Tick::new(0.2, 0.0);
+            apply(&cfg.collision_stop, cfg.footprint_radius, &mut t, &scan);
+            t.blocked
+        };
+        let mut r = free();
+        r[0] = 0.199;
+        assert!(run(&r));
+        r[0] = 0.205;
+        assert!(!run(&r));
+        let mut r = free();
+        r[30] = 0.2; // 0.173 ahead, 0.100 to the side: inside the footprint's sweep
+        assert!(run(&r));
+        r[30] = 0.22; // 0.190 ahead, 0.110 to the side: passes beside it
+        assert!(!run(&r));
+    }
+
     #[test]
     fn the_beam_table_follows_the_scan_geometry() {
         // Scan starting at −π: beam 180 is straight ahead.
         let mut r = free();
         r[180] = 0.2;
-        let mut g = GuardPipeline::new(GuardsConfig::default());
+        let mut g = GuardPipeline::new(wide());
         let mut inp = input([2.0, 0.0, 0.0], &r);
         inp.angle_min = -std::f32::consts::PI;
         assert_eq!(g.apply(0.2, 0.5, &inp).status, STATUS);
@@ -110,7 +134,7 @@ mod tests {
 
     #[test]
     fn reversing_limits_check_behind() {
-        let cfg = GuardsConfig { velocity_limiter: super::super::velocity_limiter::Config { limits: Limits { v_min: -0.2, ..Limits::BURGER_FORWARD }, dt: 0.2 }, ..GuardsConfig::default() };
+        let cfg = GuardsConfig { velocity_limiter: super::super::velocity_limiter::Config { limits: Limits { v_min: -0.2, ..Limits::BURGER_FORWARD }, dt: 0.2 }, ..wide() };
         let mut g = GuardPipeline::new(cfg);
         g.set_previous(-0.15, 0.8);
         let mut r = free();
@@ -123,7 +147,7 @@ mod tests {
     /// in `escape`), through the whole pipeline.
     #[test]
     fn collision_stop_blocks_translation_towards_an_obstacle_only() {
-        let cfg = GuardsConfig::default();
+        let cfg = wide();
         let mut g = GuardPipeline::new(cfg.clone());
         g.set_previous(0.2, 0.0);
         let mut r = free();

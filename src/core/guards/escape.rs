@@ -154,7 +154,7 @@ mod tests {
         let mut r = free();
         r[0] = 0.3;
         r[300..340].fill(0.5);
-        let mut g = GuardPipeline::new(GuardsConfig::default());
+        let mut g = GuardPipeline::new(wide());
         g.set_previous(0.22, 0.0);
         let out = g.apply(0.22, 0.1, &input([2.0, 0.0, 0.0], &r));
         assert_eq!((out.v, out.w, out.status), (0.0, 0.6, STATUS));
@@ -168,7 +168,7 @@ mod tests {
     /// through the whole pipeline.
     #[test]
     fn collision_stop_escapes_when_the_policy_does_not_turn() {
-        let cfg = GuardsConfig::default();
+        let cfg = wide();
         let mut g = GuardPipeline::new(cfg.clone());
         // Blocked and the policy does not turn: spin towards the freer side (here the right:
         // returns on the left).

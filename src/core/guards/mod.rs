@@ -68,7 +68,7 @@ impl Default for GuardsConfig {
             footprint_radius: e2enav_msgs::robot::BURGER_RADIUS,
             goal_checker: goal_checker::Config { xy_tolerance: 0.15, yaw_tolerance: 0.15, align_gain: 1.5, align_w_max: 1.2 },
             velocity_limiter: velocity_limiter::Config { limits: Limits::BURGER_FORWARD, dt: 0.2 },
-            collision_stop: collision_stop::Config { stop_distance: 0.25, side_margin: 0.04 },
+            collision_stop: collision_stop::Config { stop_distance: 0.20, side_margin: 0.0 },
             ttc: ttc::Config { ttc: 1.0, margin: 0.0, step: 0.05 },
             escape: escape::Config { w: 0.6 },
         }
@@ -414,13 +414,20 @@ pub(crate) mod test_util {
         d
     }
 
-    pub fn pipeline() -> GuardPipeline {
-        GuardPipeline::new(GuardsConfig::default())
+    /// The shipped config with the wider collision corridor these tests' geometry was written
+    /// for (0.25 m ahead, footprint + 0.04 m to the side: the default until the BARN-like tune
+    /// worlds narrowed it; the shipped corridor has its own test in `collision_stop`).
+    pub fn wide() -> GuardsConfig {
+        GuardsConfig { collision_stop: collision_stop::Config { stop_distance: 0.25, side_margin: 0.04 }, ..GuardsConfig::default() }
     }
 
-    /// The default config with `stage` removed from the order.
+    pub fn pipeline() -> GuardPipeline {
+        GuardPipeline::new(wide())
+    }
+
+    /// The test config ([`wide`]) with `stage` removed from the order.
     pub fn without(stage: GuardStage) -> GuardsConfig {
-        let mut cfg = GuardsConfig::default();
+        let mut cfg = wide();
         cfg.order.retain(|&s| s != stage);
         cfg
     }
@@ -558,8 +565,8 @@ yaw_tolerance_rad = 0.15
 align_gain = 1.5
 align_w_max = 1.2
 [guards.collision_stop]
-stop_distance_m = 0.25
-side_margin_m = 0.04
+stop_distance_m = 0.20
+side_margin_m = 0.0
 [guards.ttc]
 ttc_s = 1.0
 margin_m = 0.0
@@ -647,9 +654,9 @@ w = 0.6
         assert!(e.contains("`guards.escape.w`") && e.contains("2.84"), "{e}");
         let e = parse(&SNIPPET.replace("footprint_radius_m = 0.105", "footprint_radius_m = 1.5")).unwrap_err();
         assert!(e.contains("`guards.footprint_radius_m`") && e.contains("[0, 1] m"), "{e}");
-        let e = parse(&SNIPPET.replace("side_margin_m = 0.04", "side_margin_m = 0.6")).unwrap_err();
+        let e = parse(&SNIPPET.replace("side_margin_m = 0.0", "side_margin_m = 0.6")).unwrap_err();
         assert!(e.contains("`guards.collision_stop.side_margin_m`") && e.contains("[0, 0.5] m"), "{e}");
-        let e = parse(&SNIPPET.replace("stop_distance_m = 0.25", "stop_distance_m = -0.1")).unwrap_err();
+        let e = parse(&SNIPPET.replace("stop_distance_m = 0.20", "stop_distance_m = -0.1")).unwrap_err();
         assert!(e.contains("`guards.collision_stop.stop_distance_m`"), "{e}");
         // ttc_s = 0 is valid (the check off).
         assert_eq!(parse(&SNIPPET.replace("ttc_s = 1.0", "ttc_s = 0.0")).unwrap().ttc.ttc, 0.0);

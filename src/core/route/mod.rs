@@ -46,11 +46,16 @@ pub struct RouteConfig {
     pub lookahead_m: f64,
     /// Replan at least this often (ns), and whenever the path is blocked or a stall was seen.
     pub replan_period_ns: u64,
+    /// Hysteresis: a periodic plan replaces the current path, while that is still passable
+    /// and ends at the same goal, only if it costs at least this fraction less (0 = always
+    /// take the newest plan). Without it two near-equal routes round a cluster flip at each
+    /// replan as the lidar fills the grid, and the subgoal jumps between them.
+    pub min_switch_saving: f64,
 }
 
 impl Default for RouteConfig {
     fn default() -> Self {
-        Self { enabled: false, resolution_m: 0.05, window_m: 24.0, min_clearance_m: 0.12, inflation_m: 0.35, penalty: 3.0, lookahead_m: 2.0, replan_period_ns: 1_000_000_000 }
+        Self { enabled: false, resolution_m: 0.05, window_m: 24.0, min_clearance_m: 0.12, inflation_m: 0.35, penalty: 3.0, lookahead_m: 1.0, replan_period_ns: 1_000_000_000, min_switch_saving: 0.0 }
     }
 }
 
@@ -66,20 +71,36 @@ pub struct PlanRequest {
     pub goal: [f64; 2],
     /// The goal this request is for (a path for an older goal is dropped).
     pub goal_id: u64,
+    /// The path the robot follows now, from its point nearest to the robot on (empty: none,
+    /// or take the new plan regardless, as after a stall): kept unless the new plan is
+    /// cheaper by `min_switch_saving`.
+    pub current: Vec<[f64; 2]>,
 }
 
 impl PlanRequest {
-    /// A request buffer sized for `cfg` (allocated once, then reused).
+    /// A request buffer sized for `cfg` (allocated once, then reused; `current` grows at
+    /// most to the longest path once per buffer).
     pub fn for_config(cfg: &RouteConfig) -> Self {
         let cells = ObstacleGrid::cells_for(cfg);
-        Self { occupied: vec![false; cells * cells], cells, resolution: cfg.resolution_m, origin: [0.0; 2], start: [0.0; 2], goal: [0.0; 2], goal_id: 0 }
+        Self { occupied: vec![false; cells * cells], cells, resolution: cfg.resolution_m, origin: [0.0; 2], start: [0.0; 2], goal: [0.0; 2], goal_id: 0, current: Vec::with_capacity(4096) }
     }
 }
 
-/// What comes back: the path (odom frame, start to goal) or none, and how long planning took.
-#[derive(Debug, Clone, Default)]
+/// What a plan came to.
+#[derive(Debug, Clone, PartialEq)]
+pub enum PlanOutcome {
+    /// A new path (odom frame, start to goal).
+    Path(Vec<[f64; 2]>),
+    /// The request's current path is still passable and no new one saves enough: keep it.
+    Kept,
+    /// No path to the goal.
+    NoPath,
+}
+
+/// What comes back: the outcome, for which goal, and how long planning took.
+#[derive(Debug, Clone)]
 pub struct PlanResult {
-    pub path: Option<Vec<[f64; 2]>>,
+    pub outcome: PlanOutcome,
     pub goal_id: u64,
     pub plan_ns: u64,
 }
@@ -88,8 +109,10 @@ pub struct PlanResult {
 /// The grid is the rolling window, or with a prior map the window ∪ the map's extent, the
 /// clearance there the smaller of the two layers'. A goal outside that grid is replaced by
 /// the nearest point inside it (unknown space is free, so the path heads that way and is
-/// extended as the window rolls).
-pub fn plan(req: &PlanRequest, cfg: &RouteConfig, prior: Option<&PriorMap>) -> Option<Vec<[f64; 2]>> {
+/// extended as the window rolls). With a current path in the request, that path is kept
+/// while it is passable on this grid, ends at the same goal and the new plan does not cost
+/// `min_switch_saving` less (both priced alike: [`NavGrid::path_cost`] from the start).
+pub fn plan(req: &PlanRequest, cfg: &RouteConfig, prior: Option<&PriorMap>) -> PlanOutcome {
     let n = req.cells;
     let window = clearance_from_occupancy(&req.occupied, n, n, req.resolution, NavGrid::CAP);
     let grid = match prior {
@@ -122,8 +145,27 @@ pub fn plan(req: &PlanRequest, cfg: &RouteConfig, prior: Option<&PriorMap>) -> O
     let goal = Vec2::new(clamp(req.goal[0], grid.origin.x, grid.width), clamp(req.goal[1], grid.origin.y, grid.height));
     let start = Vec2::new(req.start[0], req.start[1]);
     // A start already inside the clearance (pressed against an obstacle) may still leave.
-    let path = grid.astar(start, goal, cfg.min_clearance_m, cfg.inflation_m, cfg.penalty).or_else(|| grid.astar(start, goal, cfg.min_clearance_m * 0.5, cfg.inflation_m, cfg.penalty))?;
-    Some(path.points.iter().map(|p| [p.x, p.y]).collect())
+    let new = grid.astar(start, goal, cfg.min_clearance_m, cfg.inflation_m, cfg.penalty).or_else(|| grid.astar(start, goal, cfg.min_clearance_m * 0.5, cfg.inflation_m, cfg.penalty));
+    let new: Option<Vec<[f64; 2]>> = new.map(|p| p.points.iter().map(|q| [q.x, q.y]).collect());
+    if let Some(keep_cost) = current_cost(req, &grid, goal, cfg) {
+        let saves = |p: &[[f64; 2]]| grid.path_cost(p, 0.0, cfg.inflation_m, cfg.penalty).is_some_and(|c| c < (1.0 - cfg.min_switch_saving) * keep_cost);
+        if !new.as_deref().is_some_and(saves) {
+            return PlanOutcome::Kept;
+        }
+    }
+    new.map_or(PlanOutcome::NoPath, PlanOutcome::Path)
+}
+
+/// The cost of driving on along the request's current path from the start, or `None` when
+/// there is none to keep: hysteresis off, no current path, one that ends elsewhere (a far
+/// goal's clamped end moves as the window rolls) or one no longer passable.
+fn current_cost(req: &PlanRequest, grid: &NavGrid, goal: Vec2, cfg: &RouteConfig) -> Option<f64> {
+    let (first, last) = (req.current.first()?, req.current.last()?);
+    if cfg.min_switch_saving <= 0.0 || (last[0] - goal.x).hypot(last[1] - goal.y) > req.resolution {
+        return None;
+    }
+    let join = grid.path_cost(&[req.start, *first], cfg.min_clearance_m, cfg.inflation_m, cfg.penalty)?;
+    Some(join + grid.path_cost(&req.current, cfg.min_clearance_m, cfg.inflation_m, cfg.penalty)?)
 }
 
 /// Length of `path` from its point nearest to `pos` to its end, plus the step to that point.
@@ -160,7 +202,7 @@ impl InlinePlanner {
 impl PlannerPort for InlinePlanner {
     fn request(&mut self, fill: &mut dyn FnMut(&mut PlanRequest)) -> bool {
         fill(&mut self.buf);
-        self.done = Some(PlanResult { path: plan(&self.buf, &self.cfg, self.prior.as_deref()), goal_id: self.buf.goal_id, plan_ns: 0 });
+        self.done = Some(PlanResult { outcome: plan(&self.buf, &self.cfg, self.prior.as_deref()), goal_id: self.buf.goal_id, plan_ns: 0 });
         true
     }
     fn poll(&mut self) -> Option<PlanResult> {
@@ -177,14 +219,17 @@ pub struct RouteLayer {
     path_goal_id: u64,
     last_request_ns: Option<u64>,
     replan_now: bool,
+    /// The next request takes the new plan whatever it costs (after a stall).
+    fresh_plan: bool,
     /// The planner's buffer of the newest path, kept for [`RouteLayer::take_new_path`].
     new_path: Option<Vec<[f64; 2]>>,
     /// Added to the path's remaining length so that [`RouteLayer::distance_to_go`] does not
     /// jump when a new path replaces the old one (m).
     to_go_offset: f64,
-    /// Plans received, and of those without a path.
+    /// Plans received, of those without a path, and of those that kept the current path.
     pub plans: u64,
     pub plans_failed: u64,
+    pub plans_kept: u64,
     /// Planning time of the newest plan (ns).
     pub last_plan_ns: u64,
 }
@@ -199,7 +244,7 @@ impl RouteLayer {
             // A grid path has at most a point per cell it crosses; 4 × (w + h) covers detours.
             Some(m) => (ObstacleGrid::anchored(&cfg, m.origin), (4 * (m.width + m.height + 2 * window)).max(4096)),
         };
-        Self { cfg, grid, path: Vec::with_capacity(capacity), path_goal_id: 0, last_request_ns: None, replan_now: true, new_path: None, to_go_offset: 0.0, plans: 0, plans_failed: 0, last_plan_ns: 0 }
+        Self { cfg, grid, path: Vec::with_capacity(capacity), path_goal_id: 0, last_request_ns: None, replan_now: true, fresh_plan: false, new_path: None, to_go_offset: 0.0, plans: 0, plans_failed: 0, plans_kept: 0, last_plan_ns: 0 }
     }
 
     /// How far the robot still has to go, for the progress checker: the length of the path
@@ -233,9 +278,11 @@ impl RouteLayer {
         self.replan_now = true;
     }
 
-    /// Ask for a plan on the next tick (a stall, a blocked path).
+    /// Ask for a plan on the next tick, and take it even if the current path is still
+    /// passable (a stall: the current path is not working).
     pub fn replan_soon(&mut self) {
         self.replan_now = true;
+        self.fresh_plan = true;
     }
 
     pub fn path(&self) -> &[[f64; 2]] {
@@ -256,8 +303,8 @@ impl RouteLayer {
             if r.goal_id == goal_id {
                 self.plans += 1;
                 self.last_plan_ns = r.plan_ns;
-                match r.path {
-                    Some(p) => {
+                match r.outcome {
+                    PlanOutcome::Path(p) => {
                         let before = self.distance_to_go((pose.0, pose.1), (goal.0, goal.1), goal_id);
                         self.path.clear();
                         self.path.extend_from_slice(&p);
@@ -265,26 +312,32 @@ impl RouteLayer {
                         self.to_go_offset = before - remaining(&self.path, (pose.0, pose.1));
                         self.new_path = Some(p);
                     }
-                    None => self.plans_failed += 1,
+                    PlanOutcome::Kept => self.plans_kept += 1,
+                    PlanOutcome::NoPath => self.plans_failed += 1,
                 }
             }
         }
         let have_path = self.path_goal_id == goal_id && !self.path.is_empty();
         if have_path && self.grid.blocks(&self.path, pose, self.cfg.min_clearance_m * 0.5) {
             self.replan_now = true;
+            self.fresh_plan = true;
         }
         let due = self.last_request_ns.is_none_or(|t| now_ns.saturating_sub(t) >= self.cfg.replan_period_ns);
         if due || self.replan_now || !have_path {
-            let grid = &self.grid;
+            let (grid, path) = (&self.grid, &self.path);
+            let current = if have_path && !self.fresh_plan { &path[subgoal::nearest_index(path, pose)..] } else { &[] };
             let sent = planner.request(&mut |req| {
                 grid.copy_into(req);
                 req.start = [pose.0, pose.1];
                 req.goal = [goal.0, goal.1];
                 req.goal_id = goal_id;
+                req.current.clear();
+                req.current.extend_from_slice(current);
             });
             if sent {
                 self.last_request_ns = Some(now_ns);
                 self.replan_now = false;
+                self.fresh_plan = false;
             }
         }
         let path = if self.path_goal_id == goal_id { &self.path[..] } else { &[] };
@@ -304,7 +357,7 @@ mod tests {
 
     #[test]
     fn a_far_goal_becomes_a_subgoal_inside_the_lookahead_along_the_plan() {
-        let cfg = RouteConfig { enabled: true, ..RouteConfig::default() };
+        let cfg = RouteConfig { enabled: true, lookahead_m: 2.0, ..RouteConfig::default() };
         let mut route = RouteLayer::new(cfg, None);
         let mut planner = InlinePlanner::new(cfg, None);
         let (_, scan) = open_scan();
@@ -389,6 +442,43 @@ mod tests {
         assert!((4.0 - d - along).abs() < 1e-9, "{d} after {along} m");
         // Another goal's distance is the straight line.
         assert_eq!(route.distance_to_go((0.0, 0.0), (3.0, 4.0), 2), 5.0);
+    }
+
+    /// Hysteresis: of two routes round a block, the one being driven is kept; a much shorter
+    /// one, a blocked current one, one for another end, or hysteresis off takes the new plan.
+    #[test]
+    fn a_passable_current_path_is_kept_unless_the_new_plan_saves_enough() {
+        let cfg = RouteConfig { enabled: true, window_m: 8.0, min_switch_saving: 0.2, ..RouteConfig::default() };
+        let mut req = PlanRequest::for_config(&cfg);
+        req.origin = [-4.0, -4.0];
+        // A 0.3 × 0.6 m block centred on (2, 0), between the start (0, 0) and the goal (4, 0).
+        for r in 0..req.cells {
+            for c in 0..req.cells {
+                let (x, y) = (-4.0 + (c as f64 + 0.5) * 0.05, -4.0 + (r as f64 + 0.5) * 0.05);
+                req.occupied[r * req.cells + c] = (x - 2.0).abs() < 0.15 && y.abs() < 0.3;
+            }
+        }
+        (req.start, req.goal) = ([0.0, 0.0], [4.0, 0.0]);
+        let PlanOutcome::Path(first) = plan(&req, &cfg, None) else { panic!("no path") };
+        let side = first.iter().map(|p| p[1]).fold(0.0, |a: f64, y| if y.abs() > a.abs() { y } else { a });
+        assert!(side.abs() > 0.4, "round the block: {side}");
+        // The same route mirrored onto the other side costs the same: kept.
+        let mirrored: Vec<[f64; 2]> = first.iter().map(|p| [p[0], -p[1]]).collect();
+        req.current = mirrored.clone();
+        assert_eq!(plan(&req, &cfg, None), PlanOutcome::Kept);
+        // A detour via y = 2.5 on that side: the new plan saves far more than 20 %.
+        let sign = -side.signum();
+        req.current = vec![[0.0, 0.0], [0.0, 2.5 * sign], [4.0, 2.5 * sign], [4.0, 0.0]];
+        assert!(matches!(plan(&req, &cfg, None), PlanOutcome::Path(_)));
+        // Through the block: not passable.
+        req.current = vec![[0.0, 0.0], [4.0, 0.0]];
+        assert!(matches!(plan(&req, &cfg, None), PlanOutcome::Path(_)));
+        // Ending elsewhere (an older goal's clamped end).
+        req.current = mirrored.iter().map(|p| [p[0] * 0.9, p[1]]).collect();
+        assert!(matches!(plan(&req, &cfg, None), PlanOutcome::Path(_)));
+        // Hysteresis off: always the newest plan.
+        req.current = mirrored;
+        assert!(matches!(plan(&req, &RouteConfig { min_switch_saving: 0.0, ..cfg }, None), PlanOutcome::Path(_)));
     }
 
     /// Returns of a wall at x = `x` between `y0` and `y1`, seen from the origin facing +x.
