@@ -359,6 +359,10 @@ mod tests {
         assert!(e.contains("realtime.fifo_priority") && e.contains("150") && e.contains("[1, 99]"), "{e}");
         let e = Config::parse(&shipped().replace("cpu = -1", "cpu = 4096"), p).unwrap_err().to_string();
         assert!(e.contains("realtime.cpu") && e.contains("4096"), "{e}");
+        let e = Config::parse(&shipped().replace("min_switch_saving = 0.0", "min_switch_saving = 1.5"), p).unwrap_err().to_string();
+        assert!(e.contains("route.min_switch_saving") && e.contains("1.5") && e.contains("[0, 0.9]"), "{e}");
+        let c = Config::parse(&shipped().replace("min_switch_saving = 0.0", "min_switch_saving = 0.2"), p).unwrap();
+        assert_eq!(c.route.min_switch_saving, 0.2);
     }
 
     #[test]
