@@ -481,6 +481,34 @@ mod tests {
         assert!(matches!(plan(&req, &RouteConfig { min_switch_saving: 0.0, ..cfg }, None), PlanOutcome::Path(_)));
     }
 
+    /// Through the layer: with hysteresis on, a periodic replan on the same grid keeps the
+    /// path (the request carries it); a stall asks for a fresh plan, which is adopted.
+    #[test]
+    fn the_layer_sends_its_path_and_a_stall_takes_the_fresh_plan() {
+        let cfg = RouteConfig { enabled: true, window_m: 8.0, min_switch_saving: 0.2, ..RouteConfig::default() };
+        let (mut route, mut planner) = (RouteLayer::new(cfg, None), InlinePlanner::new(cfg, None));
+        let (_, open) = open_scan();
+        let goal = (3.0, 0.0, 0.0);
+        for t in [0, 1] {
+            route.update(t, (0.0, 0.0, 0.0), goal, 1, &open, &mut planner);
+        }
+        assert_eq!((route.plans, route.plans_kept), (1, 0));
+        assert!(route.take_new_path().is_some());
+        // One replan period later, same place, same (empty) grid: kept, no new path handed on.
+        for t in [1_000_000_001, 1_000_000_002] {
+            route.update(t, (0.0, 0.0, 0.0), goal, 1, &open, &mut planner);
+        }
+        assert_eq!((route.plans, route.plans_kept), (2, 1));
+        assert!(route.take_new_path().is_none());
+        // A stall: the next plan is taken whatever it costs.
+        route.replan_soon();
+        for t in [1_000_000_003, 1_000_000_004] {
+            route.update(t, (0.0, 0.0, 0.0), goal, 1, &open, &mut planner);
+        }
+        assert_eq!((route.plans, route.plans_kept), (3, 1));
+        assert!(route.take_new_path().is_some());
+    }
+
     /// Returns of a wall at x = `x` between `y0` and `y1`, seen from the origin facing +x.
     fn wall_ranges(x: f64, y0: f64, y1: f64) -> [f32; BEAMS] {
         let mut ranges = [f32::INFINITY; BEAMS];
