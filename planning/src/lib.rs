@@ -425,9 +425,9 @@ mod tests {
         assert!(clearance_from_occupancy(&[false; 6], 3, 2, 0.1, 1.0).iter().all(|&c| c == 1.0));
     }
 
-    /// A wall with a gap: A* and Theta* go through the gap, not through the wall.
-    #[test]
-    fn planners_find_the_gap_in_a_wall() {
+    /// An 80 × 60 grid at 0.05 m (4 × 3 m) with a wall at x = 2.0 m open between y = 2.0 and
+    /// 2.4 m: (width, height, resolution, grid).
+    fn wall_with_gap() -> (usize, usize, f64, NavGrid) {
         let (w, h, res) = (80, 60, 0.05);
         let mut occ = vec![false; w * h];
         for r in 0..h {
@@ -435,7 +435,13 @@ mod tests {
                 occ[r * w + 40] = true;
             }
         }
-        let grid = NavGrid::from_clearance(Vec2::zeros(), res, w, h, clearance_from_occupancy(&occ, w, h, res, NavGrid::CAP));
+        (w, h, res, NavGrid::from_clearance(Vec2::zeros(), res, w, h, clearance_from_occupancy(&occ, w, h, res, NavGrid::CAP)))
+    }
+
+    /// A wall with a gap: A* and Theta* go through the gap, not through the wall.
+    #[test]
+    fn planners_find_the_gap_in_a_wall() {
+        let (w, h, res, grid) = wall_with_gap();
         let (a, b) = (Vec2::new(0.5, 0.5), Vec2::new(3.5, 0.5));
         for path in [grid.astar(a, b, 0.1, 0.3, 2.0).unwrap(), grid.any_angle(a, b, 0.1).unwrap()] {
             assert!(path.points.iter().any(|p| p.y > 2.0 && p.y < 2.4 && (p.x - 2.0).abs() < 0.3), "through the gap at y 2.0–2.4");
@@ -453,14 +459,7 @@ mod tests {
     /// A path's cost: its length in the open, more near obstacles, none through them.
     #[test]
     fn path_cost_prices_the_clearance_and_refuses_a_path_through_a_wall() {
-        let (w, h, res) = (80, 60, 0.05);
-        let mut occ = vec![false; w * h];
-        for r in 0..h {
-            if !(40..48).contains(&r) {
-                occ[r * w + 40] = true;
-            }
-        }
-        let grid = NavGrid::from_clearance(Vec2::zeros(), res, w, h, clearance_from_occupancy(&occ, w, h, res, NavGrid::CAP));
+        let (_, _, _, grid) = wall_with_gap();
         let open = [[0.5, 2.8], [1.0, 2.8], [1.5, 2.8]];
         assert!((grid.path_cost(&open, 0.1, 0.3, 2.0).unwrap() - 1.0).abs() < 1e-9, "1 m in the open costs 1 m");
         // Along the wall at 0.2 m: inside the inflation, so dearer than its length.

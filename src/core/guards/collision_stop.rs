@@ -45,7 +45,10 @@ mod tests {
     use e2enav_msgs::wire::BEAMS;
 
     fn stage(v: f64, w: f64, ranges: &[f32; BEAMS]) -> Tick {
-        let cfg = wide();
+        stage_with(&wide(), v, w, ranges)
+    }
+
+    fn stage_with(cfg: &GuardsConfig, v: f64, w: f64, ranges: &[f32; BEAMS]) -> Tick {
         let inp = input([2.0, 0.0, 0.0], ranges);
         let mut d = dirs(&inp);
         let scan = Scan { input: &inp, dirs: d.update(inp.angle_min, inp.angle_increment) };
@@ -98,14 +101,7 @@ mod tests {
     #[test]
     fn the_shipped_corridor_is_the_footprint_swept_0_2_m_ahead() {
         let cfg = GuardsConfig::default();
-        let run = |r: &[f32; BEAMS]| {
-            let inp = input([2.0, 0.0, 0.0], r);
-            let mut d = dirs(&inp);
-            let scan = Scan { input: &inp, dirs: d.update(inp.angle_min, inp.angle_increment) };
-            let mut t = Tick::new(0.2, 0.0);
-            apply(&cfg.collision_stop, cfg.footprint_radius, &mut t, &scan);
-            t.blocked
-        };
+        let run = |r: &[f32; BEAMS]| stage_with(&cfg, 0.2, 0.0, r).blocked;
         let mut r = free();
         r[0] = 0.199;
         assert!(run(&r));

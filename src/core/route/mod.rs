@@ -325,7 +325,9 @@ impl RouteLayer {
         let due = self.last_request_ns.is_none_or(|t| now_ns.saturating_sub(t) >= self.cfg.replan_period_ns);
         if due || self.replan_now || !have_path {
             let (grid, path) = (&self.grid, &self.path);
-            let current = if have_path && !self.fresh_plan { &path[subgoal::nearest_index(path, pose)..] } else { &[] };
+            // The current path travels with the request only where hysteresis can keep it.
+            let keepable = have_path && !self.fresh_plan && self.cfg.min_switch_saving > 0.0;
+            let current = if keepable { &path[subgoal::nearest_index(path, pose)..] } else { &[] };
             let sent = planner.request(&mut |req| {
                 grid.copy_into(req);
                 req.start = [pose.0, pose.1];
