@@ -205,9 +205,12 @@ struct EvalArgs {
     /// … and at least this far (m) …
     #[arg(long)]
     min_goal_distance: Option<f64>,
-    /// … and the episode time limit (s).
+    /// … and the episode time limit (s) …
     #[arg(long)]
     time_limit: Option<f64>,
+    /// … and the simulator's no-progress ending (s; 0 = none, only the time limit, as in BARN).
+    #[arg(long)]
+    progress_window: Option<f64>,
     /// DAgger rollouts: the simulator executes the expert's command with probability β
     /// (else the policy's) and writes every visited state, labelled with the expert's
     /// command, as a dataset split per shard under `--dagger-out` (models/e2enav_train/dagger.py
@@ -351,7 +354,7 @@ fn eval(a: EvalArgs) -> Result<()> {
         for &p in &a.policies {
             let settings: Vec<bool> = if p == EvalPolicy::Expert { vec![true] } else { a.guards.iter().map(|g| *g == GuardSetting::On).collect() };
             for guards in settings {
-                jobs.push(EvalJob { policy: p, guards, world: world.clone(), worlds_dir: a.worlds_dir.clone(), episodes: a.episodes, seed: a.seed, config: config_path(&a.config)?, startup: a.startup, head: a.head, backend: a.backend, out_dir: a.out.clone(), parallel, route: a.route, route_map: route_map.clone(), task: e2enav::tools::eval::TaskOptions { goal_radius: a.goal_radius, min_goal_distance: a.min_goal_distance, time_limit: a.time_limit, random_episodes: a.random_episodes, dagger: a.dagger_beta.zip(a.dagger_out.clone()).map(|(beta, dir)| e2enav::tools::eval::DaggerOptions { beta, dir }) } });
+                jobs.push(EvalJob { policy: p, guards, world: world.clone(), worlds_dir: a.worlds_dir.clone(), episodes: a.episodes, seed: a.seed, config: config_path(&a.config)?, startup: a.startup, head: a.head, backend: a.backend, out_dir: a.out.clone(), parallel, route: a.route, route_map: route_map.clone(), task: e2enav::tools::eval::TaskOptions { goal_radius: a.goal_radius, min_goal_distance: a.min_goal_distance, time_limit: a.time_limit, progress_window: a.progress_window, random_episodes: a.random_episodes, dagger: a.dagger_beta.zip(a.dagger_out.clone()).map(|(beta, dir)| e2enav::tools::eval::DaggerOptions { beta, dir }) } });
             }
         }
     }
@@ -531,7 +534,7 @@ fn run(cli: Cli) -> Result<()> {
             let (policy, geometry) = e2enav::runtime::load_policy(&cfg)?;
             // The route layer (if on) plans inline here, as in a lockstep run.
             let inline = Config { clock: ClockKind::Lockstep, ..cfg.clone() };
-            let mut c = e2enav::runtime::with_route(e2enav::core::control::Controller::new(policy, cfg.guards.clone(), cfg.stale_timeout_ns, cfg.max_goal_distance_m, geometry).with_progress(cfg.progress), &inline)?;
+            let mut c = e2enav::runtime::with_route(e2enav::core::control::Controller::new(policy, cfg.guards.clone(), cfg.stale_timeout_ns, cfg.max_goal_distance_m, geometry).with_progress(cfg.progress).with_recovery(cfg.recovery), &inline)?;
             let r = e2enav::ports::record::replay(&samples, &mut c);
             println!("replayed {} ticks from {}: {} commands differ", r.ticks, recording.display(), r.mismatches);
             if let Some((tick, got, want)) = r.first_mismatch {

@@ -33,7 +33,7 @@ fn replay_reproduces_recorded_commands_bit_for_bit() {
     assert!(samples.iter().any(|s| s.inputs.scan.is_some_and(|sc| sc.ranges.iter().any(|r| r.is_infinite()))), "inf ranges survive the recording");
     let cfg = Config::load(&repo().join("config/runtime.toml")).unwrap();
     let (policy, geometry) = e2enav::runtime::load_policy(&cfg).unwrap();
-    let mut c = Controller::new(policy, cfg.guards.clone(), cfg.stale_timeout_ns, cfg.max_goal_distance_m, geometry).with_progress(cfg.progress);
+    let mut c = Controller::new(policy, cfg.guards.clone(), cfg.stale_timeout_ns, cfg.max_goal_distance_m, geometry).with_progress(cfg.progress).with_recovery(cfg.recovery);
     let r = e2enav::ports::record::replay(&samples, &mut c);
     assert_eq!(r.mismatches, 0, "{r:?}");
     // The comparison can fail: another policy (the CNN instead of the CNN-LSTM) on the same
@@ -41,7 +41,7 @@ fn replay_reproduces_recorded_commands_bit_for_bit() {
     let mut other = cfg.clone();
     other.policy = e2enav::ports::config::PolicyKind::Cnn;
     let (policy, geometry) = e2enav::runtime::load_policy(&other).unwrap();
-    let mut c = Controller::new(policy, cfg.guards.clone(), cfg.stale_timeout_ns, cfg.max_goal_distance_m, geometry).with_progress(cfg.progress);
+    let mut c = Controller::new(policy, cfg.guards.clone(), cfg.stale_timeout_ns, cfg.max_goal_distance_m, geometry).with_progress(cfg.progress).with_recovery(cfg.recovery);
     let r = e2enav::ports::record::replay(&samples, &mut c);
     assert!(r.mismatches > samples.len() / 4, "a different policy must give other commands: {r:?}");
 }

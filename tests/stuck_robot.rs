@@ -38,7 +38,7 @@ fn run_episode(tag: &str, route: bool) -> (String, Vec<serde_json::Value>) {
     std::fs::write(&world, DEAD_END).unwrap();
     // Tight progress bounds so the runtime's checker acts before the simulator's own
     // no-progress rule (0.3 m in 10 s) ends the episode: 0.1 m per 2 s, one stall allowed.
-    let cfg = std::fs::read_to_string(repo().join("config/runtime.toml")).unwrap().replace("progress_window_s = 10.0", "progress_window_s = 2.0").replace("max_replans = 3", "max_replans = 1").replace("../models/", &format!("{}/models/", repo().display()));
+    let cfg = std::fs::read_to_string(repo().join("config/runtime.toml")).unwrap().replace("progress_window_s = 10.0", "progress_window_s = 2.0").replace("max_replans = 6", "max_replans = 1").replace("../models/", &format!("{}/models/", repo().display()));
     assert!(cfg.contains("progress_window_s = 2.0") && cfg.contains("max_replans = 1"));
     let cfg_path = dir.join("runtime.toml");
     std::fs::write(&cfg_path, cfg).unwrap();

@@ -135,11 +135,13 @@ pub enum CommandStatus {
     /// The progress checker gave up on this goal (no progress through `max_replans` stalls):
     /// zero velocity until a new goal arrives.
     Failed = 14,
+    /// The back-up recovery after a stall: reversing straight back, the corridor behind clear.
+    BackingUp = 15,
 }
 
 impl CommandStatus {
     /// All statuses, in code order (for tables and telemetry).
-    pub const ALL: [CommandStatus; 15] = [
+    pub const ALL: [CommandStatus; 16] = [
         Self::Policy,
         Self::Limited,
         Self::AligningToGoal,
@@ -155,6 +157,7 @@ impl CommandStatus {
         Self::Fault,
         Self::TtcStop,
         Self::Failed,
+        Self::BackingUp,
     ];
 
     /// Decode a wire code; `None` for a code this build does not know.
@@ -180,6 +183,7 @@ impl CommandStatus {
             Self::Fault => "fault",
             Self::TtcStop => "ttc_stop",
             Self::Failed => "failed",
+            Self::BackingUp => "backing_up",
         }
     }
 }

@@ -13,7 +13,10 @@
 //!    cylinders (BARN's "containment"), and an open goal area after the field;
 //! 4. the start at rest on the corridor's centre line, facing the field, and the goal 10 m
 //!    straight ahead beyond the field, as one `[[task]]` (BARN: start (−2.25, 3), goal 10 m
-//!    further along y), with BARN's 100 s time limit (`time_limit_s`);
+//!    further along y), with BARN's 100 s time limit (`time_limit_s`) and, as in BARN's
+//!    protocol, no no-progress ending (`progress_window_s = 0`): an episode ends by success,
+//!    collision or the time limit, so a robot's own progress checker and recoveries get the
+//!    whole 100 s (the simulator's default 10 s / 0.3 m rule would end it first);
 //! 5. only worlds with a feasible path for the burger's footprint are kept: the expert's own
 //!    planner (`Expert::plan`, A* on the 0.05 m clearance grid with the footprint 0.105 m +
 //!    the expert's 0.045 m margin, via [`Sim::reset`]) and the any-angle planner
@@ -449,6 +452,7 @@ pub fn world_toml(name: &str, cells: &Cells, fill: f64, smoothing: u32, rule: Ru
     );
     let _ = writeln!(s, "size = [{:.3}, {:.3}]", l.size.0, l.size.1);
     let _ = writeln!(s, "time_limit_s = {TIME_LIMIT_S:.1}");
+    let _ = writeln!(s, "progress_window_s = 0.0");
     let _ = writeln!(s, "[[task]]\nstart = [{:.5}, {:.5}, 0.0]\ngoal = [{:.5}, {:.5}, 0.0]", l.start.x, l.start.y, l.goal.x, l.goal.y);
     for c in cylinders(cells) {
         let _ = writeln!(s, "[[circle]]\ncenter = [{:.5}, {:.5}]\nradius = {radius:.5}", c.x, c.y);
@@ -841,7 +845,7 @@ impl Set {
             s,
             "Scale: BARN's 0.15 m cells and 0.075 m cylinders (for a 0.43 m-wide Jackal) times 0.21 / 0.43 = {SCALE:.4}: cells of {CELL:.4} m, \
              cylinders of radius {:.4} m. Start ({:.3}, {:.3}) at rest facing +x, goal ({:.3}, {:.3}), {START_TO_GOAL} m straight ahead (BARN's distance), \
-             time limit {TIME_LIMIT_S} s; one `[[task]]` per world. World {:.3} x {:.3} m.\n",
+             time limit {TIME_LIMIT_S} s and no no-progress ending (BARN's protocol); one `[[task]]` per world. World {:.3} x {:.3} m.\n",
             CELL / 2.0,
             l.start.x,
             l.start.y,
@@ -967,6 +971,7 @@ mod tests {
             let d = (t.goal[0] - t.start[0]).hypot(t.goal[1] - t.start[1]);
             assert!((d - 10.0).abs() <= 0.1, "{}: task {d} m", w.name);
             assert_eq!(spec.time_limit_s, Some(TIME_LIMIT_S));
+            assert_eq!(spec.progress_window_s, Some(0.0), "BARN's protocol: the time limit only");
             // Feasible: the simulator sets up the task, and a path for the footprint exists.
             let mut sim = Sim::new(spec, SimConfig::default());
             sim.reset(0).unwrap();
@@ -1074,7 +1079,7 @@ mod tests {
         let mut solved = 0;
         for w in &set.worlds {
             let mut sim = Sim::new(w.spec.clone(), SimConfig::default());
-            assert_eq!(sim.cfg.episode.time_limit_s, TIME_LIMIT_S);
+            assert_eq!((sim.cfg.episode.time_limit_s, sim.cfg.episode.progress_window_s), (TIME_LIMIT_S, 0.0));
             let r = run_expert_episode(&mut sim, 0, |_, _, _| {}).unwrap();
             println!("{}: {} in {:.1} s, drove {:.2} m (shortest {:.2} m)", w.name, r.outcome, r.sim_time_s, r.path_length_m, w.path_length);
             solved += (r.outcome == "success") as usize;

@@ -48,6 +48,11 @@ struct SimArgs {
     /// Episode time limit (s of simulated time; default: the world's `time_limit_s`, else 60).
     #[arg(long)]
     time_limit: Option<f64>,
+    /// No-progress ending: less than 0.3 m moved in this window (s) ends the episode; 0 = none,
+    /// only success, collision or the time limit (BARN's protocol). Default: the world's
+    /// `progress_window_s`, else 10.
+    #[arg(long)]
+    progress_window: Option<f64>,
     /// Random starts and goals even in worlds that list `[[task]]`s.
     #[arg(long)]
     random_episodes: bool,
@@ -75,6 +80,11 @@ impl SimArgs {
                 bail!("--time-limit must be > 1 s, got {t}");
             }
         }
+        if let Some(t) = self.progress_window {
+            if !(t == 0.0 || (t.is_finite() && t > 1.0)) {
+                bail!("--progress-window must be 0 (no no-progress ending) or > 1 s, got {t}");
+            }
+        }
         let mut c = SimConfig { seed: self.seed, ..Default::default() };
         c.lidar.noise_std = self.noise;
         c.lidar.no_return = self.no_return;
@@ -83,6 +93,10 @@ impl SimArgs {
         if let Some(t) = self.time_limit {
             c.episode.time_limit_s = t;
             c.episode.world_time_limit = false;
+        }
+        if let Some(t) = self.progress_window {
+            c.episode.progress_window_s = t;
+            c.episode.world_progress_window = false;
         }
         c.episode.hard_share = self.hard_share;
         c.episode.use_tasks = !self.random_episodes;

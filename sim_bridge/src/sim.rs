@@ -46,7 +46,7 @@ pub struct EpisodeConfig {
     pub yaw_tolerance: f64,
     pub time_limit_s: f64,
     /// No progress: moved less than `progress_distance` in `progress_window_s` while outside
-    /// the xy tolerance (nav2's progress checker).
+    /// the xy tolerance (nav2's progress checker). 0 = no such ending (BARN: time limit only).
     pub progress_window_s: f64,
     pub progress_distance: f64,
     /// Share of "hard" episodes: start close to an obstacle, facing it, goal behind.
@@ -57,6 +57,8 @@ pub struct EpisodeConfig {
     pub use_tasks: bool,
     /// Take the world's own `time_limit_s` when it sets one (off: `time_limit_s` always).
     pub world_time_limit: bool,
+    /// Take the world's own `progress_window_s` when it sets one (off: `progress_window_s` always).
+    pub world_progress_window: bool,
 }
 
 impl Default for EpisodeConfig {
@@ -73,6 +75,7 @@ impl Default for EpisodeConfig {
             spawn_clearance: SPAWN_CLEARANCE,
             use_tasks: true,
             world_time_limit: true,
+            world_progress_window: true,
         }
     }
 }
@@ -165,6 +168,11 @@ impl Sim {
         if cfg.episode.world_time_limit {
             if let Some(t) = spec.time_limit_s {
                 cfg.episode.time_limit_s = t;
+            }
+        }
+        if cfg.episode.world_progress_window {
+            if let Some(t) = spec.progress_window_s {
+                cfg.episode.progress_window_s = t;
             }
         }
         let world = spec.instantiate(mix(cfg.seed, u64::MAX));
@@ -387,7 +395,7 @@ impl Sim {
         } else if self.sim_time >= ep.time_limit_s - 1e-9 {
             EpisodeState::Timeout
         } else {
-            if d >= ep.xy_tolerance && !self.entered_goal {
+            if ep.progress_window_s > 0.0 && d >= ep.xy_tolerance && !self.entered_goal {
                 if (self.state.pos() - self.progress_anchor.1).norm() >= ep.progress_distance {
                     self.progress_anchor = (self.sim_time, self.state.pos());
                 } else if self.sim_time - self.progress_anchor.0 >= ep.progress_window_s {
@@ -549,6 +557,40 @@ mod tests {
         }
         assert!(checked >= 40, "{checked} successful episodes checked");
         assert!(grid_longer >= 20, "the grid reference is longer in most episodes: {grid_longer}");
+    }
+
+    #[test]
+    fn a_standing_robot_ends_by_no_progress_unless_the_world_keeps_only_the_time_limit() {
+        let (top, task) = ("name = \"still\"\nsize = [6, 4]\ntime_limit_s = 30\n", "[[task]]\nstart = [1, 2, 0]\ngoal = [5, 2, 0]\n");
+        let base = format!("{top}{task}");
+        let run = |text: &str, cfg: SimConfig| {
+            let mut sim = Sim::new(WorldSpec::parse(text, Path::new("t.toml")).unwrap(), cfg);
+            sim.reset(0).unwrap();
+            let mut state = EpisodeState::Running;
+            while state == EpisodeState::Running {
+                state = sim.advance(Some((0.0, 0.0)));
+            }
+            (state, sim.sim_time)
+        };
+        // The default: less than 0.3 m in 10 s ends the episode.
+        let (state, t) = run(&base, SimConfig::default());
+        assert_eq!(state, EpisodeState::NoProgress);
+        assert!((t - 10.0).abs() < 0.3, "{t}");
+        // `progress_window_s = 0` (BARN's protocol): only the time limit ends it.
+        let barn = format!("{top}progress_window_s = 0.0\n{task}");
+        let (state, t) = run(&barn, SimConfig::default());
+        assert_eq!(state, EpisodeState::Timeout);
+        assert!((t - 30.0).abs() < 0.3, "{t}");
+        // An explicit window (the command line's) wins over the world's.
+        let mut cfg = SimConfig::default();
+        cfg.episode.progress_window_s = 5.0;
+        cfg.episode.world_progress_window = false;
+        let (state, t) = run(&barn, cfg);
+        assert_eq!(state, EpisodeState::NoProgress);
+        assert!((t - 5.0).abs() < 0.3, "{t}");
+        // A window that is neither 0 nor a sensible time is refused by name.
+        let err = WorldSpec::parse(&format!("{top}progress_window_s = 0.5\n{task}"), Path::new("t.toml")).unwrap_err().to_string();
+        assert!(err.contains("progress_window_s") && err.contains("0.5"), "{err}");
     }
 
     #[test]

@@ -12,6 +12,7 @@
 //! [[polygon]] points = [[1, 1], [2, 1], [1.5, 2]]
 //! [[random]]  kind = "chair", count = 6, region = [[0.5, 0.5], [7.5, 5.5]]  # region optional
 //! time_limit_s = 100.0         # optional (top level): this world's episode time limit
+//! progress_window_s = 0.0      # optional (top level): no-progress ending window; 0 = none (BARN: time limit only)
 //! [map]       yaml = "maps/office.yaml"   # relative to the world file
 //! [[task]]    start = [0.5, 1.0, 0.0], goal = [7.5, 1.0, 0.0]   # optional fixed episodes
 //! ```
@@ -79,6 +80,7 @@ struct RawWorld {
     #[serde(default)]
     task: Vec<RawTask>,
     time_limit_s: Option<f64>,
+    progress_window_s: Option<f64>,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -183,6 +185,9 @@ pub struct WorldSpec {
     pub tasks: Vec<Task>,
     /// This world's episode time limit (s), if it sets one.
     pub time_limit_s: Option<f64>,
+    /// This world's no-progress window (s), if it sets one; 0 = episodes end only by success,
+    /// collision or the time limit (BARN's protocol).
+    pub progress_window_s: Option<f64>,
 }
 
 /// A ROS map_server occupancy grid (the one loader and writer, in the planning crate).
@@ -276,6 +281,11 @@ impl WorldSpec {
                 return Err(invalid("time_limit_s", format!("expected a time limit in (1, 3600] s, got {t}")));
             }
         }
+        if let Some(t) = raw.progress_window_s {
+            if !(t == 0.0 || (t.is_finite() && t > 1.0 && t <= 3600.0)) {
+                return Err(invalid("progress_window_s", format!("expected 0 (no no-progress ending) or a window in (1, 3600] s, got {t}")));
+            }
+        }
         let mut tasks = Vec::with_capacity(raw.task.len());
         if !raw.task.is_empty() {
             // Checked against the static geometry; random obstacles keep clear of tasks.
@@ -298,7 +308,7 @@ impl WorldSpec {
                 tasks.push(Task { start: t.start, goal: t.goal });
             }
         }
-        Ok(Self { name: raw.name, description: raw.description, bounds, polygons, circles, random, map, tasks, time_limit_s: raw.time_limit_s })
+        Ok(Self { name: raw.name, description: raw.description, bounds, polygons, circles, random, map, tasks, time_limit_s: raw.time_limit_s, progress_window_s: raw.progress_window_s })
     }
 
     /// The world rasterised as a map_server map (the simulation's stand-in for a building's

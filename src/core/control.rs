@@ -5,6 +5,7 @@ use crate::core::clock::Clock;
 use crate::core::guards::{GuardInput, GuardPipeline, GuardsConfig};
 use crate::core::policy::{Policy, Source};
 use crate::core::progress::{Progress, ProgressChecker, ProgressConfig};
+use crate::core::recovery::{BackUp, RecoveryConfig, RecoveryStep};
 use crate::core::route::subgoal::ScanView;
 use crate::core::route::{PlannerPort, RouteLayer};
 use e2enav_msgs::frames::goal_in_robot_frame;
@@ -68,11 +69,13 @@ pub struct Controller {
     pub stalls: u64,
     pub failed_goals: u64,
     route: Option<(RouteLayer, Box<dyn PlannerPort>)>,
+    recovery_cfg: RecoveryConfig,
+    backup: BackUp,
 }
 
 impl Controller {
     pub fn new(policy: Box<dyn Policy>, guards: GuardsConfig, stale_ns: u64, max_goal_distance: f64, geometry: ScanGeometry) -> Self {
-        Self { policy, guards: GuardPipeline::new(guards), progress_cfg: ProgressConfig::default(), progress: ProgressChecker::default(), stalls: 0, failed_goals: 0, route: None, stale_ns, max_goal_distance, geometry, goal_id: 0, bad_scans: 0, bad_goals: 0, policy_errors: 0 }
+        Self { policy, guards: GuardPipeline::new(guards), progress_cfg: ProgressConfig::default(), progress: ProgressChecker::default(), stalls: 0, failed_goals: 0, route: None, recovery_cfg: RecoveryConfig::default(), backup: BackUp::default(), stale_ns, max_goal_distance, geometry, goal_id: 0, bad_scans: 0, bad_goals: 0, policy_errors: 0 }
     }
 
     fn stop(&mut self, status: CommandStatus, base: TickResult) -> TickResult {
@@ -109,6 +112,7 @@ impl Controller {
             self.policy.reset();
             self.guards.reset();
             self.progress.reset();
+            self.backup.reset();
             if let Some((route, _)) = self.route.as_mut() {
                 route.reset();
             }
@@ -160,6 +164,7 @@ impl Controller {
                 Progress::Stalled { .. } => {
                     self.stalls += 1;
                     self.policy.reset();
+                    self.backup.start(&self.recovery_cfg, now_ns, (odom.x, odom.y));
                     if let Some((route, _)) = self.route.as_mut() {
                         route.replan_soon();
                     }
@@ -197,6 +202,16 @@ impl Controller {
             range_min: scan.range_min,
             range_max: scan.range_max,
         };
+        // After a stall, back out first (the policy, reset by the stall, starts afresh after).
+        if let RecoveryStep::Reverse(v) = self.backup.step(&self.recovery_cfg, now_ns, (odom.x, odom.y)) {
+            match self.guards.reverse(v, &guard_input) {
+                Some(g) => {
+                    (r.v, r.w, r.status) = (g.v, g.w, g.status);
+                    return r;
+                }
+                None => self.backup.blocked(),
+            }
+        }
         let t0 = clock.now_ns();
         self.policy.prepare(&scan.ranges, policy_goal);
         let t1 = clock.now_ns();
@@ -241,6 +256,17 @@ impl Controller {
 
     pub fn progress(&self) -> &ProgressConfig {
         &self.progress_cfg
+    }
+
+    /// Use these recovery settings (the default: no back-up).
+    pub fn with_recovery(mut self, cfg: RecoveryConfig) -> Self {
+        self.recovery_cfg = cfg;
+        self
+    }
+
+    /// Back-ups started so far (each after a stall).
+    pub fn backups(&self) -> u64 {
+        self.backup.started
     }
 
     /// Feed the policy local subgoals from a route layer planning on `planner`.
@@ -327,5 +353,49 @@ mod tests {
         let mut i = inputs(t + 300 * S, 3.0);
         i.goal = Some(Goal { stamp_ns: 0, id: 2, x: 5.0, y: 0.0, theta: 0.0 });
         assert_ne!(c.tick(t + 300 * S, &i, &clock).status, CommandStatus::Failed);
+    }
+
+    #[test]
+    fn a_stall_backs_the_robot_out_before_the_policy_drives_again() {
+        const S: u64 = 1_000_000_000;
+        let resets = Rc::new(Cell::new(0));
+        let geometry = ScanGeometry { angle_min: 0.0, angle_increment: std::f32::consts::TAU / BEAMS as f32 };
+        let progress = ProgressConfig { enabled: true, min_progress_m: 0.1, window_ns: 5 * S, max_replans: 3 };
+        let recovery = RecoveryConfig { backup_distance: 0.15, backup_speed: 0.1 };
+        let mut c = Controller::new(Box::new(Forward(resets.clone())), GuardsConfig::default(), S, 50.0, geometry).with_progress(progress).with_recovery(recovery);
+        let clock = ManualClock::new(0);
+        // Held at x = 1 (the scan shows nothing in the way): a stall after 5 s.
+        let mut x = 1.0;
+        let mut statuses = Vec::new();
+        for k in 0..40u64 {
+            let now = k * S / 5;
+            let r = c.tick(now, &inputs(now, x), &clock);
+            if r.status == CommandStatus::BackingUp {
+                assert!(r.v < 0.0 && r.w == 0.0, "straight back, got ({}, {})", r.v, r.w);
+                // The base does what it is told: 5 Hz ticks.
+                x += r.v * 0.2;
+            }
+            statuses.push(r.status);
+        }
+        let first = statuses.iter().position(|s| *s == CommandStatus::BackingUp).expect("a back-up after the stall");
+        assert_eq!(first, 25, "the stall at 5 s starts it");
+        let n = statuses.iter().filter(|s| **s == CommandStatus::BackingUp).count();
+        // 0.15 m at 0.1 m/s · 0.2 s per tick: 8 ticks back (0.16 m), the 9th hands back.
+        assert_eq!(n, 8, "{statuses:?}");
+        assert!(statuses[first..first + n].iter().all(|s| *s == CommandStatus::BackingUp));
+        assert_ne!(statuses[first + n], CommandStatus::BackingUp, "the policy drives again");
+        assert!((x - 0.84).abs() < 1e-9, "backed 0.16 m, got to {x}");
+        assert_eq!(c.backups(), 1);
+        // With a return right behind, the back-up ends at once and the policy drives.
+        let mut c = Controller::new(Box::new(Forward(resets)), GuardsConfig::default(), S, 50.0, geometry).with_progress(progress).with_recovery(recovery);
+        let mut seen = Vec::new();
+        for k in 0..30u64 {
+            let now = k * S / 5;
+            let mut i = inputs(now, 1.0);
+            i.scan.as_mut().unwrap().ranges[BEAMS / 2] = 0.15;
+            seen.push(c.tick(now, &i, &clock).status);
+        }
+        assert_eq!(c.backups(), 1);
+        assert!(!seen.contains(&CommandStatus::BackingUp), "{seen:?}");
     }
 }

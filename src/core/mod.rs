@@ -2,7 +2,8 @@
 //! world. A control tick is [`control::Controller::tick`]: validate the inputs, move the goal
 //! into the robot frame, preprocess ([`preprocess`]), run the policy ([`policy`], the CNN-LSTM
 //! with its ring of feature vectors in [`window`]) and pass the command through the guard
-//! stages ([`guards`]); [`progress`] stops a robot that no longer gets anywhere; [`route`] turns a goal beyond the
+//! stages ([`guards`]); [`progress`] stops a robot that no longer gets anywhere, after
+//! [`recovery`] has backed it out of each stall; [`route`] turns a goal beyond the
 //! lidar's view into local subgoals along a planned path. [`clock`] defines time as a trait, so tests and the lockstep simulator
 //! drive the loop with a manual clock.
 
@@ -12,6 +13,7 @@ pub mod guards;
 pub mod policy;
 pub mod preprocess;
 pub mod progress;
+pub mod recovery;
 pub mod route;
 pub mod window;
 

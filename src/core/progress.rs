@@ -24,7 +24,7 @@ pub struct ProgressConfig {
 
 impl Default for ProgressConfig {
     fn default() -> Self {
-        Self { enabled: true, min_progress_m: 0.1, window_ns: 10_000_000_000, max_replans: 3 }
+        Self { enabled: true, min_progress_m: 0.1, window_ns: 10_000_000_000, max_replans: 6 }
     }
 }
 

@@ -9,6 +9,7 @@ use serde::Deserialize;
 
 use crate::core::guards::{GuardsConfig, Limits, RawGuards};
 use crate::core::progress::ProgressConfig;
+use crate::core::recovery::RecoveryConfig;
 use crate::core::route::RouteConfig;
 use crate::core::policy::{HeadMode, StartupStrategy};
 
@@ -63,6 +64,7 @@ struct RawConfig {
     policy: RawPolicy,
     guards: RawGuards,
     progress_checker: RawProgress,
+    recovery: RawRecovery,
     route: RawRoute,
     limits: RawLimits,
     telemetry: RawTelemetry,
@@ -99,6 +101,13 @@ struct RawProgress {
     min_progress_m: f64,
     progress_window_s: f64,
     max_replans: i64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawRecovery {
+    backup_distance_m: f64,
+    backup_speed: f64,
 }
 
 #[derive(Debug, Deserialize)]
@@ -160,6 +169,7 @@ pub struct Config {
     pub backend: crate::ports::model::Backend,
     pub guards: GuardsConfig,
     pub progress: ProgressConfig,
+    pub recovery: RecoveryConfig,
     pub route: RouteConfig,
     /// The route layer's prior map (`route.map`, `--route-map`), loaded with the config.
     pub route_map: Option<RouteMap>,
@@ -238,6 +248,10 @@ impl Config {
                 n => return Err(ConfigError::Invalid { path: path.to_path_buf(), key: "progress_checker.max_replans".into(), value: n.to_string(), expected: "a count in [0, 100]".into() }),
             },
         };
+        let recovery = RecoveryConfig {
+            backup_distance: check("recovery.backup_distance_m", raw.recovery.backup_distance_m, 0.0, 1.0, "m (0 = no back-up)")?,
+            backup_speed: check("recovery.backup_speed", raw.recovery.backup_speed, 0.01, 0.22, "m/s (the burger reverses at most 0.22 m/s)")?,
+        };
         let ro = &raw.route;
         let resolution_m = check("route.resolution_m", ro.resolution_m, 0.01, 0.5, "m")?;
         let route = RouteConfig {
@@ -298,6 +312,7 @@ impl Config {
             backend: raw.policy.backend,
             guards,
             progress,
+            recovery,
             route,
             route_map,
             telemetry_records: opt_path(&raw.telemetry.records),
@@ -363,6 +378,20 @@ mod tests {
         assert!(e.contains("route.min_switch_saving") && e.contains("1.5") && e.contains("[0, 0.9]"), "{e}");
         let c = Config::parse(&shipped().replace("min_switch_saving = 0.0", "min_switch_saving = 0.2"), p).unwrap();
         assert_eq!(c.route.min_switch_saving, 0.2);
+        let e = Config::parse(&shipped().replace("backup_speed = 0.1", "backup_speed = 0.5"), p).unwrap_err().to_string();
+        assert!(e.contains("recovery.backup_speed") && e.contains("0.5") && e.contains("[0.01, 0.22]"), "{e}");
+        let e = Config::parse(&shipped().replace("backup_distance_m = 0.0", "backup_distance_m = -0.2"), p).unwrap_err().to_string();
+        assert!(e.contains("recovery.backup_distance_m") && e.contains("-0.2"), "{e}");
+        let c = Config::parse(&shipped().replace("backup_distance_m = 0.0", "backup_distance_m = 0.15"), p).unwrap();
+        assert_eq!((c.recovery.backup_distance, c.recovery.backup_speed, c.recovery.enabled()), (0.15, 0.1, true));
+    }
+
+    #[test]
+    fn the_shipped_progress_and_recovery_settings_are_the_core_defaults() {
+        let c = Config::load(&shipped_path()).unwrap();
+        assert_eq!(c.progress, ProgressConfig::default());
+        assert_eq!(c.recovery, RecoveryConfig::default());
+        assert!(!c.recovery.enabled(), "the back-up is shipped off (README: measured no gain)");
     }
 
     #[test]

@@ -391,6 +391,8 @@ pub struct TaskOptions {
     pub goal_radius: Option<f64>,
     pub min_goal_distance: Option<f64>,
     pub time_limit: Option<f64>,
+    /// The simulator's no-progress window (s; 0 = no such ending).
+    pub progress_window: Option<f64>,
     /// Random episodes even in worlds with fixed tasks (`sim_bridge --random-episodes`).
     pub random_episodes: bool,
     /// DAgger rollouts: the simulator labels every visited state with the expert's command.
@@ -408,7 +410,7 @@ pub struct DaggerOptions {
 impl TaskOptions {
     fn args(&self, shard: &str, seed: u64) -> Vec<String> {
         let mut a = Vec::new();
-        for (flag, v) in [("--goal-radius", self.goal_radius), ("--min-goal-distance", self.min_goal_distance), ("--time-limit", self.time_limit)] {
+        for (flag, v) in [("--goal-radius", self.goal_radius), ("--min-goal-distance", self.min_goal_distance), ("--time-limit", self.time_limit), ("--progress-window", self.progress_window)] {
             if let Some(v) = v {
                 a.extend([flag.to_string(), v.to_string()]);
             }

@@ -29,7 +29,7 @@ pub(crate) fn apply(cfg: &Config, footprint_radius: f64, t: &mut Tick, scan: &Sc
 
 /// Any valid return in the swept corridor ahead (or behind, when reversing), or within the
 /// footprint plus margin on that side.
-fn obstacle_ahead(cfg: &Config, footprint_radius: f64, scan: &Scan, forward: bool) -> bool {
+pub(crate) fn obstacle_ahead(cfg: &Config, footprint_radius: f64, scan: &Scan, forward: bool) -> bool {
     let half_width = footprint_radius + cfg.side_margin;
     scan.returns().any(|(r, c, s)| {
         let x = if forward { r * c } else { -r * c };

@@ -258,6 +258,25 @@ impl GuardPipeline {
     }
 }
 
+impl GuardPipeline {
+    /// A recovery's straight reverse at `v` (< 0, no turning): the base's acceleration limit
+    /// applies, the policy's `v_min` does not (a recovery may reverse, down to −`v_max`).
+    /// `None` when the corridor the footprint sweeps backwards (collision_stop's, mirrored)
+    /// holds a return, whatever `enabled` and `order` say: nothing else looks behind the robot.
+    pub fn reverse(&mut self, v: f64, input: &GuardInput) -> Option<Guarded> {
+        let scan = Scan { input, dirs: self.dirs.update(input.angle_min, input.angle_increment) };
+        if !(v.is_finite() && v < 0.0) || collision_stop::obstacle_ahead(&self.cfg.collision_stop, self.cfg.footprint_radius, &scan, false) {
+            return None;
+        }
+        let (l, dt) = (self.cfg.velocity_limiter.limits, self.cfg.velocity_limiter.dt);
+        let (pv, pw) = self.velocity_limiter.prev;
+        let v = velocity_limiter::accel_limit(v.max(-l.v_max), pv, l.acc_v * dt);
+        let w = velocity_limiter::accel_limit(0.0, pw, l.acc_w * dt);
+        self.velocity_limiter.prev = (v, w);
+        Some(Guarded { v, w, status: CommandStatus::BackingUp, changed_by: 0 })
+    }
+}
+
 /// Raw TOML of the `[guards]` table and its sub-tables (unknown keys refused). The velocity
 /// limiter has no table: it takes the `[limits]` table and the control period.
 #[derive(Debug, serde::Deserialize)]
@@ -448,6 +467,31 @@ mod tests {
     use super::*;
 
     const GOAL_FAR: [f64; 3] = [2.0, 0.0, 0.0];
+
+    #[test]
+    fn a_recovery_reverses_only_with_a_clear_corridor_behind_and_within_the_acceleration_limit() {
+        let mut g = GuardPipeline::new(GuardsConfig::default());
+        let r = free();
+        // From rest: the acceleration step (2.5 m/s² · 0.2 s) allows −0.1 at once; ω braked to 0.
+        g.set_previous(0.0, 0.8);
+        let out = g.reverse(-0.1, &input(GOAL_FAR, &r)).expect("nothing behind");
+        assert_eq!((out.v, out.w, out.status, out.changed_by), (-0.1, 0.0, CommandStatus::BackingUp, 0));
+        // Never faster backwards than the base's v_max, although the policy's v_min is 0.
+        assert_eq!(g.reverse(-1.0, &input(GOAL_FAR, &r)).unwrap().v, -0.22);
+        // A return 0.15 m straight behind (in the mirrored corridor): refused …
+        let mut behind = free();
+        behind[180] = 0.15;
+        assert!(g.reverse(-0.1, &input(GOAL_FAR, &behind)).is_none());
+        // … also with the guards off: nothing else looks behind the robot.
+        let mut off = GuardPipeline::new(GuardsConfig { enabled: false, ..GuardsConfig::default() });
+        assert!(off.reverse(-0.1, &input(GOAL_FAR, &behind)).is_none());
+        // The same return ahead does not stop a reverse; a non-finite or forward v is refused.
+        let mut ahead = free();
+        ahead[0] = 0.15;
+        assert!(g.reverse(-0.1, &input(GOAL_FAR, &ahead)).is_some());
+        assert!(g.reverse(f64::NAN, &input(GOAL_FAR, &r)).is_none());
+        assert!(g.reverse(0.1, &input(GOAL_FAR, &r)).is_none());
+    }
 
     #[test]
     fn changed_by_names_the_changing_stages() {
