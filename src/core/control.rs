@@ -201,6 +201,7 @@ impl Controller {
             angle_increment: scan.angle_increment,
             range_min: scan.range_min,
             range_max: scan.range_max,
+            odom_pose: Some([odom.x, odom.y, odom.theta]),
         };
         // After a stall, back out first (the policy, reset by the stall, starts afresh after).
         if let RecoveryStep::Reverse(v) = self.backup.step(&self.recovery_cfg, now_ns, (odom.x, odom.y)) {

@@ -51,7 +51,7 @@ mod tests {
     fn stage_with(cfg: &GuardsConfig, v: f64, w: f64, ranges: &[f32; BEAMS]) -> Tick {
         let inp = input([2.0, 0.0, 0.0], ranges);
         let mut d = dirs(&inp);
-        let scan = Scan { input: &inp, dirs: d.update(inp.angle_min, inp.angle_increment) };
+        let scan = Scan { input: &inp, dirs: d.update(inp.angle_min, inp.angle_increment), extra: &[] };
         let mut t = Tick::new(v, w);
         apply(&cfg.collision_stop, cfg.footprint_radius, &mut t, &scan);
         t

@@ -79,7 +79,7 @@ mod tests {
     fn stage(e: &mut Escape, cfg: &Config, w_max: f64, blocked: bool, w: f64, ranges: &[f32; BEAMS]) -> Tick {
         let inp = input([2.0, 0.0, 0.0], ranges);
         let mut d = BeamDirs::default();
-        let scan = Scan { input: &inp, dirs: d.update(inp.angle_min, inp.angle_increment) };
+        let scan = Scan { input: &inp, dirs: d.update(inp.angle_min, inp.angle_increment), extra: &[] };
         let mut t = Tick::new(0.0, w);
         t.blocked = blocked;
         e.apply(cfg, w_max, &mut t, &scan);
@@ -126,7 +126,7 @@ mod tests {
             let inp = input([2.0, 0.0, 0.0], r);
             let mut d = BeamDirs::default();
             let dirs = *d.update(inp.angle_min, inp.angle_increment);
-            let scan = Scan { input: &inp, dirs: &dirs };
+            let scan = Scan { input: &inp, dirs: &dirs, extra: &[] };
             freer_side(&scan)
         };
         // Symmetric: left wins the tie.

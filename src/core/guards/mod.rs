@@ -18,12 +18,17 @@
 //! (v, ω); the status names the last stage that acted, with the precedence the statuses had
 //! when the guards were one function (the limiter's `Limited` never hides another status).
 //!
+//! The stages that look for obstacles (`collision_stop`, `ttc`, and a recovery's reverse) also
+//! see the returns [`blind_zone`] remembers inside the lidar's blind zone (nearer than
+//! `range_min`, where the scan shows nothing).
+//!
 //! Stale or invalid input is handled before the policy runs (see `control`). Pure: no clock,
 //! no IPC, no allocation per call (fixed arrays; the beam direction table is cached).
 
 use e2enav_msgs::wire::{CommandStatus, BEAMS};
 pub use e2enav_msgs::wire::GuardStage;
 
+pub mod blind_zone;
 pub mod collision_stop;
 pub mod escape;
 pub mod goal_checker;
@@ -52,6 +57,9 @@ pub struct GuardsConfig {
     pub collision_stop: collision_stop::Config,
     pub ttc: ttc::Config,
     pub escape: escape::Config,
+    /// Remember returns within this radius (m) of the robot, for when they fall inside the
+    /// lidar's blind zone ([`blind_zone`]); 0 = off.
+    pub blind_zone_memory: f64,
 }
 
 /// `order` as its stage names (`GuardStage` has no serde impl of its own).
@@ -71,6 +79,7 @@ impl Default for GuardsConfig {
             collision_stop: collision_stop::Config { stop_distance: 0.20, side_margin: 0.0 },
             ttc: ttc::Config { ttc: 1.0, margin: 0.0, step: 0.05 },
             escape: escape::Config { w: 0.6 },
+            blind_zone_memory: 0.3,
         }
     }
 }
@@ -93,6 +102,9 @@ pub struct GuardInput<'a> {
     pub angle_increment: f32,
     pub range_min: f32,
     pub range_max: f32,
+    /// The robot's odom-frame pose (x, y, θ) at this scan, for the blind-zone memory; `None`:
+    /// nothing is remembered.
+    pub odom_pose: Option<[f64; 3]>,
 }
 
 impl GuardInput<'_> {
@@ -180,12 +192,26 @@ impl BeamDirs {
 pub(crate) struct Scan<'a> {
     pub input: &'a GuardInput<'a>,
     pub dirs: &'a [(f64, f64); BEAMS],
+    /// Returns remembered inside the blind zone ([`blind_zone`]), robot frame (r, cos, sin).
+    pub extra: &'a [(f64, f64, f64)],
 }
 
 impl Scan<'_> {
-    /// (r, cos, sin) of every valid return.
+    /// (r, cos, sin) of every valid return of the scan, then the remembered ones.
     pub(crate) fn returns(&self) -> impl Iterator<Item = (f64, f64, f64)> + '_ {
+        self.scan_returns().chain(self.extra.iter().copied())
+    }
+
+    /// The scan's own valid returns only.
+    fn scan_returns(&self) -> impl Iterator<Item = (f64, f64, f64)> + '_ {
         self.input.ranges.iter().zip(self.dirs).filter(|(&r, _)| self.input.valid(r)).map(|(&r, &(c, s))| (r as f64, c, s))
+    }
+
+    /// The scan with the blind-zone memory updated from it and its extra returns attached.
+    fn remembered<'b>(input: &'b GuardInput<'b>, dirs: &'b mut BeamDirs, memory: &'b mut blind_zone::BlindZoneMemory, radius: f64) -> Scan<'b> {
+        let dirs = dirs.update(input.angle_min, input.angle_increment);
+        memory.update(radius, input, Scan { input, dirs, extra: &[] }.scan_returns());
+        Scan { input, dirs, extra: memory.extra() }
     }
 }
 
@@ -197,11 +223,12 @@ pub struct GuardPipeline {
     goal_checker: goal_checker::GoalChecker,
     velocity_limiter: velocity_limiter::VelocityLimiter,
     escape: escape::Escape,
+    blind_zone: blind_zone::BlindZoneMemory,
 }
 
 impl GuardPipeline {
     pub fn new(cfg: GuardsConfig) -> Self {
-        Self { cfg, dirs: BeamDirs::default(), goal_checker: Default::default(), velocity_limiter: Default::default(), escape: Default::default() }
+        Self { cfg, dirs: BeamDirs::default(), goal_checker: Default::default(), velocity_limiter: Default::default(), escape: Default::default(), blind_zone: Default::default() }
     }
 
     pub fn config(&self) -> &GuardsConfig {
@@ -232,8 +259,8 @@ impl GuardPipeline {
 
     /// Pass the policy's (v, ω) through the stages.
     pub fn apply(&mut self, v: f64, w: f64, input: &GuardInput) -> Guarded {
-        let Self { cfg, dirs, goal_checker, velocity_limiter, escape } = self;
-        let scan = Scan { input, dirs: dirs.update(input.angle_min, input.angle_increment) };
+        let Self { cfg, dirs, goal_checker, velocity_limiter, escape, blind_zone } = self;
+        let scan = Scan::remembered(input, dirs, blind_zone, cfg.blind_zone_memory);
         let limits = cfg.velocity_limiter.limits;
         let mut t = Tick::new(v, w);
         for &stage in &cfg.order {
@@ -264,7 +291,7 @@ impl GuardPipeline {
     /// `None` when the corridor the footprint sweeps backwards (collision_stop's, mirrored)
     /// holds a return, whatever `enabled` and `order` say: nothing else looks behind the robot.
     pub fn reverse(&mut self, v: f64, input: &GuardInput) -> Option<Guarded> {
-        let scan = Scan { input, dirs: self.dirs.update(input.angle_min, input.angle_increment) };
+        let scan = Scan::remembered(input, &mut self.dirs, &mut self.blind_zone, self.cfg.blind_zone_memory);
         if !(v.is_finite() && v < 0.0) || collision_stop::obstacle_ahead(&self.cfg.collision_stop, self.cfg.footprint_radius, &scan, false) {
             return None;
         }
@@ -289,6 +316,7 @@ pub struct RawGuards {
     pub collision_stop: RawCollisionStop,
     pub ttc: RawTtc,
     pub escape: RawEscape,
+    pub blind_zone_memory_m: f64,
 }
 
 /// `[guards.goal_checker]`
@@ -377,6 +405,7 @@ impl RawGuards {
                 step: in_range("guards.ttc.step_s", t.step_s, 0.01, 0.5, "s")?,
             },
             escape: escape::Config { w: in_range("guards.escape.w", self.escape.w, 0.0, limits.w_max, "rad/s (≤ limits.w_max, 0 = off)")? },
+            blind_zone_memory: in_range("guards.blind_zone_memory_m", self.blind_zone_memory_m, 0.0, 1.0, "m (0 = off)")?,
         })
     }
 
@@ -423,7 +452,7 @@ pub(crate) mod test_util {
 
     /// One beam per degree, beam 0 straight ahead, counter-clockwise (left) positive.
     pub fn input(goal: [f64; 3], ranges: &[f32; BEAMS]) -> GuardInput<'_> {
-        GuardInput { goal_robot: goal, ranges, angle_min: 0.0, angle_increment: std::f32::consts::TAU / 360.0, range_min: 0.12, range_max: 3.5 }
+        GuardInput { goal_robot: goal, ranges, angle_min: 0.0, angle_increment: std::f32::consts::TAU / 360.0, range_min: 0.12, range_max: 3.5, odom_pose: None }
     }
 
     /// The beam direction table for `input`'s geometry.
@@ -603,6 +632,7 @@ mod tests {
 enabled = true
 order = ["non_finite", "goal_checker", "velocity_limiter", "collision_stop", "ttc", "escape"]
 footprint_radius_m = 0.105
+blind_zone_memory_m = 0.3
 [guards.goal_checker]
 xy_tolerance_m = 0.15
 yaw_tolerance_rad = 0.15

@@ -112,7 +112,7 @@ mod tests {
     fn stage(cfg: &Config, v: f64, w: f64, ranges: &[f32; BEAMS]) -> Tick {
         let inp = input([2.0, 0.0, 0.0], ranges);
         let mut d = BeamDirs::default();
-        let scan = Scan { input: &inp, dirs: d.update(inp.angle_min, inp.angle_increment) };
+        let scan = Scan { input: &inp, dirs: d.update(inp.angle_min, inp.angle_increment), extra: &[] };
         let mut t = Tick::new(v, w);
         apply(cfg, RADIUS, &mut t, &scan);
         t
@@ -121,7 +121,7 @@ mod tests {
     fn contact_time(cfg: &Config, v: f64, w: f64, ranges: &[f32; BEAMS]) -> Option<f64> {
         let inp = input([2.0, 0.0, 0.0], ranges);
         let mut d = BeamDirs::default();
-        let scan = Scan { input: &inp, dirs: d.update(inp.angle_min, inp.angle_increment) };
+        let scan = Scan { input: &inp, dirs: d.update(inp.angle_min, inp.angle_increment), extra: &[] };
         first_contact(cfg, RADIUS, v, w, &scan)
     }
 
