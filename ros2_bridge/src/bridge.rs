@@ -42,6 +42,8 @@ pub enum BridgeError {
     Poll(#[source] std::io::Error),
     #[error("the command thread ended abnormally")]
     CommandThread,
+    #[error("publishing on ROS topic {topic}: {reason}")]
+    Publish { topic: &'static str, reason: String },
 }
 
 /// `ROS_DOMAIN_ID` from the environment (ros2-client does not read it): unset or empty = 0.
@@ -105,7 +107,7 @@ impl Counters {
     }
 }
 
-fn qos(t: &TopicConfig) -> QosProfile {
+pub(crate) fn qos(t: &TopicConfig) -> QosProfile {
     let q = QosProfile::subscription_default().history(ros2_client::qos::History::KeepLast { depth: t.depth });
     match t.reliability {
         Reliability::BestEffort => q.reliability_best_effort(),
@@ -113,7 +115,7 @@ fn qos(t: &TopicConfig) -> QosProfile {
     }
 }
 
-fn endpoint(what: &'static str, t: &TopicConfig) -> impl FnOnce(ros2_client::CreateError) -> BridgeError {
+pub(crate) fn endpoint(what: &'static str, t: &TopicConfig) -> impl FnOnce(ros2_client::CreateError) -> BridgeError {
     let topic = t.name.clone();
     move |e| BridgeError::Endpoint { what, topic, reason: e.to_string() }
 }
@@ -129,7 +131,7 @@ pub fn resolve(ros_namespace: &str, name: &str) -> String {
     }
 }
 
-fn name(ros_namespace: &str, t: &TopicConfig) -> Result<Name, BridgeError> {
+pub(crate) fn name(ros_namespace: &str, t: &TopicConfig) -> Result<Name, BridgeError> {
     let full = resolve(ros_namespace, &t.name);
     Name::parse(&full).map_err(|e| BridgeError::Name { name: full.clone(), reason: format!("{e:?}") })
 }

@@ -1,4 +1,4 @@
-//! `e2enav-ros2`: the ROS 2 bridge. `robot --config <toml>` runs robot mode; `check` validates a
+//! `e2enav-ros2`: the ROS 2 bridge. `robot --config <toml>` runs robot mode, `sim` sim mode; `check` validates a
 //! config and prints what it would do.
 
 use std::path::{Path, PathBuf};
@@ -29,6 +29,16 @@ enum Cmd {
         #[arg(long)]
         namespace: Option<String>,
     },
+    /// Sim mode: the simulator (`sim_bridge serve`, iceoryx2) ⇄ ROS 2: scan, odom, tf and the
+    /// goal out, cmd_vel in (watch it in RViz, or run the loop over ROS 2 to a robot-mode bridge).
+    Sim {
+        /// Bridge configuration (the same file as robot mode's; each topic's direction reverses).
+        #[arg(long)]
+        config: PathBuf,
+        /// Override the config's iceoryx2 namespace (the simulator's `--namespace`).
+        #[arg(long)]
+        namespace: Option<String>,
+    },
     /// Validate a configuration and print the topics it would use.
     Check {
         #[arg(long)]
@@ -44,14 +54,26 @@ fn load(path: &Path, namespace: Option<String>) -> anyhow::Result<Config> {
     Ok(cfg)
 }
 
+/// Set on SIGINT / SIGTERM.
+fn stop_flag() -> anyhow::Result<Arc<AtomicBool>> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let s = stop.clone();
+    ctrlc::set_handler(move || s.store(true, Ordering::Relaxed)).context("cannot install the SIGINT/SIGTERM handler")?;
+    Ok(stop)
+}
+
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Cmd::Robot { config, namespace } => {
             let cfg = load(&config, namespace)?;
-            let stop = Arc::new(AtomicBool::new(false));
-            let s = stop.clone();
-            ctrlc::set_handler(move || s.store(true, Ordering::Relaxed)).context("cannot install the SIGINT/SIGTERM handler")?;
+            let stop = stop_flag()?;
             e2enav_ros2::bridge::run(&cfg, &stop)?;
+            Ok(())
+        }
+        Cmd::Sim { config, namespace } => {
+            let cfg = load(&config, namespace)?;
+            let stop = stop_flag()?;
+            e2enav_ros2::sim_mode::run(&cfg, &stop)?;
             Ok(())
         }
         Cmd::Check { config } => {

@@ -1,0 +1,117 @@
+//! The full loop over ROS 2, real processes: `sim_bridge serve` (lockstep) → `e2enav-ros2 sim`
+//! → DDS → `e2enav-ros2 robot` → the runtime (`e2enav run`, the shipped CNN-LSTM) → and back,
+//! until the simulator reports the episode. The two bridges run inside a network namespace the
+//! test creates (only loopback up: DDS discovery never leaves the machine); iceoryx2 is shared
+//! memory and crosses it. If no namespace can be created the test fails and says so.
+//!
+//! The binaries are found beside this test binary (`cargo test --release --workspace` builds
+//! them), or from `$E2ENAV_E2ENAV` / `$E2ENAV_SIM_BRIDGE`.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
+}
+
+fn workspace_bin(name: &str, env: &str) -> PathBuf {
+    if let Some(p) = std::env::var_os(env) {
+        return PathBuf::from(p);
+    }
+    let exe = std::env::current_exe().unwrap();
+    let found = exe.ancestors().skip(1).take(2).map(|d| d.join(name)).find(|p| p.is_file());
+    found.unwrap_or_else(|| panic!("`{name}` is not beside {} (build the workspace: `cargo build --release --workspace`, or set {env})", exe.display()))
+}
+
+/// `unshare` flags that give a child a fresh network namespace with loopback up.
+fn netns_flags() -> &'static str {
+    let mut tried = Vec::new();
+    for flags in ["-n", "-rn"] {
+        match Command::new("unshare").args([flags, "--", "sh", "-c", "ip link set lo up"]).output() {
+            Ok(o) if o.status.success() => return flags,
+            Ok(o) => tried.push(format!("`unshare {flags}`: {}", String::from_utf8_lossy(&o.stderr).trim())),
+            Err(e) => tried.push(format!("`unshare {flags}`: {e}")),
+        }
+    }
+    panic!("cannot create a network namespace for the DDS peers, and DDS discovery must not leave the machine; tried {}", tried.join("; "));
+}
+
+/// Kills the child (and, for the namespace shell, its process group) when the test ends.
+struct Reaped(Child);
+
+impl Drop for Reaped {
+    fn drop(&mut self) {
+        // SIGTERM the group first (the bridges stop cleanly on it), then make sure.
+        let pid = self.0.id() as i32;
+        let _ = Command::new("kill").args(["-TERM", &format!("-{pid}")]).status();
+        std::thread::sleep(Duration::from_millis(300));
+        let _ = Command::new("kill").args(["-KILL", &format!("-{pid}")]).status();
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn spawn(cmd: &mut Command, log: &Path) -> Reaped {
+    use std::os::unix::process::CommandExt;
+    let f = std::fs::File::create(log).unwrap();
+    Reaped(cmd.process_group(0).stdin(Stdio::null()).stdout(f.try_clone().unwrap()).stderr(f).spawn().unwrap_or_else(|e| panic!("{cmd:?}: {e}")))
+}
+
+#[test]
+fn the_simulator_and_the_runtime_close_the_loop_over_ros2() {
+    let tag = format!("fl{}", std::process::id());
+    let dir = std::env::temp_dir().join(format!("e2enav_full_loop_{tag}"));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let (sim_ns, rt_ns) = (format!("{tag}_sim"), format!("{tag}_rt"));
+
+    // A room with a crate beside the straight line; a 2.4 m task (inside the trained range).
+    let world = dir.join("loop_room.toml");
+    std::fs::write(&world, "name = \"loop_room\"\nsize = [5.0, 4.0]\ntime_limit_s = 60.0\n[[box]]\ncenter = [2.4, 2.6]\nsize = [0.4, 0.4]\n[[task]]\nstart = [1.0, 2.0, 0.0]\ngoal = [3.4, 2.0, 0.0]\n").unwrap();
+    let bridge = std::fs::read_to_string(repo().join("config/ros2_bridge.toml")).unwrap();
+    assert!(bridge.contains("namespace = \"robot0\"") && bridge.contains("x_m = -0.032"));
+    let sim_cfg = dir.join("bridge_sim.toml");
+    std::fs::write(&sim_cfg, bridge.replacen("namespace = \"robot0\"", &format!("namespace = \"{sim_ns}\""), 1).replacen("node_name = \"e2enav_bridge\"", "node_name = \"e2enav_sim_bridge\"", 1)).unwrap();
+    // The simulated lidar sits at the robot centre.
+    let robot_cfg = dir.join("bridge_robot.toml");
+    std::fs::write(&robot_cfg, bridge.replacen("namespace = \"robot0\"", &format!("namespace = \"{rt_ns}\""), 1).replacen("x_m = -0.032", "x_m = 0.0", 1)).unwrap();
+    let runtime_cfg = dir.join("runtime.toml");
+    let rt = std::fs::read_to_string(repo().join("config/runtime.toml")).unwrap().replace("../models/", &format!("{}/models/", repo().display()));
+    std::fs::write(&runtime_cfg, rt).unwrap();
+
+    let ros2 = env!("CARGO_BIN_EXE_e2enav-ros2");
+    let flags = netns_flags();
+    let script = format!("ip link set lo up && {ros2} sim --config {} & {ros2} robot --config {} & wait", sim_cfg.display(), robot_cfg.display());
+    let _bridges = spawn(Command::new("unshare").args([flags, "--", "sh", "-c", &script]).env("ROS_DOMAIN_ID", "0"), &dir.join("bridges.log"));
+    let _runtime = spawn(Command::new(workspace_bin("e2enav", "E2ENAV_E2ENAV")).args(["run", "--config"]).arg(&runtime_cfg).args(["--namespace", &rt_ns]), &dir.join("runtime.log"));
+    let report = dir.join("report.jsonl");
+    let started = Instant::now();
+    let sim = Command::new(workspace_bin("sim_bridge", "E2ENAV_SIM_BRIDGE"))
+        .args(["serve", "--world"])
+        .arg(&world)
+        .args(["--namespace", &sim_ns, "--clock", "lockstep", "--episodes", "1", "--seed", "1", "--startup-timeout-s", "90", "--lockstep-timeout-s", "2", "--report"])
+        .arg(&report)
+        .output()
+        .unwrap();
+    let logs = || {
+        let tail = |f: &str| {
+            let t = std::fs::read_to_string(dir.join(f)).unwrap_or_default();
+            t[t.len().saturating_sub(2500)..].to_string()
+        };
+        format!("bridges:\n{}\nruntime:\n{}\nsim_bridge:\n{}", tail("bridges.log"), tail("runtime.log"), String::from_utf8_lossy(&sim.stderr))
+    };
+    assert!(sim.status.success(), "sim_bridge failed\n{}", logs());
+    let text = std::fs::read_to_string(&report).unwrap_or_else(|e| panic!("no report {}: {e}\n{}", report.display(), logs()));
+    let ep: serde_json::Value = serde_json::from_str(text.lines().next().expect("one episode")).unwrap();
+    eprintln!("full loop over ROS 2: {} in {:.1} s simulated, {} steps, {:.1} s wall", ep["outcome"], ep["sim_time_s"], ep["steps"], started.elapsed().as_secs_f64());
+    assert_eq!(ep["outcome"], "success", "{ep}\n{}", logs());
+    // Commands crossed: the simulator missed at most a few (lockstep waits for each).
+    let missed = ep["missed_commands"].as_u64().unwrap_or(0);
+    let steps = ep["steps"].as_u64().unwrap();
+    assert!(missed * 10 <= steps, "{missed} of {steps} steps without a command\n{}", logs());
+    // Both bridges ran (nothing else joins the two iceoryx2 namespaces).
+    let bridges = std::fs::read_to_string(dir.join("bridges.log")).unwrap();
+    assert!(bridges.contains("sim mode") && bridges.contains("robot mode"), "{bridges}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
