@@ -7,47 +7,26 @@
 //! The binaries are found beside this test binary (`cargo test --release --workspace` builds
 //! them), or from `$E2ENAV_E2ENAV` / `$E2ENAV_SIM_BRIDGE`.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
-}
-
-fn workspace_bin(name: &str, env: &str) -> PathBuf {
-    if let Some(p) = std::env::var_os(env) {
-        return PathBuf::from(p);
-    }
-    let exe = std::env::current_exe().unwrap();
-    let found = exe.ancestors().skip(1).take(2).map(|d| d.join(name)).find(|p| p.is_file());
-    found.unwrap_or_else(|| panic!("`{name}` is not beside {} (build the workspace: `cargo build --release --workspace`, or set {env})", exe.display()))
-}
-
-/// `unshare` flags that give a child a fresh network namespace with loopback up.
-fn netns_flags() -> &'static str {
-    let mut tried = Vec::new();
-    for flags in ["-n", "-rn"] {
-        match Command::new("unshare").args([flags, "--", "sh", "-c", "ip link set lo up"]).output() {
-            Ok(o) if o.status.success() => return flags,
-            Ok(o) => tried.push(format!("`unshare {flags}`: {}", String::from_utf8_lossy(&o.stderr).trim())),
-            Err(e) => tried.push(format!("`unshare {flags}`: {e}")),
-        }
-    }
-    panic!("cannot create a network namespace for the DDS peers, and DDS discovery must not leave the machine; tried {}", tried.join("; "));
-}
+mod common;
+use common::{netns_flags, repo, workspace_bin};
 
 /// Kills the child (and, for the namespace shell, its process group) when the test ends.
 struct Reaped(Child);
 
 impl Drop for Reaped {
     fn drop(&mut self) {
-        // SIGTERM the group first (the bridges stop cleanly on it), then make sure.
-        let pid = self.0.id() as i32;
-        let _ = Command::new("kill").args(["-TERM", &format!("-{pid}")]).status();
-        std::thread::sleep(Duration::from_millis(300));
-        let _ = Command::new("kill").args(["-KILL", &format!("-{pid}")]).status();
-        let _ = self.0.kill();
+        use rustix::process::{kill_process_group, Pid, Signal};
+        // SIGTERM the child's own process group first (the bridges stop cleanly on it), then
+        // make sure. The group is the child's: `spawn` made it a group leader.
+        if let Some(pgid) = Pid::from_raw(self.0.id() as i32) {
+            let _ = kill_process_group(pgid, Signal::TERM);
+            std::thread::sleep(Duration::from_millis(300));
+            let _ = kill_process_group(pgid, Signal::KILL);
+        }
         let _ = self.0.wait();
     }
 }

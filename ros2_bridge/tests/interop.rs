@@ -17,31 +17,16 @@ use std::sync::Mutex;
 /// One scenario at a time: each runs three real-time processes on a 2-core CI machine.
 static SERIAL: Mutex<()> = Mutex::new(());
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
-}
+mod common;
+use common::repo;
 
 fn runtime_bin() -> PathBuf {
-    if let Some(p) = std::env::var_os("E2ENAV_E2ENAV") {
-        return PathBuf::from(p);
-    }
-    let exe = std::env::current_exe().unwrap();
-    let found = exe.ancestors().skip(1).take(2).map(|d| d.join("e2enav")).find(|p| p.is_file());
-    found.unwrap_or_else(|| panic!("the runtime binary `e2enav` is not beside {} (build it: `cargo build --release -p e2enav --bin e2enav`, or set E2ENAV_E2ENAV)", exe.display()))
+    common::workspace_bin("e2enav", "E2ENAV_E2ENAV")
 }
 
 /// The command prefix that puts a child into a fresh network namespace with loopback up.
 fn netns_prefix() -> Vec<&'static str> {
-    let mut tried = Vec::new();
-    for flags in ["-n", "-rn"] {
-        let probe = Command::new("unshare").args([flags, "--", "sh", "-c", "ip link set lo up && ip -o link show lo"]).output();
-        match probe {
-            Ok(o) if o.status.success() => return vec!["unshare", flags, "--", "sh", "-c", "ip link set lo up && exec \"$0\" \"$@\""],
-            Ok(o) => tried.push(format!("`unshare {flags}`: {}", String::from_utf8_lossy(&o.stderr).trim())),
-            Err(e) => tried.push(format!("`unshare {flags}`: {e}")),
-        }
-    }
-    panic!("cannot create a network namespace for the DDS peers, and DDS discovery must not leave the machine; tried {} (needs root, or unprivileged user namespaces, and iproute2's `ip`)", tried.join("; "));
+    vec!["unshare", common::netns_flags(), "--", "sh", "-c", "ip link set lo up && exec \"$0\" \"$@\""]
 }
 
 fn bridge_config(dir: &Path, namespace: &str, cmd_vel: &str) -> PathBuf {
