@@ -6,7 +6,7 @@
 # Toolchain: rustup cannot download targets on this machine, so this uses Debian 12's rustc-web /
 # cargo-web (with the multiarch std for arm64), the aarch64 cross gcc and qemu-user. They install
 # as /usr/bin/{rustc,cargo}, which rustup's proxies shadow on PATH; every cargo call below goes to
-# /usr/bin/cargo with RUSTC=/usr/bin/rustc. See docs in /work/shared/REFERENCE.md,
+# /usr/bin/cargo with RUSTC=/usr/bin/rustc. See ../shared/REFERENCE.md (beside the checkout),
 # "Robot-class compute (aarch64)".
 #
 # Usage: scripts/aarch64_check.sh        (as root for the one-time package install)

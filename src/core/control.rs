@@ -310,6 +310,14 @@ mod tests {
         }
     }
 
+    const S: u64 = 1_000_000_000;
+
+    /// A controller on [`Forward`] (counting into `resets`), the default guards, 1 s stale bound.
+    fn forward_controller(resets: &Rc<Cell<u32>>, progress: ProgressConfig) -> Controller {
+        let geometry = ScanGeometry { angle_min: 0.0, angle_increment: std::f32::consts::TAU / BEAMS as f32 };
+        Controller::new(Box::new(Forward(resets.clone())), GuardsConfig::default(), S, 50.0, geometry).with_progress(progress)
+    }
+
     fn inputs(t: u64, x: f64) -> Inputs {
         let mut scan = LaserScan { seq: t, stamp_ns: t, ..LaserScan::default() };
         scan.ranges = [2.0; BEAMS];
@@ -318,11 +326,9 @@ mod tests {
 
     #[test]
     fn a_robot_that_stops_moving_restarts_the_policy_then_fails_the_goal() {
-        const S: u64 = 1_000_000_000;
         let resets = Rc::new(Cell::new(0));
-        let geometry = ScanGeometry { angle_min: 0.0, angle_increment: std::f32::consts::TAU / BEAMS as f32 };
         let cfg = ProgressConfig { enabled: true, min_progress_m: 0.1, window_ns: 5 * S, max_replans: 2 };
-        let mut c = Controller::new(Box::new(Forward(resets.clone())), GuardsConfig::default(), S, 50.0, geometry).with_progress(cfg);
+        let mut c = forward_controller(&resets, cfg);
         let clock = ManualClock::new(0);
         // Moving 0.04 m per 0.2 s tick: progress.
         let mut t = 0;
@@ -358,12 +364,10 @@ mod tests {
 
     #[test]
     fn a_stall_backs_the_robot_out_before_the_policy_drives_again() {
-        const S: u64 = 1_000_000_000;
         let resets = Rc::new(Cell::new(0));
-        let geometry = ScanGeometry { angle_min: 0.0, angle_increment: std::f32::consts::TAU / BEAMS as f32 };
         let progress = ProgressConfig { enabled: true, min_progress_m: 0.1, window_ns: 5 * S, max_replans: 3 };
         let recovery = RecoveryConfig { backup_distance: 0.15, backup_speed: 0.1 };
-        let mut c = Controller::new(Box::new(Forward(resets.clone())), GuardsConfig::default(), S, 50.0, geometry).with_progress(progress).with_recovery(recovery);
+        let mut c = forward_controller(&resets, progress).with_recovery(recovery);
         let clock = ManualClock::new(0);
         // Held at x = 1 (the scan shows nothing in the way): a stall after 5 s.
         let mut x = 1.0;
@@ -388,7 +392,7 @@ mod tests {
         assert!((x - 0.84).abs() < 1e-9, "backed 0.16 m, got to {x}");
         assert_eq!(c.backups(), 1);
         // With a return right behind, the back-up ends at once and the policy drives.
-        let mut c = Controller::new(Box::new(Forward(resets)), GuardsConfig::default(), S, 50.0, geometry).with_progress(progress).with_recovery(recovery);
+        let mut c = forward_controller(&resets, progress).with_recovery(recovery);
         let mut seen = Vec::new();
         for k in 0..30u64 {
             let now = k * S / 5;

@@ -49,8 +49,8 @@ impl BlindZoneMemory {
             let (rx, ry) = (c * dx + s * dy, -s * dx + c * dy);
             let r = rx.hypot(ry);
             if r < blind && r > 1e-9 {
-                // Cannot overflow: extra has the points' own capacity.
-                let _ = extra.push((r, rx / r, ry / r));
+                let pushed = extra.push((r, rx / r, ry / r));
+                debug_assert!(pushed.is_ok(), "extra has the points' own capacity");
                 true
             } else {
                 false
