@@ -297,7 +297,9 @@ impl GuardPipeline {
         }
         let (l, dt) = (self.cfg.velocity_limiter.limits, self.cfg.velocity_limiter.dt);
         let (pv, pw) = self.velocity_limiter.prev;
-        let v = velocity_limiter::accel_limit(v.max(-l.v_max), pv, l.acc_v * dt);
+        // `min(0)`: a base still rolling forward faster than one acceleration step can undo is
+        // braked to a stop first (braking is never limited), never kept moving forward.
+        let v = velocity_limiter::accel_limit(v.max(-l.v_max), pv, l.acc_v * dt).min(0.0);
         let w = velocity_limiter::accel_limit(0.0, pw, l.acc_w * dt);
         self.velocity_limiter.prev = (v, w);
         Some(Guarded { v, w, status: CommandStatus::BackingUp, changed_by: 0 })
@@ -520,6 +522,12 @@ mod tests {
         assert!(g.reverse(-0.1, &input(GOAL_FAR, &ahead)).is_some());
         assert!(g.reverse(f64::NAN, &input(GOAL_FAR, &r)).is_none());
         assert!(g.reverse(0.1, &input(GOAL_FAR, &r)).is_none());
+        // A slow acceleration limit and the robot still at 0.22 m/s forward: a stop, not forward.
+        let mut cfg = GuardsConfig::default();
+        cfg.velocity_limiter.limits.acc_v = 0.01;
+        let mut slow = GuardPipeline::new(cfg);
+        slow.set_previous(0.22, 0.0);
+        assert_eq!(slow.reverse(-0.1, &input(GOAL_FAR, &r)).unwrap().v, 0.0);
     }
 
     #[test]
