@@ -14,7 +14,7 @@
 //! robot-mode bridge. A `/cmd_vel` has no status: it goes to the simulator as `policy`.
 
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use e2enav_msgs::wire::{self, CommandStatus, Goal, LaserScan, Odometry, VelocityCommand, WireError, BEAMS};
 use ros2_client::{Context, ContextOptions, NodeName, NodeOptions};
@@ -64,6 +64,15 @@ pub fn ros_goal(g: &Goal, stamp_ns: u64, odom_frame: &str) -> msg::PoseStamped {
         header: msg::Header { stamp: ros_time(stamp_ns), frame_id: odom_frame.into() },
         pose: msg::Pose { position: msg::Vector3 { x: g.x, y: g.y, z: 0.0 }, orientation: msg::Quaternion::from_yaw(g.theta) },
     }
+}
+
+/// How often (simulated time) the current goal is sent again.
+pub const GOAL_REPUBLISH_NS: u64 = 400_000_000;
+
+/// Whether the goal goes out with a scan stamped `scan_ns`, given when it last went out. A scan
+/// stamped earlier than the last send (a new episode restarts the clock) sends it too.
+pub fn goal_due(sent_at: Option<u64>, scan_ns: u64) -> bool {
+    sent_at.is_none_or(|t| scan_ns < t || scan_ns - t >= GOAL_REPUBLISH_NS)
 }
 
 enum CmdSubscription {
@@ -129,13 +138,17 @@ pub fn run(cfg: &Config, stop: &AtomicBool) -> Result<(), BridgeError> {
     let (mut last_scan_seq, mut cmd_seq) = (0u64, 0u64);
     // (goal id, stamp of its first publication)
     let mut goal: Option<(Goal, u64)> = None;
-    let mut last_goal_publish = Instant::now();
+    // Stamp (the simulator's clock) of the scan the goal last went out with. Simulated time,
+    // not wall time: in lockstep the simulator runs many times faster than real time, and a
+    // goal whose first publication went out before DDS had matched the robot-mode bridge
+    // must follow within a few steps, not after seconds of simulated standing still.
+    let mut goal_sent_at: Option<u64> = None;
     while !stop.load(Ordering::Relaxed) {
         wire::wait_event(&scan_ready, Duration::from_millis(2))?;
         if let Some(g) = wire::receive_latest(&goal_sub)? {
             if g.id != 0 && goal.is_none_or(|(cur, _)| cur.id != g.id) {
                 goal = Some((g, g.stamp_ns));
-                published("goal", goal_pub.publish(ros_goal(&g, g.stamp_ns, &cfg.odom_frame)))?;
+                goal_sent_at = None;
             }
         }
         if let Some(o) = wire::receive_latest(&odom_sub)? {
@@ -148,10 +161,11 @@ pub fn run(cfg: &Config, stop: &AtomicBool) -> Result<(), BridgeError> {
             published("tf", tf_pub.publish(msg::TfMessage { transforms: vec![tf] }))?;
         }
         if let Some(s) = wire::receive_latest(&scan_sub)? {
-            // The goal again now and then, for a peer that subscribed after it was first sent
-            // (same stamp: the same goal to a robot-mode bridge).
-            if let Some((g, stamp)) = goal.filter(|_| last_goal_publish.elapsed() >= Duration::from_millis(500)) {
-                last_goal_publish = Instant::now();
+            // The goal goes out with the first scan after it arrived, and again every
+            // GOAL_REPUBLISH_NS of simulated time for a peer that subscribed after it was
+            // first sent (same stamp: the same goal to a robot-mode bridge).
+            if let Some((g, stamp)) = goal.filter(|_| goal_due(goal_sent_at, s.stamp_ns)) {
+                goal_sent_at = Some(s.stamp_ns);
                 published("goal", goal_pub.publish(ros_goal(&g, stamp, &cfg.odom_frame)))?;
             }
             last_scan_seq = s.seq;
@@ -199,6 +213,16 @@ mod tests {
                 assert!((out[i] - s.ranges[i]).abs() < 1e-4, "beam {i}: {} vs {}", out[i], s.ranges[i]);
             }
         }
+    }
+
+    #[test]
+    fn the_goal_is_resent_on_simulated_time() {
+        // First scan after a goal: send. Then every 0.4 s of scan stamps (two 5 Hz scans),
+        // however fast the wall clock runs; a clock that restarts sends at once.
+        assert!(goal_due(None, 0));
+        assert!(!goal_due(Some(1_000_000_000), 1_200_000_000));
+        assert!(goal_due(Some(1_000_000_000), 1_400_000_000));
+        assert!(goal_due(Some(9_000_000_000), 200_000_000));
     }
 
     #[test]

@@ -83,7 +83,7 @@ fn the_simulator_and_the_runtime_close_the_loop_over_ros2() {
     assert!(sim.status.success(), "sim_bridge failed\n{}", logs());
     let text = std::fs::read_to_string(&report).unwrap_or_else(|e| panic!("no report {}: {e}\n{}", report.display(), logs()));
     let ep: serde_json::Value = serde_json::from_str(text.lines().next().expect("one episode")).unwrap();
-    eprintln!("full loop over ROS 2: {} in {:.1} s simulated, {} steps, {:.1} s wall", ep["outcome"], ep["sim_time_s"], ep["steps"], started.elapsed().as_secs_f64());
+    eprintln!("full loop over ROS 2: {} in {:.1} s simulated (first motion at {:.1} s), {} steps, {:.1} s wall", ep["outcome"], ep["sim_time_s"], ep["first_motion_s"], ep["steps"], started.elapsed().as_secs_f64());
     assert_eq!(ep["outcome"], "success", "{ep}\n{}", logs());
     // Commands crossed: the simulator missed at most a few (lockstep waits for each).
     let missed = ep["missed_commands"].as_u64().unwrap_or(0);
