@@ -418,7 +418,7 @@ impl RateLimit {
     }
 }
 
-enum CmdPublisher {
+pub(crate) enum CmdPublisher {
     Twist(ros2_client::Publisher<Twist>),
     Stamped(ros2_client::Publisher<TwistStamped>, String),
 }
@@ -433,7 +433,7 @@ impl CmdPublisher {
 
     /// Publish (v, ω). A Twist is plain data; a TwistStamped clones its frame name (one small
     /// allocation), and the DDS writer serializes into its own buffer either way.
-    fn publish(&self, v: f64, w: f64) -> Result<(), String> {
+    pub(crate) fn publish(&self, v: f64, w: f64) -> Result<(), String> {
         let twist = Twist { linear: msg::Vector3 { x: v, y: 0.0, z: 0.0 }, angular: msg::Vector3 { x: 0.0, y: 0.0, z: w } };
         match self {
             Self::Twist(p) => p.publish(twist).map_err(|e| format!("{e:?}")),

@@ -96,6 +96,11 @@ impl GoalTracker {
         found
     }
 
+    /// The goal as received (frame, pose and stamp), if any.
+    pub fn active(&self) -> Option<ActiveGoal> {
+        self.goal
+    }
+
     pub fn map_to_odom(&self) -> Option<Pose2> {
         self.map_to_odom
     }

@@ -12,6 +12,10 @@
 //! (lockstep: simulated time; real time: `CLOCK_MONOTONIC`). A goal keeps the stamp of its first
 //! publication, so re-publishing it with every scan (for late subscribers) is the same goal to a
 //! robot-mode bridge. A `/cmd_vel` has no status: it goes to the simulator as `policy`.
+//!
+//! With [`CommandFlow::Out`] the simulator's own expert drives (`sim_bridge serve --controller
+//! expert`) and its commands go *out* on `/cmd_vel`: what a ROS 2 recorder (`record-demo`)
+//! or a plotting tool sees of a demonstration.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
@@ -19,7 +23,7 @@ use std::time::Duration;
 use e2enav_msgs::wire::{self, CommandStatus, Goal, LaserScan, Odometry, VelocityCommand, WireError, BEAMS};
 use ros2_client::{Context, ContextOptions, NodeName, NodeOptions};
 
-use crate::bridge::{domain_id_from_env, endpoint, name, qos, BridgeError};
+use crate::bridge::{domain_id_from_env, endpoint, name, qos, BridgeError, CmdPublisher};
 use crate::config::{CmdVelKind, Config, TopicConfig};
 use crate::msg::{self, RosType, Twist, TwistStamped};
 
@@ -75,14 +79,31 @@ pub fn goal_due(sent_at: Option<u64>, scan_ns: u64) -> bool {
     sent_at.is_none_or(|t| scan_ns < t || scan_ns - t >= GOAL_REPUBLISH_NS)
 }
 
-enum CmdSubscription {
+/// Which way `/cmd_vel` flows in sim mode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CommandFlow {
+    /// ROS 2 drives the simulator: `/cmd_vel` in, to the simulator.
+    In,
+    /// The simulator's expert drives: its commands out on `/cmd_vel`.
+    Out,
+}
+
+pub(crate) enum CmdSubscription {
     Twist(ros2_client::Subscription<Twist>),
     Stamped(ros2_client::Subscription<TwistStamped>),
 }
 
 impl CmdSubscription {
+    /// A subscription to `cfg.cmd_vel` of the configured type.
+    pub(crate) fn create(node: &mut ros2_client::Node, cfg: &Config, topic: &rustdds::Topic) -> Result<Self, BridgeError> {
+        Ok(match cfg.cmd_vel_kind {
+            CmdVelKind::Twist => Self::Twist(node.create_subscription::<Twist>(topic, Some(qos(&cfg.cmd_vel))).map_err(endpoint("subscription", &cfg.cmd_vel))?),
+            CmdVelKind::TwistStamped => Self::Stamped(node.create_subscription::<TwistStamped>(topic, Some(qos(&cfg.cmd_vel))).map_err(endpoint("subscription", &cfg.cmd_vel))?),
+        })
+    }
+
     /// The next command waiting, if any, as (v, ω).
-    fn take(&self) -> Option<(f64, f64)> {
+    pub(crate) fn take(&self) -> Option<(f64, f64)> {
         let t = match self {
             Self::Twist(s) => s.take().ok().flatten().map(|(m, _)| m),
             Self::Stamped(s) => s.take().ok().flatten().map(|(m, _)| m.twist),
@@ -97,7 +118,7 @@ fn published<E: std::fmt::Debug>(topic: &'static str, r: Result<(), E>) -> Resul
 }
 
 /// Run sim mode until `stop` is set.
-pub fn run(cfg: &Config, stop: &AtomicBool) -> Result<(), BridgeError> {
+pub fn run(cfg: &Config, flow: CommandFlow, stop: &AtomicBool) -> Result<(), BridgeError> {
     let domain = domain_id_from_env()?;
     let context = Context::with_options(ContextOptions::new().domain_id(domain)).map_err(|e| BridgeError::Context { domain, reason: e.to_string() })?;
     let node_name = NodeName::new(&cfg.ros_namespace, &cfg.node_name).map_err(|e| BridgeError::Node { name: cfg.node_name.clone(), reason: format!("{e:?}") })?;
@@ -117,9 +138,15 @@ pub fn run(cfg: &Config, stop: &AtomicBool) -> Result<(), BridgeError> {
         CmdVelKind::TwistStamped => TwistStamped::type_name(),
     };
     let t_cmd = topic(&mut node, &cfg.cmd_vel, cmd_type)?;
-    let cmd_sub = match cfg.cmd_vel_kind {
-        CmdVelKind::Twist => CmdSubscription::Twist(node.create_subscription::<Twist>(&t_cmd, Some(qos(&cfg.cmd_vel))).map_err(endpoint("subscription", &cfg.cmd_vel))?),
-        CmdVelKind::TwistStamped => CmdSubscription::Stamped(node.create_subscription::<TwistStamped>(&t_cmd, Some(qos(&cfg.cmd_vel))).map_err(endpoint("subscription", &cfg.cmd_vel))?),
+    let (cmd_sub, ros_cmd_pub) = match flow {
+        CommandFlow::In => (Some(CmdSubscription::create(&mut node, cfg, &t_cmd)?), None),
+        CommandFlow::Out => {
+            let p = match cfg.cmd_vel_kind {
+                CmdVelKind::Twist => CmdPublisher::Twist(node.create_publisher::<Twist>(&t_cmd, Some(qos(&cfg.cmd_vel))).map_err(endpoint("publisher", &cfg.cmd_vel))?),
+                CmdVelKind::TwistStamped => CmdPublisher::Stamped(node.create_publisher::<TwistStamped>(&t_cmd, Some(qos(&cfg.cmd_vel))).map_err(endpoint("publisher", &cfg.cmd_vel))?, cfg.cmd_vel_frame.clone()),
+            };
+            (None, Some(p))
+        }
     };
 
     let ns = cfg.namespace.as_str();
@@ -131,9 +158,18 @@ pub fn run(cfg: &Config, stop: &AtomicBool) -> Result<(), BridgeError> {
     let goal_sub = wire::subscriber::<Goal>(&ipc, ns, wire::GOAL)?;
     let scan_ready = wire::listener(&ipc, ns, wire::SCAN_EVENT)?;
     let cmd_pub = wire::publisher::<VelocityCommand>(&ipc, ns, wire::CMD_VEL)?;
+    // The simulator's own commands (the expert's), for `CommandFlow::Out`.
+    let sim_cmd_sub = match flow {
+        CommandFlow::Out => Some(wire::subscriber::<VelocityCommand>(&ipc, ns, wire::CMD_VEL)?),
+        CommandFlow::In => None,
+    };
     let cmd_ready = wire::notifier(&ipc, ns, wire::CMD_EVENT)?;
     let notify = || cmd_ready.notify().map(|_| ()).map_err(|e| WireError::Port { name: wire::service_name(ns, wire::CMD_EVENT), reason: format!("{e:?}") });
-    eprintln!("e2enav-ros2: sim mode on ROS domain {domain}; simulator namespace {ns:?}; publishing {}, {}, {}, {}; commands from {}", cfg.scan.name, cfg.odom.name, cfg.tf.name, cfg.goal.name, cfg.cmd_vel.name);
+    let flow_text = match flow {
+        CommandFlow::In => "commands from",
+        CommandFlow::Out => "the simulator's expert drives; its commands out on",
+    };
+    eprintln!("e2enav-ros2: sim mode on ROS domain {domain}; simulator namespace {ns:?}; publishing {}, {}, {}, {}; {flow_text} {}", cfg.scan.name, cfg.odom.name, cfg.tf.name, cfg.goal.name, cfg.cmd_vel.name);
 
     let (mut last_scan_seq, mut cmd_seq) = (0u64, 0u64);
     // (goal id, stamp of its first publication)
@@ -171,9 +207,16 @@ pub fn run(cfg: &Config, stop: &AtomicBool) -> Result<(), BridgeError> {
             last_scan_seq = s.seq;
             published("scan", scan_pub.publish(ros_scan(&s)))?;
         }
+        // The expert's commands out (this bridge's own sends are not the expert's).
+        // (One command per 200 ms step; this loop wakes every ≤ 2 ms, so the newest is each one.)
+        if let (Some(p), Some(sub)) = (&ros_cmd_pub, &sim_cmd_sub) {
+            if let Some(c) = wire::receive_latest(sub)?.filter(|c| c.status == CommandStatus::Expert as u32) {
+                p.publish(c.v, c.w).map_err(|reason| BridgeError::Publish { topic: "cmd_vel", reason })?;
+            }
+        }
         // Every command that came in answers the newest scan sent; the newest one counts.
         let mut newest = None;
-        while let Some(c) = cmd_sub.take() {
+        while let Some(c) = cmd_sub.as_ref().and_then(CmdSubscription::take) {
             newest = Some(c);
         }
         if let Some((v, w)) = newest {

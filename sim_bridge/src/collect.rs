@@ -6,7 +6,7 @@ use e2enav_msgs::frames::goal_in_robot_frame;
 use indicatif::ProgressBar;
 use rayon::prelude::*;
 
-use crate::dataset::{Frames, FLAG_HARD_EPISODE, FLAG_HARD_TURN, FLAG_NEAR_OBSTACLE, FLAG_STARTUP, HARD_TURN_OMEGA, NEAR_OBSTACLE_M, STARTUP_FRAMES};
+use crate::dataset::{frame_flags, Frames};
 use crate::sim::{run_expert_episode, EpisodeReport, Observation, Sim, SimConfig, SimError};
 use crate::world::WorldSpec;
 
@@ -22,19 +22,7 @@ pub fn split_seed(seed: u64, split: &str) -> u64 {
 /// frame's flags. The one definition for demonstrations (`collect`) and DAgger rollouts
 /// (`serve --dagger-out`), so both write the same format.
 pub fn record_frame(frames: &mut Frames, obs: &Observation, cmd: (f64, f64), sim: &Sim, episode_id: i32, world_id: u8) {
-    let mut flags = 0;
-    if cmd.1.abs() >= HARD_TURN_OMEGA {
-        flags |= FLAG_HARD_TURN;
-    }
-    if sim.step < STARTUP_FRAMES as u64 {
-        flags |= FLAG_STARTUP;
-    }
-    if Sim::min_range(&obs.ranges, &sim.cfg.lidar) < NEAR_OBSTACLE_M {
-        flags |= FLAG_NEAR_OBSTACLE;
-    }
-    if sim.hard {
-        flags |= FLAG_HARD_EPISODE;
-    }
+    let flags = frame_flags(cmd.1, sim.step, Sim::min_range(&obs.ranges, &sim.cfg.lidar), sim.hard);
     let g = goal_in_robot_frame((obs.state.x, obs.state.y, obs.state.theta), obs.goal).map(|x| x as f32);
     frames.push(&obs.ranges, g, [cmd.0 as f32, cmd.1 as f32], episode_id, sim.step as i32, obs.sim_time as f32, world_id, flags);
 }

@@ -13,6 +13,7 @@ pub mod robot;
 pub mod sim;
 pub mod world;
 pub mod collect;
-pub mod dataset;
+/// The dataset format lives in its own crate (the ROS 2 recorder writes it too).
+pub use e2enav_dataset as dataset;
 pub mod server;
 pub mod plot;

@@ -1,4 +1,6 @@
-//! Demonstration datasets: frames recorded at 5 Hz while the expert drives.
+//! Demonstration datasets: frames recorded at 5 Hz while an expert drives (the simulator's
+//! DWA + A* in `sim_bridge collect` and DAgger rollouts, or whatever drives a ROS 2 robot in
+//! `e2enav-ros2 record-demo`).
 //!
 //! One directory per split (`train/`, `eval1/`, `eval2/`), each holding NPY arrays that
 //! numpy reads directly (the training format) and, optionally, the thesis's CSV layout
@@ -22,6 +24,29 @@ pub const HARD_TURN_OMEGA: f64 = 0.8;
 pub const STARTUP_FRAMES: u32 = 8;
 /// A valid return closer than this is "near an obstacle" (m).
 pub const NEAR_OBSTACLE_M: f64 = 0.35;
+
+/// The flags of one frame: the same rule for every writer.
+pub fn frame_flags(omega: f64, step: u64, min_range: f64, hard_episode: bool) -> u8 {
+    let mut flags = 0;
+    if omega.abs() >= HARD_TURN_OMEGA {
+        flags |= FLAG_HARD_TURN;
+    }
+    if step < STARTUP_FRAMES as u64 {
+        flags |= FLAG_STARTUP;
+    }
+    if min_range < NEAR_OBSTACLE_M {
+        flags |= FLAG_NEAR_OBSTACLE;
+    }
+    if hard_episode {
+        flags |= FLAG_HARD_EPISODE;
+    }
+    flags
+}
+
+/// The nearest valid return (finite, inside `[range_min, range_max]`), `inf` when none.
+pub fn min_valid_range(ranges: &[f32], range_min: f64, range_max: f64) -> f64 {
+    ranges.iter().filter(|r| r.is_finite() && **r as f64 >= range_min && **r as f64 <= range_max).fold(f64::INFINITY, |m, &r| m.min(r as f64))
+}
 
 #[derive(Debug, thiserror::Error)]
 pub enum DatasetError {
@@ -158,6 +183,19 @@ fn write_npy<T: npyz::Serialize + npyz::AutoSerialize + Copy>(path: &Path, shape
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn flags_follow_the_documented_thresholds() {
+        assert_eq!(frame_flags(0.79, 8, 0.35, false), 0);
+        assert_eq!(frame_flags(-0.8, 8, 1.0, false), FLAG_HARD_TURN);
+        assert_eq!(frame_flags(0.0, 7, 0.349, true), FLAG_STARTUP | FLAG_NEAR_OBSTACLE | FLAG_HARD_EPISODE);
+        let mut r = [f32::INFINITY; BEAMS];
+        assert_eq!(min_valid_range(&r, 0.12, 3.5), f64::INFINITY);
+        r[0] = 0.1; // below range_min: not a return
+        r[1] = 0.5;
+        r[2] = 4.0; // beyond range_max
+        assert_eq!(min_valid_range(&r, 0.12, 3.5), 0.5f32 as f64);
+    }
 
     #[test]
     fn npy_round_trip_preserves_values_and_inf() {
