@@ -107,7 +107,8 @@ impl Counters {
     }
 }
 
-pub(crate) fn qos(t: &TopicConfig) -> QosProfile {
+/// The QoS a topic's config asks for (keep-last `depth`, its reliability).
+pub fn qos(t: &TopicConfig) -> QosProfile {
     let q = QosProfile::subscription_default().history(ros2_client::qos::History::KeepLast { depth: t.depth });
     match t.reliability {
         Reliability::BestEffort => q.reliability_best_effort(),
@@ -131,7 +132,7 @@ pub fn resolve(ros_namespace: &str, name: &str) -> String {
     }
 }
 
-pub(crate) fn name(ros_namespace: &str, t: &TopicConfig) -> Result<Name, BridgeError> {
+pub fn name(ros_namespace: &str, t: &TopicConfig) -> Result<Name, BridgeError> {
     let full = resolve(ros_namespace, &t.name);
     Name::parse(&full).map_err(|e| BridgeError::Name { name: full.clone(), reason: format!("{e:?}") })
 }
