@@ -170,6 +170,19 @@ fn main() {
         },
     ];
 
+    // The recurrent part in Rust (policy.head = "split_native"), timed interleaved with the rest;
+    // its weights from the same head_recurrent file.
+    let native = e2enav::core::lstm_head::RecurrentHead::new(e2enav::ports::model::load_recurrent_weights(&lstm).expect("head_recurrent weights")).expect("recurrent head");
+    let recurrent_case = cases.iter().position(|c| c.file == "cnn_lstm_head_recurrent.onnx").expect("the head_recurrent case");
+    let run_native = |c: &Case, out: &mut [f32]| native.run(&[&c.inputs[0].2, &c.inputs[1].2], out).expect("native recurrence");
+    let native_agree = {
+        let (mut a, mut b) = (vec![0f32; 2], vec![0f32; 2]);
+        cases[recurrent_case].run_tract(&mut a);
+        run_native(&cases[recurrent_case], &mut b);
+        a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0f32, f32::max)
+    };
+    let mut native_times = Vec::new();
+
     // Same answer first: both engines must agree before their speed means anything.
     let mut agree = Vec::new();
     for c in cases.iter_mut() {
@@ -199,6 +212,13 @@ fn main() {
                         c.run_ort(&mut out[..c.out_len]);
                     }
                     t[engine].push(s.elapsed().as_secs_f64() * 1e3);
+                }
+            }
+            if c.file == "cnn_lstm_head_recurrent.onnx" {
+                for _ in 0..PER_ROUND {
+                    let s = Instant::now();
+                    run_native(c, &mut out[..2]);
+                    native_times.push(s.elapsed().as_secs_f64() * 1e3);
                 }
             }
         }
@@ -237,6 +257,19 @@ fn main() {
             d
         );
     }
+    native_times.sort_by(f64::total_cmp);
+    let (nm, np) = (percentile(&native_times, 0.5), percentile(&native_times, 0.99));
+    let rfl = flops["cnn_lstm_head_recurrent.onnx"]["flops"].as_f64().unwrap_or(f64::NAN);
+    let rgf = rfl / (nm * 1e-3) / 1e9;
+    println!(
+        "| CNN-LSTM head_recurrent in Rust (nalgebra; median / p99 in the tract column, ratio = Rust ÷ onnxruntime; Rust ÷ tract {:.2}) | {:.1} | | {nm:.3} / {np:.3} | {:.3} / {:.3} | {:.2} | {rgf:.1} ({:.1} %) | | {native_agree:.1e} vs tract |",
+        nm / medians[recurrent_case].0,
+        rfl / 1e6,
+        medians[recurrent_case].1,
+        medians[recurrent_case].1,
+        nm / medians[recurrent_case].1,
+        100.0 * rgf / peak
+    );
     // The CNN-LSTM's per-tick model time: one extractor run plus the head, either one graph
     // (case 2) or split (cases 3 + 4: the newest frame's projection and the recurrence).
     for (label, parts) in [("extractor + head", &[1usize, 2][..]), ("extractor + head_project + head_recurrent", &[1, 3, 4][..])] {
@@ -245,4 +278,7 @@ fn main() {
         let wb: f64 = parts.iter().filter_map(|&k| flops[cases[k].file]["weight_bytes"].as_f64()).sum::<f64>() / (1u64 << 20) as f64;
         println!("| CNN-LSTM per tick ({label}) | {:.1} | {wb:.1} | {tt:.3} | {to:.3} | {:.2} | | | |", fl / 1e6, tt / to);
     }
+    // split_native: the extractor and head_project on each engine, the recurrence in Rust.
+    let (tt, to) = (medians[1].0 + medians[3].0 + nm, medians[1].1 + medians[3].1 + nm);
+    println!("| CNN-LSTM per tick (extractor + head_project + Rust recurrence) | | | {tt:.3} | {to:.3} | {:.2} | | | |", tt / to);
 }

@@ -40,7 +40,7 @@ fn onnxruntime_backend_matches_pytorch_on_both_models_and_both_heads() {
     let fx = load_json("models/fixtures/cnn_lstm_reference.json");
     let (raw, goals, feats) = (rows(&fx["raw_lidar"]), rows(&fx["goal_robot"]), rows(&fx["features"]));
     let windows = fx["windows"].as_array().unwrap();
-    for head in [HeadMode::Full, HeadMode::Split] {
+    for head in [HeadMode::Full, HeadMode::Split, HeadMode::SplitNative] {
         let mut p = e2enav::ports::model::load_cnn_lstm_with(&repo().join("models/cnn_lstm.json"), StartupStrategy::RepeatFirst, None, head, Backend::Onnxruntime).unwrap();
         for i in 0..raw.len() {
             let r: [f32; BEAMS] = raw[i].as_slice().try_into().unwrap();
@@ -54,7 +54,7 @@ fn onnxruntime_backend_matches_pytorch_on_both_models_and_both_heads() {
             let mut out = [0f32; 2];
             match head {
                 HeadMode::Full => p.run_head(&flat, &mut out).unwrap(),
-                HeadMode::Split => p.run_split_head(&flat, &mut out).unwrap(),
+                HeadMode::Split | HeadMode::SplitNative => p.run_split_head(&flat, &mut out).unwrap(),
             }
             let want = vec_f(&w["head_cmd_norm"]);
             assert!(max_abs_diff(&out, &want) <= TOL, "{head:?} window {k}: onnxruntime {out:?} vs PyTorch {want:?}");

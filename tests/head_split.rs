@@ -2,7 +2,8 @@
 //! only the recurrent part) gives the one-graph head's outputs: on PyTorch's reference windows
 //! (≤ 1e-5 against PyTorch and against the full ONNX head) and, through the whole policy (ring
 //! of projections, start-up padding, resets on a new goal), on ≥ 1000 windows of scans recorded
-//! from a closed-loop run against the simulator.
+//! from a closed-loop run against the simulator. Both ways of running the recurrent part: the
+//! `head_recurrent` ONNX graph (`split`) and the Rust recurrence (`split_native`).
 
 mod common;
 use common::*;
@@ -21,9 +22,15 @@ fn load(head: HeadMode) -> CnnLstmPolicy {
 
 #[test]
 fn split_head_matches_pytorch_and_the_full_head_on_reference_windows() {
+    for mode in [HeadMode::Split, HeadMode::SplitNative] {
+        split_head_on_reference_windows(mode);
+    }
+}
+
+fn split_head_on_reference_windows(mode: HeadMode) {
     let fx = load_json("models/fixtures/cnn_lstm_reference.json");
-    let split = load(HeadMode::Split);
-    assert_eq!(split.head_mode(), HeadMode::Split);
+    let split = load(mode);
+    assert_eq!(split.head_mode(), mode);
     let windows = fx["windows"].as_array().unwrap();
     assert!(windows.len() >= 4, "fixture has {} windows", windows.len());
     for (k, w) in windows.iter().enumerate() {
@@ -33,8 +40,8 @@ fn split_head_matches_pytorch_and_the_full_head_on_reference_windows() {
         split.run_split_head(&flat, &mut got).unwrap();
         split.run_head(&flat, &mut full).unwrap();
         let want = vec_f(&w["head_cmd_norm"]);
-        assert!(max_abs_diff(&got, &want) <= TOL, "window {k}: split {got:?} vs PyTorch {want:?}");
-        assert!(max_abs_diff(&got, &full) <= TOL, "window {k}: split {got:?} vs full ONNX head {full:?}");
+        assert!(max_abs_diff(&got, &want) <= TOL, "{mode:?} window {k}: split {got:?} vs PyTorch {want:?}");
+        assert!(max_abs_diff(&got, &full) <= TOL, "{mode:?} window {k}: split {got:?} vs full ONNX head {full:?}");
     }
     // The comparison can fail: a window in the wrong order gives another command (the last
     // window: eight distinct frames, not the start-up padding of the first ones).
@@ -62,8 +69,8 @@ fn split_head_policy_matches_the_full_head_on_1000_recorded_windows() {
     let samples = e2enav::ports::record::read(&dir.join("run.mcap")).unwrap();
 
     // Both heads through the whole policy on the same frames, reset on each new goal.
-    let (mut full, mut split) = (load(HeadMode::Full), load(HeadMode::Split));
-    let (mut compared, mut goals, mut worst) = (0usize, 0usize, [0f64; 2]);
+    let (mut full, mut split, mut native) = (load(HeadMode::Full), load(HeadMode::Split), load(HeadMode::SplitNative));
+    let (mut compared, mut goals, mut worst, mut worst_native) = (0usize, 0usize, [0f64; 2], [0f64; 2]);
     let mut goal_id = None;
     for s in &samples {
         let (Some(scan), Some(odom), Some(goal)) = (s.inputs.scan, s.inputs.odom, s.inputs.goal) else { continue };
@@ -72,20 +79,29 @@ fn split_head_policy_matches_the_full_head_on_1000_recorded_windows() {
             goals += 1;
             full.reset();
             split.reset();
+            native.reset();
         }
         let g = goal_in_robot_frame((odom.x, odom.y, odom.theta), (goal.x, goal.y, goal.theta));
         full.prepare(&scan.ranges, g);
         split.prepare(&scan.ranges, g);
-        let (a, b) = (full.infer().unwrap(), split.infer().unwrap());
+        native.prepare(&scan.ranges, g);
+        let (a, b, n) = (full.infer().unwrap(), split.infer().unwrap(), native.infer().unwrap());
         assert_eq!(a.source, b.source);
-        assert!(b.v.is_finite() && b.w.is_finite());
+        assert_eq!(a.source, n.source);
+        assert!(b.v.is_finite() && b.w.is_finite() && n.v.is_finite() && n.w.is_finite());
         worst[0] = worst[0].max((a.v - b.v).abs());
         worst[1] = worst[1].max((a.w - b.w).abs());
+        worst_native[0] = worst_native[0].max((a.v - n.v).abs());
+        worst_native[1] = worst_native[1].max((a.w - n.w).abs());
         compared += 1;
     }
     assert!(compared >= 1000, "need ≥ 1000 recorded windows, got {compared} ({} samples)", samples.len());
     assert!(goals >= 5, "the recording spans several goals (start-up windows included): {goals}");
     // The heads agree to float rounding (1e-5 in normalised units; v and ω stds are < 1).
     assert!(worst[0] <= TOL as f64 && worst[1] <= TOL as f64, "max |full − split| over {compared} windows: v {:.2e}, ω {:.2e}", worst[0], worst[1]);
-    eprintln!("{compared} recorded windows over {goals} goals: max |full − split| v {:.2e} m/s, ω {:.2e} rad/s", worst[0], worst[1]);
+    assert!(worst_native[0] <= TOL as f64 && worst_native[1] <= TOL as f64, "max |full − split_native| over {compared} windows: v {:.2e}, ω {:.2e}", worst_native[0], worst_native[1]);
+    eprintln!(
+        "{compared} recorded windows over {goals} goals: max |full − split| v {:.2e} m/s, ω {:.2e} rad/s; max |full − split_native| v {:.2e} m/s, ω {:.2e} rad/s",
+        worst[0], worst[1], worst_native[0], worst_native[1]
+    );
 }

@@ -1,7 +1,8 @@
 //! The pure core: everything between a scan and a command that does not touch the outside
 //! world. A control tick is [`control::Controller::tick`]: validate the inputs, move the goal
 //! into the robot frame, preprocess ([`preprocess`]), run the policy ([`policy`], the CNN-LSTM
-//! with its ring of feature vectors in [`window`]) and pass the command through the guard
+//! with its ring of feature vectors in [`window`], its head's recurrence in Rust in
+//! [`lstm_head`]) and pass the command through the guard
 //! stages ([`guards`]); [`progress`] stops a robot that no longer gets anywhere, after
 //! [`recovery`] has backed it out of each stall; [`route`] turns a goal beyond the
 //! lidar's view into local subgoals along a planned path. [`clock`] defines time as a trait, so tests and the lockstep simulator
@@ -10,6 +11,7 @@
 pub mod clock;
 pub mod control;
 pub mod guards;
+pub mod lstm_head;
 pub mod policy;
 pub mod preprocess;
 pub mod progress;

@@ -65,9 +65,12 @@ pub enum HeadMode {
     /// Two graphs: `head_project` once per frame (both directions' input projections, kept in a
     /// ring beside the features), `head_recurrent` per tick (only the recurrent part).
     Split,
+    /// As `Split`, with the per-tick recurrent part computed in Rust
+    /// ([`crate::core::lstm_head::RecurrentHead`], weights read from `head_recurrent`'s file).
+    SplitNative,
 }
 
-crate::core::named_enum!(HeadMode { Full => "full", Split => "split" });
+crate::core::named_enum!(HeadMode { Full => "full", Split => "split", SplitNative => "split_native" });
 
 /// The head split in two networks (see [`HeadMode::Split`]).
 pub struct SplitHead {
@@ -75,6 +78,8 @@ pub struct SplitHead {
     pub project: Box<dyn Network>,
     /// fw_gates [1, SEQ_LEN, GATES] (oldest first) + bw_gates [1, GATES] of the newest frame → cmd [1, 2].
     pub recurrent: Box<dyn Network>,
+    /// `recurrent` is the Rust recurrence, not the ONNX graph (telemetry, tests).
+    pub native: bool,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -204,10 +209,10 @@ impl CnnLstmPolicy {
     }
 
     pub fn head_mode(&self) -> HeadMode {
-        if self.split.is_some() {
-            HeadMode::Split
-        } else {
-            HeadMode::Full
+        match &self.split {
+            Some(s) if s.native => HeadMode::SplitNative,
+            Some(_) => HeadMode::Split,
+            None => HeadMode::Full,
         }
     }
 
@@ -419,7 +424,7 @@ mod tests {
             rec_runs.clone(),
         );
         let (head, head_runs) = net(9.0, false);
-        let split = SplitHead { project: Box::new(project), recurrent: Box::new(recurrent) };
+        let split = SplitHead { project: Box::new(project), recurrent: Box::new(recurrent), native: false };
         let mut p = CnnLstmPolicy::new(Box::new(ext), head, pre(), StartupStrategy::RepeatFirst, None).with_split_head(split);
         assert_eq!(p.head_mode(), HeadMode::Split);
         let ranges = [1.0f32; BEAMS];

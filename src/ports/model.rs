@@ -354,7 +354,49 @@ fn load_split_head(meta: &ModelMeta, backend: Backend) -> Result<SplitHead, Mode
     }
     let project = load_network(meta, "head_project", &[("features", &[1, FEATURES])], ("gates", &[1, 2 * GATES]), backend)?;
     let recurrent = load_network(meta, "head_recurrent", &[("fw_gates", &[1, SEQ_LEN, GATES]), ("bw_gates", &[1, GATES])], ("cmd", &[1, 2]), backend)?;
-    Ok(SplitHead { project, recurrent })
+    Ok(SplitHead { project, recurrent, native: false })
+}
+
+/// `head_recurrent`'s weights, read out of its ONNX file (checksum and signature checked like
+/// any graph), for the Rust recurrence: the initializers `w_hh_t`, `out.0.weight`,
+/// `out.0.bias`, `out.2.weight`, `out.2.bias` and the LeakyRelu node's `alpha`, the names
+/// `HeadRecurrence` exports (`models/e2enav_train/nets.py`).
+pub fn load_recurrent_weights(meta: &ModelMeta) -> Result<crate::core::lstm_head::RecurrentHeadWeights, ModelError> {
+    use tract_onnx::prelude::Framework;
+    let (path, _) = checked_onnx(meta, "head_recurrent", &[("fw_gates", &[1, SEQ_LEN, GATES]), ("bw_gates", &[1, GATES])], ("cmd", &[1, 2]))?;
+    let bad = |message: String| ModelError::Onnx { path: path.clone(), message };
+    let proto = tract_onnx::onnx().proto_model_for_path(&path).map_err(|e| bad(format!("cannot decode: {e}")))?;
+    let graph = proto.graph.as_ref().ok_or_else(|| bad("no graph".into()))?;
+    let tensor = |name: &'static str| -> Result<Vec<f32>, ModelError> {
+        let t = graph.initializer.iter().find(|t| t.name == name).ok_or_else(|| bad(format!("initializer `{name}`: missing (the Rust recurrence reads the weights HeadRecurrence exports)")))?;
+        // TensorProto.DataType FLOAT = 1; data in raw_data (little-endian) or float_data.
+        if t.data_type != 1 {
+            return Err(bad(format!("initializer `{name}`: data type {}, expected 1 (float)", t.data_type)));
+        }
+        if !t.raw_data.is_empty() {
+            if t.raw_data.len() % 4 != 0 {
+                return Err(bad(format!("initializer `{name}`: {} raw bytes, not a whole number of floats", t.raw_data.len())));
+            }
+            Ok(t.raw_data.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect())
+        } else {
+            Ok(t.float_data.clone())
+        }
+    };
+    let leaky: Vec<_> = graph.node.iter().filter(|n| n.op_type == "LeakyRelu").collect();
+    let [node] = leaky.as_slice() else {
+        return Err(bad(format!("{} LeakyRelu nodes, expected 1 (the output MLP's)", leaky.len())));
+    };
+    // ONNX's default alpha is 0.01 when the attribute is absent.
+    let leaky_slope = node.attribute.iter().find(|a| a.name == "alpha").map_or(0.01, |a| a.f);
+    Ok(crate::core::lstm_head::RecurrentHeadWeights { w_hh_t: tensor("w_hh_t")?, w1: tensor("out.0.weight")?, b1: tensor("out.0.bias")?, w2: tensor("out.2.weight")?, b2: tensor("out.2.bias")?, leaky_slope })
+}
+
+/// The split head with its recurrent part in Rust; `head_project` runs on `backend`.
+fn load_native_split_head(meta: &ModelMeta, backend: Backend) -> Result<SplitHead, ModelError> {
+    let SplitHead { project, .. } = load_split_head(meta, backend)?;
+    let weights = load_recurrent_weights(meta)?;
+    let head = crate::core::lstm_head::RecurrentHead::new(weights).map_err(|e| ModelError::Onnx { path: meta.onnx_path("head_recurrent"), message: e.to_string() })?;
+    Ok(SplitHead { project, recurrent: Box::new(head), native: true })
 }
 
 fn load_cnn_lstm_with_meta(meta_path: &Path, startup: StartupStrategy, cnn_meta: Option<&Path>, head_mode: HeadMode, backend: Backend) -> Result<(CnnLstmPolicy, ModelMeta), ModelError> {
@@ -377,8 +419,10 @@ fn load_cnn_lstm_with_meta(meta_path: &Path, startup: StartupStrategy, cnn_meta:
     };
     let pre = Preprocessor::new(&meta.lidar, &meta.normalization);
     let mut policy = CnnLstmPolicy::new(extractor, head, pre, startup, fallback);
-    if head_mode == HeadMode::Split {
-        policy = policy.with_split_head(load_split_head(&meta, backend)?);
+    match head_mode {
+        HeadMode::Full => {}
+        HeadMode::Split => policy = policy.with_split_head(load_split_head(&meta, backend)?),
+        HeadMode::SplitNative => policy = policy.with_split_head(load_native_split_head(&meta, backend)?),
     }
     Ok((policy, meta))
 }
