@@ -14,6 +14,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use e2enav::ports::alloc_probe::Owner;
+use e2enav::core::policy::HeadMode;
 use e2enav::ports::config::{ClockKind, Config, PolicyKind, Trigger};
 use e2enav_msgs::wire::{self, Goal, LaserScan, Odometry, VelocityCommand};
 
@@ -63,11 +64,12 @@ fn counters() -> (u64, u64, u64) {
 
 /// Allocations on the control thread over `ticks` ticks after `warmup`: (runtime's own,
 /// tract's, iceoryx2's).
-fn measure(policy: PolicyKind, warmup: u64, ticks: u64) -> (u64, u64, u64) {
+fn measure(policy: PolicyKind, head: HeadMode, warmup: u64, ticks: u64) -> (u64, u64, u64) {
     let ns = unique_namespace("alloc");
     let mut cfg = Config::load(&repo().join("config/runtime.toml")).unwrap();
     cfg.namespace = ns.clone();
     cfg.policy = policy;
+    cfg.head = head;
     cfg.clock = ClockKind::Lockstep;
     cfg.trigger = Trigger::Scan;
     cfg.print_summary = false;
@@ -138,12 +140,15 @@ fn measure(policy: PolicyKind, warmup: u64, ticks: u64) -> (u64, u64, u64) {
 #[test]
 fn the_real_loop_allocates_nothing_per_tick_outside_tract_and_iceoryx2() {
     const TICKS: u64 = 150;
-    for policy in [PolicyKind::CnnLstm, PolicyKind::Cnn] {
-        let (outside, tract, ipc) = measure(policy, 30, TICKS);
-        println!("{policy:?}: {TICKS} ticks of runtime::run: runtime {outside}, tract {tract} ({:.1}/tick), iceoryx2 {ipc} ({:.1}/tick)", tract as f64 / TICKS as f64, ipc as f64 / TICKS as f64);
-        assert_eq!(outside, 0, "{policy:?}: the loop allocated {outside} times in {TICKS} ticks outside tract and iceoryx2");
-        assert!(tract >= TICKS, "{policy:?}: the probe sees tract's allocations (sanity check of the counter): {tract}");
+    // The CNN-LSTM's head as shipped, and with the recurrence in Rust (outside tract: it
+    // must allocate nothing itself).
+    for (policy, head) in [(PolicyKind::CnnLstm, HeadMode::Full), (PolicyKind::CnnLstm, HeadMode::SplitNative), (PolicyKind::Cnn, HeadMode::Full)] {
+        let (outside, tract, ipc) = measure(policy, head, 30, TICKS);
+        let policy = format!("{policy:?}, head {}", head.name());
+        println!("{policy}: {TICKS} ticks of runtime::run: runtime {outside}, tract {tract} ({:.1}/tick), iceoryx2 {ipc} ({:.1}/tick)", tract as f64 / TICKS as f64, ipc as f64 / TICKS as f64);
+        assert_eq!(outside, 0, "{policy}: the loop allocated {outside} times in {TICKS} ticks outside tract and iceoryx2");
+        assert!(tract >= TICKS, "{policy}: the probe sees tract's allocations (sanity check of the counter): {tract}");
         // iceoryx2 0.10's loan_uninit allocates one shared-state cell per sample: one command per tick.
-        assert!(ipc <= 2 * TICKS, "{policy:?}: iceoryx2 allocated {ipc} times for {TICKS} publishes");
+        assert!(ipc <= 2 * TICKS, "{policy}: iceoryx2 allocated {ipc} times for {TICKS} publishes");
     }
 }
