@@ -67,11 +67,13 @@ pub struct RecurrentHead {
     scratch: RefCell<Scratch>,
 }
 
+#[inline(always)]
 fn sigmoid(x: f32) -> f32 {
     1.0 / (1.0 + (-x).exp())
 }
 
 /// One LSTM cell step on `gates` (i, f, g, o) with cell state `c` (None: zero state), writing h.
+#[inline(always)]
 fn cell(gates: &[f32], c: &mut [f32], zero_state: bool, h: &mut [f32]) {
     let (i, rest) = gates.split_at(HIDDEN);
     let (f, rest) = rest.split_at(HIDDEN);
@@ -127,11 +129,43 @@ impl RecurrentHead {
             return Err(bad(format!("inputs of {} and {} values and an output of {}, expected {}, {} and 2", fw_gates.len(), bw_gates.len(), out.len(), SEQ_LEN * GATES, GATES)));
         }
         let mut guard = self.scratch.try_borrow_mut().map_err(|_| bad("re-entered while running".into()))?;
-        let s = &mut *guard;
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+            // SAFETY: this CPU has AVX2 and FMA, checked just above.
+            unsafe { self.compute_avx2(&mut guard, fw_gates, bw_gates, out) };
+            return Ok(());
+        }
+        self.compute(&mut guard, fw_gates, bw_gates, out);
+        Ok(())
+    }
+
+    /// [`Self::compute`] compiled for AVX2 + FMA. Not only for speed: the engines' AVX-512
+    /// kernels that run just before leave the vector registers' upper halves dirty, and
+    /// baseline (SSE) code after them ran 4.8× slower than on its own (0.33 → 1.58 ms,
+    /// measured alternating with tract's `head_recurrent`); VEX-encoded code has no such
+    /// penalty, and the compiler clears the upper halves before it calls libm.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn compute_avx2(&self, s: &mut Scratch, fw_gates: &[f32], bw_gates: &[f32], out: &mut [f32]) {
+        self.compute(s, fw_gates, bw_gates, out)
+    }
+
+    /// The recurrence on checked inputs.
+    #[inline(always)]
+    fn compute(&self, s: &mut Scratch, fw_gates: &[f32], bw_gates: &[f32], out: &mut [f32]) {
         for (t, frame) in fw_gates.chunks_exact(GATES).enumerate() {
             s.gates.as_mut_slice().copy_from_slice(frame);
             if t > 0 {
-                s.gates.gemv(1.0, &self.w_hh, &s.h, 1.0);
+                // gates += W_hh · h, one contiguous column at a time. Not nalgebra's `gemv`:
+                // with a dynamic matrix its strides are run-time values and its inner loop does
+                // not vectorise (measured 6.5× slower than tract's graph, vs_onnxruntime bench);
+                // over the columns' slices the same axpy does.
+                let g = s.gates.as_mut_slice();
+                for (k, &hk) in s.h.iter().enumerate() {
+                    for (gj, wj) in g.iter_mut().zip(self.w_hh.column(k).as_slice()) {
+                        *gj += wj * hk;
+                    }
+                }
             }
             cell(s.gates.as_slice(), s.c.as_mut_slice(), t == 0, s.h.as_mut_slice());
         }
@@ -149,7 +183,6 @@ impl RecurrentHead {
         s.y2.copy_from(&self.b2);
         s.y2.gemv(1.0, &self.w2, &s.y1, 1.0);
         out.copy_from_slice(s.y2.as_slice());
-        Ok(())
     }
 }
 
