@@ -126,6 +126,9 @@ fn split_head_without_its_graphs_is_refused_by_name() {
     let p = d.join("cnn_lstm.json");
     let e = e2enav::ports::model::load_cnn_lstm_with(&p, StartupStrategy::RepeatFirst, None, e2enav::core::policy::HeadMode::Split, e2enav::ports::model::Backend::Tract).err().expect("refused").to_string();
     assert!(e.contains("onnx.head_project") && e.contains("--add-head-split") && e.contains("policy.head"), "{e}");
+    // The Rust recurrence reads its weights from the same graph: refused the same way.
+    let e = e2enav::ports::model::load_cnn_lstm_with(&p, StartupStrategy::RepeatFirst, None, e2enav::core::policy::HeadMode::SplitNative, e2enav::ports::model::Backend::Tract).err().expect("refused").to_string();
+    assert!(e.contains("onnx.head_project") && e.contains("--add-head-split"), "{e}");
     // The one-graph head still loads from the same export.
     assert!(e2enav::ports::model::load_cnn_lstm(&p, StartupStrategy::RepeatFirst, None).is_ok());
     // A split graph with the wrong signature (the head file under the projection's name).

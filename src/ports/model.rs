@@ -393,7 +393,11 @@ pub fn load_recurrent_weights(meta: &ModelMeta) -> Result<crate::core::lstm_head
 
 /// The split head with its recurrent part in Rust; `head_project` runs on `backend`.
 fn load_native_split_head(meta: &ModelMeta, backend: Backend) -> Result<SplitHead, ModelError> {
-    let SplitHead { project, .. } = load_split_head(meta, backend)?;
+    if !meta.onnx.contains_key("head_recurrent") {
+        // The same refusal, naming the missing graphs, as the graph-run split head's.
+        load_split_head(meta, backend)?;
+    }
+    let project = load_network(meta, "head_project", &[("features", &[1, FEATURES])], ("gates", &[1, 2 * GATES]), backend)?;
     let weights = load_recurrent_weights(meta)?;
     let head = crate::core::lstm_head::RecurrentHead::new(weights).map_err(|e| ModelError::Onnx { path: meta.onnx_path("head_recurrent"), message: e.to_string() })?;
     Ok(SplitHead { project, recurrent: Box::new(head), native: true })
