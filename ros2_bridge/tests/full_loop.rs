@@ -7,35 +7,11 @@
 //! The binaries are found beside this test binary (`cargo test --release --workspace` builds
 //! them), or from `$E2ENAV_E2ENAV` / `$E2ENAV_SIM_BRIDGE`.
 
-use std::path::Path;
-use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::process::Command;
+use std::time::Instant;
 
 mod common;
-use common::{netns_flags, repo, workspace_bin};
-
-/// Kills the child (and, for the namespace shell, its process group) when the test ends.
-struct Reaped(Child);
-
-impl Drop for Reaped {
-    fn drop(&mut self) {
-        use rustix::process::{kill_process_group, Pid, Signal};
-        // SIGTERM the child's own process group first (the bridges stop cleanly on it), then
-        // make sure. The group is the child's: `spawn` made it a group leader.
-        if let Some(pgid) = Pid::from_raw(self.0.id() as i32) {
-            let _ = kill_process_group(pgid, Signal::TERM);
-            std::thread::sleep(Duration::from_millis(300));
-            let _ = kill_process_group(pgid, Signal::KILL);
-        }
-        let _ = self.0.wait();
-    }
-}
-
-fn spawn(cmd: &mut Command, log: &Path) -> Reaped {
-    use std::os::unix::process::CommandExt;
-    let f = std::fs::File::create(log).unwrap();
-    Reaped(cmd.process_group(0).stdin(Stdio::null()).stdout(f.try_clone().unwrap()).stderr(f).spawn().unwrap_or_else(|e| panic!("{cmd:?}: {e}")))
-}
+use common::{netns_flags, repo, spawn, workspace_bin};
 
 #[test]
 fn the_simulator_and_the_runtime_close_the_loop_over_ros2() {

@@ -8,25 +8,11 @@
 //! it); the episodes after it must come through whole.
 
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 mod common;
-use common::{netns_flags, repo, workspace_bin};
-
-struct Reaped(Child);
-
-impl Drop for Reaped {
-    fn drop(&mut self) {
-        use rustix::process::{kill_process_group, Pid, Signal};
-        if let Some(pgid) = Pid::from_raw(self.0.id() as i32) {
-            let _ = kill_process_group(pgid, Signal::TERM);
-            std::thread::sleep(Duration::from_millis(300));
-            let _ = kill_process_group(pgid, Signal::KILL);
-        }
-        let _ = self.0.wait();
-    }
-}
+use common::{netns_flags, repo, spawn, workspace_bin};
 
 fn npy<T: npyz::Deserialize>(dir: &Path, name: &str) -> Vec<T> {
     let p = dir.join(format!("{name}.npy"));
@@ -90,11 +76,7 @@ fn recording_the_simulators_expert_over_ros2_gives_collects_frames() {
         recorded.display()
     );
     let log = dir.join("bridges.log");
-    let f = std::fs::File::create(&log).unwrap();
-    let bridges = {
-        use std::os::unix::process::CommandExt;
-        Reaped(Command::new("unshare").args([netns_flags(), "--", "sh", "-c", &script]).env("ROS_DOMAIN_ID", "0").process_group(0).stdin(Stdio::null()).stdout(f.try_clone().unwrap()).stderr(f).spawn().unwrap())
-    };
+    let bridges = spawn(Command::new("unshare").args([netns_flags(), "--", "sh", "-c", &script]).env("ROS_DOMAIN_ID", "0"), &log);
     // DDS discovery between the two bridges (the warm-up episode covers a slow one).
     std::thread::sleep(Duration::from_secs(2));
     let started = Instant::now();

@@ -1,8 +1,11 @@
 //! What the bridge's process tests share: where the repository and the workspace's binaries
-//! are, and a network namespace for the DDS peers.
+//! are, a network namespace for the DDS peers, and child processes reaped with their process group.
+// Each test file uses part of this module.
+#![allow(dead_code)]
 
-use std::path::PathBuf;
-use std::process::Command;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
 
 pub fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
@@ -32,4 +35,27 @@ pub fn netns_flags() -> &'static str {
         }
     }
     panic!("cannot create a network namespace for the DDS peers, and DDS discovery must not leave the machine; tried {} (needs root, or unprivileged user namespaces, and iproute2's `ip`)", tried.join("; "));
+}
+
+/// Kills the child (and, for the namespace shell, its process group) when the test ends.
+pub struct Reaped(pub Child);
+
+impl Drop for Reaped {
+    fn drop(&mut self) {
+        use rustix::process::{kill_process_group, Pid, Signal};
+        // SIGTERM the child's own process group first (the bridges stop cleanly on it), then
+        // make sure. The group is the child's: `spawn` made it a group leader.
+        if let Some(pgid) = Pid::from_raw(self.0.id() as i32) {
+            let _ = kill_process_group(pgid, Signal::TERM);
+            std::thread::sleep(Duration::from_millis(300));
+            let _ = kill_process_group(pgid, Signal::KILL);
+        }
+        let _ = self.0.wait();
+    }
+}
+
+pub fn spawn(cmd: &mut Command, log: &Path) -> Reaped {
+    use std::os::unix::process::CommandExt;
+    let f = std::fs::File::create(log).unwrap();
+    Reaped(cmd.process_group(0).stdin(Stdio::null()).stdout(f.try_clone().unwrap()).stderr(f).spawn().unwrap_or_else(|e| panic!("{cmd:?}: {e}")))
 }
