@@ -137,12 +137,17 @@ pub fn name(ros_namespace: &str, t: &TopicConfig) -> Result<Name, BridgeError> {
     Name::parse(&full).map_err(|e| BridgeError::Name { name: full.clone(), reason: format!("{e:?}") })
 }
 
-/// The DDS endpoints, by GUID, for naming a QoS mismatch by its topic.
-struct Endpoints(Vec<(rustdds::GUID, &'static str, String)>);
+/// The DDS endpoints, by GUID, for naming a QoS mismatch or a match by its topic.
+pub(crate) struct Endpoints(pub(crate) Vec<(rustdds::GUID, &'static str, String)>);
 
 impl Endpoints {
+    /// "publisher /cmd_vel" for one of ours, None for another (DDS's built-in discovery ones).
+    fn ours(&self, guid: rustdds::GUID) -> Option<String> {
+        self.0.iter().find(|e| e.0 == guid).map(|e| format!("{} {}", e.1, e.2))
+    }
+
     fn describe(&self, guid: rustdds::GUID) -> String {
-        self.0.iter().find(|e| e.0 == guid).map_or_else(|| format!("{guid:?}"), |e| format!("{} {}", e.1, e.2))
+        self.ours(guid).unwrap_or_else(|| format!("{guid:?}"))
     }
 }
 
@@ -152,6 +157,49 @@ fn reliability_word(q: &rustdds::QosPolicies) -> &'static str {
     } else {
         "best effort"
     }
+}
+
+/// What DDS discovery did, one line per discovered participant and per matched endpoint (a
+/// handful at start-up): when no data flows, these lines say which step is missing (no peer
+/// discovered, a topic never matched, a QoS mismatch). Returns whether `ev` was a QoS mismatch.
+pub(crate) fn log_discovery(ev: rustdds::DomainParticipantStatusEvent, endpoints: &Endpoints) -> bool {
+    use rustdds::DomainParticipantStatusEvent as E;
+    match ev {
+        E::ParticipantDiscovered { dpd } => {
+            eprintln!("e2enav-ros2: DDS participant discovered: {:?}{}", dpd.guid.prefix, dpd.entity_name.map(|n| format!(" ({n})")).unwrap_or_default());
+        }
+        E::ParticipantLost { id, reason } => eprintln!("e2enav-ros2: DDS participant lost: {id:?} ({reason:?})"),
+        E::RemoteReaderMatched { local_writer, remote_reader } => {
+            if let Some(ours) = endpoints.ours(local_writer) {
+                eprintln!("e2enav-ros2: {ours}: matched a reader of participant {:?}", remote_reader.prefix);
+            }
+        }
+        E::RemoteWriterMatched { local_reader, remote_writer } => {
+            if let Some(ours) = endpoints.ours(local_reader) {
+                eprintln!("e2enav-ros2: {ours}: matched a writer of participant {:?}", remote_writer.prefix);
+            }
+        }
+        E::RemoteWriterQosIncompatible { local_reader, requested_qos, offered_qos, .. } => {
+            eprintln!(
+                "e2enav-ros2: QoS mismatch on {}: this reader asks for {}, a remote writer offers {}; they do not match and no data flows (set topics.*.reliability in the config to what the publisher offers)",
+                endpoints.describe(local_reader),
+                reliability_word(&requested_qos),
+                reliability_word(&offered_qos),
+            );
+            return true;
+        }
+        E::RemoteReaderQosIncompatible { local_writer, requested_qos, offered_qos, .. } => {
+            eprintln!(
+                "e2enav-ros2: QoS mismatch on {}: a remote reader asks for {}, this writer offers {}; they do not match and no data flows",
+                endpoints.describe(local_writer),
+                reliability_word(&requested_qos),
+                reliability_word(&offered_qos),
+            );
+            return true;
+        }
+        _ => {}
+    }
+    false
 }
 
 /// Run robot mode until `stop` is set.
@@ -316,6 +364,9 @@ pub fn run(cfg: &Config, stop: &AtomicBool) -> Result<(), BridgeError> {
                         wire::send(&scan_pub, LaserScan { stamp_ns, seq: scan_seq, ranges: out, ..LaserScan::default() })?;
                         counters.remember_scan(scan_seq, stamp_ns);
                         scan_ready.notify().map_err(|e| WireError::Port { name: wire::service_name(&ns, wire::SCAN_EVENT), reason: format!("{e:?}") })?;
+                        if scan_seq == 1 {
+                            eprintln!("e2enav-ros2: first scan from {} ({} beams) went to the runtime", resolve(&cfg.ros_namespace, &cfg.scan.name), m.ranges.len());
+                        }
                     }
                     Err(e) => {
                         let n = counters.scans_refused.fetch_add(1, Ordering::Relaxed) + 1;
@@ -331,27 +382,8 @@ pub fn run(cfg: &Config, stop: &AtomicBool) -> Result<(), BridgeError> {
                 wire::update_connections(&goal_pub)?;
             }
             while let Some(ev) = status.try_recv_status() {
-                use rustdds::DomainParticipantStatusEvent as E;
-                match ev {
-                    E::RemoteWriterQosIncompatible { local_reader, requested_qos, offered_qos, .. } => {
-                        counters.qos_mismatches.fetch_add(1, Ordering::Relaxed);
-                        eprintln!(
-                            "e2enav-ros2: QoS mismatch on {}: this reader asks for {}, a remote writer offers {}; they do not match and no data flows (set topics.*.reliability in the config to what the publisher offers)",
-                            endpoints.describe(local_reader),
-                            reliability_word(&requested_qos),
-                            reliability_word(&offered_qos),
-                        );
-                    }
-                    E::RemoteReaderQosIncompatible { local_writer, requested_qos, offered_qos, .. } => {
-                        counters.qos_mismatches.fetch_add(1, Ordering::Relaxed);
-                        eprintln!(
-                            "e2enav-ros2: QoS mismatch on {}: a remote reader asks for {}, this writer offers {}; they do not match and no data flows",
-                            endpoints.describe(local_writer),
-                            reliability_word(&requested_qos),
-                            reliability_word(&offered_qos),
-                        );
-                    }
-                    _ => {}
+                if log_discovery(ev, &endpoints) {
+                    counters.qos_mismatches.fetch_add(1, Ordering::Relaxed);
                 }
             }
         }
@@ -361,6 +393,18 @@ pub fn run(cfg: &Config, stop: &AtomicBool) -> Result<(), BridgeError> {
     })();
     stopping.store(true, Ordering::Relaxed);
     let joined = cmd_thread.join();
+    let get = |a: &AtomicU64| a.load(Ordering::Relaxed);
+    eprintln!(
+        "e2enav-ros2: robot mode stopped: scans in {} (refused {}), odometry in {}, goals in {} (refused {}), commands out {} (zero commands on silence {}), QoS mismatches {}",
+        get(&counters.scans_in),
+        get(&counters.scans_refused),
+        get(&counters.odom_in),
+        get(&counters.goals_in),
+        get(&counters.goals_refused),
+        get(&counters.commands_out),
+        get(&counters.command_timeouts),
+        get(&counters.qos_mismatches)
+    );
     result?;
     joined.map_err(|_| BridgeError::CommandThread)??;
     Ok(())
@@ -425,7 +469,7 @@ pub(crate) enum CmdPublisher {
 }
 
 impl CmdPublisher {
-    fn guid(&self) -> rustdds::GUID {
+    pub(crate) fn guid(&self) -> rustdds::GUID {
         match self {
             Self::Twist(p) => p.guid(),
             Self::Stamped(p, _) => p.guid(),
@@ -480,6 +524,9 @@ fn command_loop(cfg: &Config, cmd_pub: CmdPublisher, diag_pub: ros2_client::Publ
     while !stopping.load(Ordering::Relaxed) {
         wire::wait_event(&cmd_ready, Duration::from_millis(50))?;
         if let Some(c) = wire::receive_latest(&cmd_sub)? {
+            if last_cmd.is_none() {
+                eprintln!("e2enav-ros2: first command from the runtime ({}), out on {}", CommandStatus::from_code(c.status).map_or("unknown status", CommandStatus::name), resolve(&cfg.ros_namespace, &cfg.cmd_vel.name));
+            }
             publish(c.v, c.w);
             if c.scan_seq != last_answered {
                 if let Some(stamp) = counters.scan_stamp(c.scan_seq) {

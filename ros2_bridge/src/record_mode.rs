@@ -17,8 +17,9 @@ use e2enav_dataset::{DatasetError, FLAG_HARD_TURN, FLAG_NEAR_OBSTACLE, FLAG_STAR
 use e2enav_msgs::wire::{self, BEAMS};
 use ros2_client::{Context, ContextOptions, NodeName, NodeOptions, QosProfile};
 use rustdds::mio1::{Events, Interest, Poll, Token};
+use rustdds::StatusEvented;
 
-use crate::bridge::{domain_id_from_env, endpoint, name, qos, BridgeError};
+use crate::bridge::{domain_id_from_env, endpoint, log_discovery, name, qos, resolve, BridgeError, Endpoints};
 use crate::config::{CmdVelKind, Config, TopicConfig};
 use crate::goal::{GoalTracker, Pose2};
 use crate::msg::{self, RosType, Twist, TwistStamped};
@@ -82,6 +83,16 @@ pub fn run(cfg: &Config, opts: &RecordOptions, stop: &AtomicBool) -> Result<Reco
     let mut tf_sub = node.create_subscription::<msg::TfMessage>(&t_tf, Some(qos(&cfg.tf))).map_err(endpoint("subscription", &cfg.tf))?;
     let mut tf_static_sub = node.create_subscription::<msg::TfMessage>(&t_tf_static, Some(q_tf_static)).map_err(endpoint("subscription", &cfg.tf_static))?;
     let cmd_sub = CmdSubscription::create(&mut node, cfg, &t_cmd)?;
+    let topic_name = |t: &TopicConfig| resolve(&cfg.ros_namespace, &t.name);
+    let endpoints = Endpoints(vec![
+        (scan_sub.guid(), "subscription", topic_name(&cfg.scan)),
+        (odom_sub.guid(), "subscription", topic_name(&cfg.odom)),
+        (goal_sub.guid(), "subscription", topic_name(&cfg.goal)),
+        (tf_sub.guid(), "subscription", topic_name(&cfg.tf)),
+        (tf_static_sub.guid(), "subscription", topic_name(&cfg.tf_static)),
+        (cmd_sub.guid(), "subscription", topic_name(&cfg.cmd_vel)),
+    ]);
+    let status = context.domain_participant().status_listener();
     eprintln!(
         "e2enav-ros2: recording on ROS domain {domain}: {}, {}, {}, {} (+ {} / {}) into {}",
         cfg.scan.name,
@@ -162,6 +173,9 @@ pub fn run(cfg: &Config, opts: &RecordOptions, stop: &AtomicBool) -> Result<Reco
                     }
                 }
             }
+        }
+        while let Some(ev) = status.try_recv_status() {
+            log_discovery(ev, &endpoints);
         }
         let s = rec.stats();
         if s.episodes != episodes_reported || last_report.elapsed() >= Duration::from_secs(10) {

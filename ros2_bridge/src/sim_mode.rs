@@ -18,12 +18,13 @@
 //! or a plotting tool sees of a demonstration.
 
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use e2enav_msgs::wire::{self, CommandStatus, Goal, LaserScan, Odometry, VelocityCommand, WireError, BEAMS};
 use ros2_client::{Context, ContextOptions, NodeName, NodeOptions};
+use rustdds::StatusEvented;
 
-use crate::bridge::{domain_id_from_env, endpoint, name, qos, BridgeError, CmdPublisher};
+use crate::bridge::{domain_id_from_env, endpoint, log_discovery, name, qos, resolve, BridgeError, CmdPublisher, Endpoints};
 use crate::config::{CmdVelKind, Config, TopicConfig};
 use crate::msg::{self, RosType, Twist, TwistStamped};
 
@@ -72,11 +73,19 @@ pub fn ros_goal(g: &Goal, stamp_ns: u64, odom_frame: &str) -> msg::PoseStamped {
 
 /// How often (simulated time) the current goal is sent again.
 pub const GOAL_REPUBLISH_NS: u64 = 400_000_000;
+/// How often (wall time) the current goal is sent again while the simulated clock stands
+/// still: in lockstep, before the first command, the simulator re-sends the same scan (same
+/// stamp) until a controller answers, and a goal lost to DDS discovery must come again.
+pub const GOAL_REPUBLISH_WALL: Duration = Duration::from_millis(500);
 
-/// Whether the goal goes out with a scan stamped `scan_ns`, given when it last went out. A scan
-/// stamped earlier than the last send (a new episode restarts the clock) sends it too.
-pub fn goal_due(sent_at: Option<u64>, scan_ns: u64) -> bool {
-    sent_at.is_none_or(|t| scan_ns < t || scan_ns - t >= GOAL_REPUBLISH_NS)
+/// Whether the goal goes out with a scan stamped `scan_ns`, given the scan stamp it last went
+/// out with and the wall time since then: after GOAL_REPUBLISH_NS of simulated time (lockstep
+/// runs many times faster than real time) or GOAL_REPUBLISH_WALL of wall time (a simulator
+/// waiting for its first command re-sends one scan, and its clock does not move), whichever
+/// comes first. A scan stamped earlier than the last send (a new episode restarts the clock)
+/// sends it too.
+pub fn goal_due(sent_at: Option<u64>, scan_ns: u64, wall_since_sent: Duration) -> bool {
+    sent_at.is_none_or(|t| scan_ns < t || scan_ns - t >= GOAL_REPUBLISH_NS || wall_since_sent >= GOAL_REPUBLISH_WALL)
 }
 
 /// Which way `/cmd_vel` flows in sim mode.
@@ -100,6 +109,13 @@ impl CmdSubscription {
             CmdVelKind::Twist => Self::Twist(node.create_subscription::<Twist>(topic, Some(qos(&cfg.cmd_vel))).map_err(endpoint("subscription", &cfg.cmd_vel))?),
             CmdVelKind::TwistStamped => Self::Stamped(node.create_subscription::<TwistStamped>(topic, Some(qos(&cfg.cmd_vel))).map_err(endpoint("subscription", &cfg.cmd_vel))?),
         })
+    }
+
+    pub(crate) fn guid(&self) -> rustdds::GUID {
+        match self {
+            Self::Twist(s) => s.guid(),
+            Self::Stamped(s) => s.guid(),
+        }
     }
 
     /// The next command waiting, if any, as (v, ω).
@@ -149,6 +165,18 @@ pub fn run(cfg: &Config, flow: CommandFlow, stop: &AtomicBool) -> Result<(), Bri
         }
     };
 
+    let topic_name = |t: &TopicConfig| resolve(&cfg.ros_namespace, &t.name);
+    let mut endpoints = vec![
+        (scan_pub.guid(), "publisher", topic_name(&cfg.scan)),
+        (odom_pub.guid(), "publisher", topic_name(&cfg.odom)),
+        (goal_pub.guid(), "publisher", topic_name(&cfg.goal)),
+        (tf_pub.guid(), "publisher", topic_name(&cfg.tf)),
+    ];
+    endpoints.extend(cmd_sub.as_ref().map(|s| (s.guid(), "subscription", topic_name(&cfg.cmd_vel))));
+    endpoints.extend(ros_cmd_pub.as_ref().map(|p| (p.guid(), "publisher", topic_name(&cfg.cmd_vel))));
+    let endpoints = Endpoints(endpoints);
+    let status = context.domain_participant().status_listener();
+
     let ns = cfg.namespace.as_str();
     let ipc = wire::create_node(&format!("e2enav_ros2_sim_{}", std::process::id()))?;
     // The controller's seat on the simulator's namespace: one controller at a time.
@@ -172,6 +200,7 @@ pub fn run(cfg: &Config, flow: CommandFlow, stop: &AtomicBool) -> Result<(), Bri
     eprintln!("e2enav-ros2: sim mode on ROS domain {domain}; simulator namespace {ns:?}; publishing {}, {}, {}, {}; {flow_text} {}", cfg.scan.name, cfg.odom.name, cfg.tf.name, cfg.goal.name, cfg.cmd_vel.name);
 
     let (mut last_scan_seq, mut cmd_seq) = (0u64, 0u64);
+    let (mut scans_out, mut goals_out, mut expert_cmds_out, mut qos_mismatches) = (0u64, 0u64, 0u64, 0u64);
     // (goal id, stamp of its first publication)
     let mut goal: Option<(Goal, u64)> = None;
     // Stamp (the simulator's clock) of the scan the goal last went out with. Simulated time,
@@ -179,6 +208,7 @@ pub fn run(cfg: &Config, flow: CommandFlow, stop: &AtomicBool) -> Result<(), Bri
     // goal whose first publication went out before DDS had matched the robot-mode bridge
     // must follow within a few steps, not after seconds of simulated standing still.
     let mut goal_sent_at: Option<u64> = None;
+    let mut goal_sent_wall = Instant::now();
     while !stop.load(Ordering::Relaxed) {
         wire::wait_event(&scan_ready, Duration::from_millis(2))?;
         if let Some(g) = wire::receive_latest(&goal_sub)? {
@@ -200,18 +230,25 @@ pub fn run(cfg: &Config, flow: CommandFlow, stop: &AtomicBool) -> Result<(), Bri
             // The goal goes out with the first scan after it arrived, and again every
             // GOAL_REPUBLISH_NS of simulated time for a peer that subscribed after it was
             // first sent (same stamp: the same goal to a robot-mode bridge).
-            if let Some((g, stamp)) = goal.filter(|_| goal_due(goal_sent_at, s.stamp_ns)) {
+            if let Some((g, stamp)) = goal.filter(|_| goal_due(goal_sent_at, s.stamp_ns, goal_sent_wall.elapsed())) {
                 goal_sent_at = Some(s.stamp_ns);
+                goal_sent_wall = Instant::now();
                 published("goal", goal_pub.publish(ros_goal(&g, stamp, &cfg.odom_frame)))?;
+                goals_out += 1;
             }
             last_scan_seq = s.seq;
             published("scan", scan_pub.publish(ros_scan(&s)))?;
+            scans_out += 1;
+            if scans_out == 1 {
+                eprintln!("e2enav-ros2: first scan from the simulator, out on {}", topic_name(&cfg.scan));
+            }
         }
         // The expert's commands out (this bridge's own sends are not the expert's).
         // (One command per 200 ms step; this loop wakes every ≤ 2 ms, so the newest is each one.)
         if let (Some(p), Some(sub)) = (&ros_cmd_pub, &sim_cmd_sub) {
             if let Some(c) = wire::receive_latest(sub)?.filter(|c| c.status == CommandStatus::Expert as u32) {
                 p.publish(c.v, c.w).map_err(|reason| BridgeError::Publish { topic: "cmd_vel", reason })?;
+                expert_cmds_out += 1;
             }
         }
         // Every command that came in answers the newest scan sent; the newest one counts.
@@ -221,11 +258,18 @@ pub fn run(cfg: &Config, flow: CommandFlow, stop: &AtomicBool) -> Result<(), Bri
         }
         if let Some((v, w)) = newest {
             cmd_seq += 1;
+            if cmd_seq == 1 {
+                eprintln!("e2enav-ros2: first command from {}, to the simulator", topic_name(&cfg.cmd_vel));
+            }
             let (v, w) = if v.is_finite() && w.is_finite() { (v, w) } else { (0.0, 0.0) };
             wire::send(&cmd_pub, VelocityCommand { stamp_ns: wire::monotonic_ns(), seq: cmd_seq, scan_seq: last_scan_seq, v, w, status: CommandStatus::Policy as u32, changed_by: 0 })?;
             notify()?;
         }
+        while let Some(ev) = status.try_recv_status() {
+            qos_mismatches += u64::from(log_discovery(ev, &endpoints));
+        }
     }
+    eprintln!("e2enav-ros2: sim mode stopped: scans out {scans_out}, goals out {goals_out}, commands in {cmd_seq}, expert commands out {expert_cmds_out}, QoS mismatches {qos_mismatches}");
     Ok(())
 }
 
@@ -259,13 +303,18 @@ mod tests {
     }
 
     #[test]
-    fn the_goal_is_resent_on_simulated_time() {
+    fn the_goal_is_resent_on_simulated_time_and_while_the_clock_stands_still() {
         // First scan after a goal: send. Then every 0.4 s of scan stamps (two 5 Hz scans),
         // however fast the wall clock runs; a clock that restarts sends at once.
-        assert!(goal_due(None, 0));
-        assert!(!goal_due(Some(1_000_000_000), 1_200_000_000));
-        assert!(goal_due(Some(1_000_000_000), 1_400_000_000));
-        assert!(goal_due(Some(9_000_000_000), 200_000_000));
+        let soon = Duration::from_millis(10);
+        assert!(goal_due(None, 0, soon));
+        assert!(!goal_due(Some(1_000_000_000), 1_200_000_000, soon));
+        assert!(goal_due(Some(1_000_000_000), 1_400_000_000, soon));
+        assert!(goal_due(Some(9_000_000_000), 200_000_000, soon));
+        // The simulator re-sending one scan while it waits for its first command: the same
+        // stamp, so only wall time brings the goal again (the CI failure of stop 16).
+        assert!(!goal_due(Some(1_000_000_000), 1_000_000_000, Duration::from_millis(400)));
+        assert!(goal_due(Some(1_000_000_000), 1_000_000_000, Duration::from_millis(500)));
     }
 
     #[test]

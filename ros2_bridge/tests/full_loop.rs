@@ -37,9 +37,12 @@ fn the_simulator_and_the_runtime_close_the_loop_over_ros2() {
 
     let ros2 = env!("CARGO_BIN_EXE_e2enav-ros2");
     let flags = netns_flags();
-    let script = format!("ip link set lo up && {ros2} sim --config {} & {ros2} robot --config {} & wait", sim_cfg.display(), robot_cfg.display());
-    let _bridges = spawn(Command::new("unshare").args([flags, "--", "sh", "-c", &script]).env("ROS_DOMAIN_ID", "0"), &dir.join("bridges.log"));
-    let _runtime = spawn(Command::new(workspace_bin("e2enav", "E2ENAV_E2ENAV")).args(["run", "--config"]).arg(&runtime_cfg).args(["--namespace", &rt_ns]), &dir.join("runtime.log"));
+    // The robot-mode bridge starts 3 s after the sim-mode one, so the simulator's first scans
+    // and goal go out before DDS has matched any reader: the loop must recover from that (the
+    // simulator re-sends its first scan, the bridge its goal), not depend on fast discovery.
+    let script = format!("ip link set lo up && {ros2} sim --config {} & (sleep 3; exec {ros2} robot --config {}) & wait", sim_cfg.display(), robot_cfg.display());
+    let mut bridges = spawn(Command::new("unshare").args([flags, "--", "sh", "-c", &script]).env("ROS_DOMAIN_ID", "0"), &dir.join("bridges.log"));
+    let mut runtime = spawn(Command::new(workspace_bin("e2enav", "E2ENAV_E2ENAV")).args(["run", "--config"]).arg(&runtime_cfg).args(["--namespace", &rt_ns]), &dir.join("runtime.log"));
     let report = dir.join("report.jsonl");
     let started = Instant::now();
     let sim = Command::new(workspace_bin("sim_bridge", "E2ENAV_SIM_BRIDGE"))
@@ -49,10 +52,13 @@ fn the_simulator_and_the_runtime_close_the_loop_over_ros2() {
         .arg(&report)
         .output()
         .unwrap();
-    let logs = || {
+    // Logs are read after the bridges and the runtime have stopped: each ends with its counters.
+    let mut logs = || {
+        bridges.stop();
+        runtime.stop();
         let tail = |f: &str| {
             let t = std::fs::read_to_string(dir.join(f)).unwrap_or_default();
-            t[t.len().saturating_sub(2500)..].to_string()
+            t[t.len().saturating_sub(6000)..].to_string()
         };
         format!("bridges:\n{}\nruntime:\n{}\nsim_bridge:\n{}", tail("bridges.log"), tail("runtime.log"), String::from_utf8_lossy(&sim.stderr))
     };

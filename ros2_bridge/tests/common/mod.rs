@@ -40,17 +40,33 @@ pub fn netns_flags() -> &'static str {
 /// Kills the child (and, for the namespace shell, its process group) when the test ends.
 pub struct Reaped(pub Child);
 
-impl Drop for Reaped {
-    fn drop(&mut self) {
+impl Reaped {
+    /// SIGTERM the child's own process group (the bridges and the runtime stop cleanly on it and
+    /// print their counters), wait up to 3 s for the child, then make sure. The group is the
+    /// child's: `spawn` made it a group leader. Before reading a failed test's logs, so they
+    /// end with what each process saw.
+    pub fn stop(&mut self) {
         use rustix::process::{kill_process_group, Pid, Signal};
-        // SIGTERM the child's own process group first (the bridges stop cleanly on it), then
-        // make sure. The group is the child's: `spawn` made it a group leader.
+        if self.0.try_wait().ok().flatten().is_some() {
+            return;
+        }
         if let Some(pgid) = Pid::from_raw(self.0.id() as i32) {
             let _ = kill_process_group(pgid, Signal::TERM);
-            std::thread::sleep(Duration::from_millis(300));
+            for _ in 0..30 {
+                if self.0.try_wait().ok().flatten().is_some() {
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(100));
+            }
             let _ = kill_process_group(pgid, Signal::KILL);
         }
         let _ = self.0.wait();
+    }
+}
+
+impl Drop for Reaped {
+    fn drop(&mut self) {
+        self.stop();
     }
 }
 
