@@ -140,6 +140,9 @@ def main(argv=None):
     ap.add_argument("--max-batches", type=int, default=None, help="smoke runs: cap batches per epoch")
     ap.add_argument("--max-frames", type=int, default=None, help="smoke runs: cap demonstration frames")
     ap.add_argument("--fresh", action="store_true", help="redo this iteration's rollouts")
+    ap.add_argument("--previous", default=None, metavar="MODEL_JSON",
+                    help="roll out and fine-tune from this model instead of iteration k-1's "
+                         "(e.g. the best earlier iteration on the tune worlds); recorded in metrics.json")
     a = ap.parse_args(argv)
     k = a.iteration
     if k < 1:
@@ -151,7 +154,10 @@ def main(argv=None):
     it.mkdir(parents=True, exist_ok=True)
     report_dir.mkdir(parents=True, exist_ok=True)
     log = it / "dagger.log"
-    prev = HERE / f"{a.model}.json" if k == 1 else work / f"iter_{k - 1}" / "model" / f"{a.model}.json"
+    if a.previous:
+        prev = Path(a.previous).resolve()
+    else:
+        prev = HERE / f"{a.model}.json" if k == 1 else work / f"iter_{k - 1}" / "model" / f"{a.model}.json"
     if not prev.exists():
         raise SystemExit(f"{prev} not found: run iteration {k - 1} first")
     e2enav = binary("e2enav")
@@ -201,6 +207,10 @@ def main(argv=None):
     for j in range(1, k + 1):
         extra += sorted(p.parent for p in (work / f"iter_{j}" / "demos").glob("*/meta.json"))
         extra += sorted(p.parent for p in (work / f"iter_{j}" / "rollouts").glob("*/meta.json"))
+    # Extra demonstrations linked by several iterations count once (iteration 3 of the CNN-LSTM
+    # had the BARN-like demonstrations twice before this).
+    seen = set()
+    extra = [d for d in extra if not (d.resolve() in seen or seen.add(d.resolve()))]
     train_dir = it / "train"
     lr = a.lr if a.lr is not None else DEFAULT_LR[a.model]
     cmd = [sys.executable, "-m", "e2enav_train.train", "--model", a.model, "--data", a.data, "--out", train_dir,
