@@ -95,6 +95,53 @@ fn cnn_lstm_extractor_head_and_ring_buffer_match_pytorch() {
     let _ = pre;
 }
 
+/// Tolerance of the long parity runs, on the normalised outputs and on (v, ω) in robot units
+/// alike (issue 13: ω included, not 1e-3).
+const PARITY_TOL: f32 = 1e-4;
+
+#[test]
+fn cnn_matches_pytorch_over_120_frames_v_and_omega_within_1e_4() {
+    let fx = load_json("models/fixtures/cnn_parity.json");
+    let mut p = e2enav::ports::model::load_cnn(&repo().join("models/cnn.json")).unwrap();
+    let (raw, goals) = (rows(&fx["raw_lidar"]), rows(&fx["goal_robot"]));
+    let (want_n, want) = (rows(&fx["cmd_norm"]), rows(&fx["cmd"]));
+    assert!(raw.len() >= 100 && raw.len() == want.len(), "{} frames", raw.len());
+    let mut worst = (0f32, 0f32);
+    for i in 0..raw.len() {
+        p.prepare(&frame(&raw[i]), goal(&goals[i]));
+        let n = p.infer_normalized().unwrap();
+        let e = max_abs_diff(&n, &want_n[i]);
+        assert!(e <= PARITY_TOL, "frame {i}: normalised tract {n:?} vs PyTorch {:?} (err {e})", want_n[i]);
+        let o = p.infer().unwrap();
+        let (ev, ew) = (((o.v as f32) - want[i][0]).abs(), ((o.w as f32) - want[i][1]).abs());
+        assert!(ev <= PARITY_TOL && ew <= PARITY_TOL, "frame {i}: tract (v {}, ω {}) vs PyTorch {:?} (err {ev}, {ew})", o.v, o.w, want[i]);
+        worst = (worst.0.max(ev), worst.1.max(ew));
+    }
+    eprintln!("cnn parity over {} frames: max |Δv| {:.2e} m/s, max |Δω| {:.2e} rad/s", raw.len(), worst.0, worst.1);
+}
+
+#[test]
+fn cnn_lstm_matches_pytorch_over_120_frames_v_and_omega_within_1e_4() {
+    // The whole deployed path from a reset, frame by frame: preprocessing → extractor → ring
+    // buffer (start-up padded by repeating frame 0, as the fixture) → head, against the full
+    // bidirectional PyTorch head on the window ending at each frame.
+    let fx = load_json("models/fixtures/cnn_lstm_parity.json");
+    let mut p = e2enav::ports::model::load_cnn_lstm(&repo().join("models/cnn_lstm.json"), StartupStrategy::RepeatFirst, None).unwrap();
+    let (raw, goals) = (rows(&fx["raw_lidar"]), rows(&fx["goal_robot"]));
+    let want = rows(&fx["head_cmd"]);
+    assert!(raw.len() >= 100 && raw.len() == want.len(), "{} frames", raw.len());
+    p.reset();
+    let mut worst = (0f32, 0f32);
+    for i in 0..raw.len() {
+        p.prepare(&frame(&raw[i]), goal(&goals[i]));
+        let o = p.infer().unwrap();
+        let (ev, ew) = (((o.v as f32) - want[i][0]).abs(), ((o.w as f32) - want[i][1]).abs());
+        assert!(ev <= PARITY_TOL && ew <= PARITY_TOL, "frame {i}: tract (v {}, ω {}) vs PyTorch {:?} (err {ev}, {ew})", o.v, o.w, want[i]);
+        worst = (worst.0.max(ev), worst.1.max(ew));
+    }
+    eprintln!("cnn_lstm parity over {} frames: max |Δv| {:.2e} m/s, max |Δω| {:.2e} rad/s", raw.len(), worst.0, worst.1);
+}
+
 #[test]
 fn shipped_config_loads_both_policies() {
     let cfg = e2enav::ports::config::Config::load(&default_config_path().unwrap()).unwrap();

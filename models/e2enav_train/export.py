@@ -206,6 +206,63 @@ def write_cnn_lstm_fixture(model, deploy, stats, path: Path, data_root, seed, n_
                       "features": f32list(feats.numpy()), "windows": windows})
 
 
+PARITY_FRAMES = 120
+
+
+def parity_source(data_root, n_frames: int, seed: int):
+    """n_frames consecutive frames from the start of an eval2 episode at least that long (else
+    from the start of the longest one, running on into the next: the arithmetic is what is
+    checked), with the edge-case ranges of the small fixtures injected into the first frames."""
+    raw, goal, step = fixture_source(data_root, n_frames, seed)
+    return _special_values(raw), goal.copy(), step
+
+
+def write_cnn_parity(model, stats, path: Path, data_root, seed, n_frames=PARITY_FRAMES):
+    """``cnn_parity.json``: n_frames frames with PyTorch's outputs (normalised and in robot units),
+    for the runtime's tract-vs-PyTorch parity test over at least 100 frames (issue 13)."""
+    raw, goal, step = parity_source(data_root, n_frames, seed)
+    lidar_n, goal_n = frames_block(raw, goal, stats)
+    model.eval()
+    with torch.no_grad():
+        out = model(torch.from_numpy(lidar_n), torch.from_numpy(goal_n)).numpy().astype(np.float32)
+    cmd = denormalize_cmd(out, stats["cmd_mean"], stats["cmd_std"])
+    write_json(path, {"note": FIXTURE_NOTE, "raw_lidar_encoding": "inline-strings", "normalization": stats,
+                      "frames": int(len(raw)), "step": [int(v) for v in step], "raw_lidar": _encode_raw(raw),
+                      "goal_robot": f32list(goal), "cmd_norm": f32list(out), "cmd": f32list(cmd)})
+
+
+def write_cnn_lstm_parity(model, stats, path: Path, data_root, seed, n_frames=PARITY_FRAMES):
+    """``cnn_lstm_parity.json``: n_frames frames and the full bidirectional PyTorch head's output
+    for the window of extractor features ending at each frame (start-up padding by repetition of
+    frame 0, as the runtime's ``repeat_first``): the whole path, extractor → ring → head. The
+    features themselves are checked on the 12 frames of ``cnn_lstm_reference.json``."""
+    raw, goal, step = parity_source(data_root, n_frames, seed)
+    lidar_n, goal_n = frames_block(raw, goal, stats)
+    model.eval()
+    with torch.no_grad():
+        feats = model.extractor(torch.from_numpy(lidar_n), torch.from_numpy(goal_n))
+        idx = np.maximum(np.arange(len(raw))[:, None] + np.arange(-SEQ_LEN + 1, 1)[None, :], 0)
+        heads = model.head(feats[torch.from_numpy(idx)])[:, -1].numpy().astype(np.float32)
+    cmd = denormalize_cmd(heads, stats["cmd_mean"], stats["cmd_std"])
+    write_json(path, {"note": FIXTURE_NOTE + " head_cmd_norm[i]: the full bidirectional head's last step on the "
+                                             "window of features ending at frame i (frames < 0 = frame 0).",
+                      "raw_lidar_encoding": "inline-strings", "normalization": stats, "sequence_length": SEQ_LEN,
+                      "frames": int(len(raw)), "step": [int(v) for v in step], "raw_lidar": _encode_raw(raw),
+                      "goal_robot": f32list(goal), "head_cmd_norm": f32list(heads), "head_cmd": f32list(cmd)})
+
+
+def write_parity_for_export(json_path, data_root, fixtures: Path, seed: int = 0) -> Path:
+    """The parity fixture of an existing export, PyTorch rebuilt from its ONNX weights
+    (``onnx_import``, checked there against onnxruntime)."""
+    from .onnx_import import import_model
+    model, stats, meta = import_model(json_path)
+    fixtures.mkdir(parents=True, exist_ok=True)
+    path = fixtures / f"{meta['kind']}_parity.json"
+    (write_cnn_parity if meta["kind"] == "cnn" else write_cnn_lstm_parity)(model, stats, path, data_root, seed)
+    print(f"{path}: {PARITY_FRAMES} frames")
+    return path
+
+
 # ----------------------------------------------------------------------------- main export
 
 def ort_vs_torch_cnn(path, model, n=8, seed=0):
@@ -228,6 +285,7 @@ def export_cnn(model, stats, out: Path, fixtures: Path, training, data_root, see
             "training": training}
     write_json(out / "cnn.json", meta)
     write_cnn_fixture(model, stats, fixtures / "cnn_reference.json", data_root, seed)
+    write_cnn_parity(model, stats, fixtures / "cnn_parity.json", data_root, seed)
     print(f"cnn: {p} (ort vs torch max abs err {err:.2e})")
     return {"cnn_ort_err": err}
 
@@ -303,6 +361,7 @@ def export_cnn_lstm(model, stats, out: Path, fixtures: Path, training, data_root
             "robot_limits": {"v_max": V_MAX, "w_max": W_MAX}, "training": training}
     write_json(out / "cnn_lstm.json", meta)
     write_cnn_lstm_fixture(model, deploy, stats, fixtures / "cnn_lstm_reference.json", data_root, seed)
+    write_cnn_lstm_parity(model, stats, fixtures / "cnn_lstm_parity.json", data_root, seed)
     print(f"cnn_lstm: {pe}, {ph} (head split err {split_err:.2e}; ort vs torch: extractor {e_err:.2e}, "
           f"head {h_err:.2e})")
     return {"head_split_err": split_err, "extractor_ort_err": e_err, "head_ort_err": h_err, "head_project_recurrent_err": s_err}
@@ -321,6 +380,8 @@ def main(argv=None):
     ap.add_argument("--random-init", action="store_true", help="export random weights (runtime tests)")
     ap.add_argument("--add-head-split", metavar="CNN_LSTM_JSON", default=None,
                     help="only add the split head (project + recurrent graphs) to an existing CNN-LSTM export")
+    ap.add_argument("--parity-fixtures", metavar="MODEL_JSON", action="append", default=[],
+                    help="write <kind>_parity.json for an existing export (weights from its ONNX) into --fixtures; repeatable")
     ap.add_argument("--model", choices=["cnn", "cnn_lstm", "all"], default="all", help="with --random-init")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--data", default=None, help="dataset root: normalisation for --random-init, fixture frames")
@@ -330,6 +391,11 @@ def main(argv=None):
     set_threads(2)
     if a.add_head_split:
         return {"head_project_recurrent_err": add_head_split(a.add_head_split)}
+    if a.parity_fixtures:
+        if not a.data:
+            ap.error("--parity-fixtures needs --data (the dataset root its frames come from)")
+        fx = Path(a.fixtures) if a.fixtures else Path(a.out) / "fixtures"
+        return {str(j): str(write_parity_for_export(j, a.data, fx, a.seed)) for j in a.parity_fixtures}
     out = Path(a.out)
     fixtures = Path(a.fixtures) if a.fixtures else out / "fixtures"
     out.mkdir(parents=True, exist_ok=True)
