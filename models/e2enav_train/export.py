@@ -146,6 +146,7 @@ def fixture_source(data_root, n_frames: int, seed: int):
         a = 0
     else:
         a = int(long[0][0])
+    a = max(0, min(a, len(lid) - n_frames))  # n_frames whole, where the split has them
     sl = slice(a, a + n_frames)
     return np.asarray(lid[sl], np.float32), np.asarray(goal[sl], np.float32), np.asarray(step[sl])
 

@@ -13,7 +13,7 @@ def test_random_init_export_round_trip(tmp_path, synth_root):
     out = tmp_path / "m"
     rep = export.main(["--random-init", "--seed", "1", "--data", str(synth_root), "--out", str(out)])
     assert rep["head_split_err"] < 1e-5 and rep["cnn_ort_err"] < 1e-5 and rep["head_ort_err"] < 1e-5
-    for kind, comps in (("cnn", ["model"]), ("cnn_lstm", ["extractor", "head"])):
+    for kind, comps in (("cnn", ["model"]), ("cnn_lstm", ["extractor", "head", "head_project", "head_recurrent"])):
         meta = json.loads((out / f"{kind}.json").read_text())
         assert meta["format"] == "e2enav-model/1" and meta["kind"] == kind and meta["trained"] is False
         assert meta["training"] is None and meta["lidar"]["no_return_sentinel"] == -1.0
@@ -40,6 +40,19 @@ def test_random_init_export_round_trip(tmp_path, synth_root):
         y = sh.run(None, {"features": np.array(w["features"], np.float32)[None]})[0][0]
         np.testing.assert_allclose(y, w["head_cmd_norm"], atol=1e-5)
         np.testing.assert_allclose(np.array(w["features"]), f[w["frame_indices"]], atol=1e-5)
+    # the long parity fixtures: 120 frames each; ORT reproduces PyTorch's commands on them
+    from e2enav_train.preprocess import preprocess_goal, preprocess_lidar
+    st = json.loads((out / "cnn.json").read_text())["normalization"]
+    j = json.loads((out / "fixtures" / "cnn_parity.json").read_text())
+    n_eval2 = len(np.load(synth_root / "eval2" / "cmd.npy"))  # the synthetic split is small
+    assert j["frames"] == min(export.PARITY_FRAMES, n_eval2) == len(j["cmd"]) and export.PARITY_FRAMES >= 100
+    raw = np.array([[float(v) for v in r] for r in j["raw_lidar"]], np.float32)
+    ln = preprocess_lidar(raw, st["lidar_mean"], st["lidar_std"])
+    gn = preprocess_goal(np.array(j["goal_robot"], np.float32), st["goal_mean"], st["goal_std"])
+    y = ort.InferenceSession(str(out / "cnn.onnx"), providers=["CPUExecutionProvider"]).run(None, {"lidar": ln, "goal": gn})[0]
+    np.testing.assert_allclose(y, np.array(j["cmd_norm"]), atol=1e-5)
+    j = json.loads((out / "fixtures" / "cnn_lstm_parity.json").read_text())
+    assert j["frames"] == min(export.PARITY_FRAMES, n_eval2) == len(j["head_cmd"]) == len(j["head_cmd_norm"])
 
 
 def test_train_resume_is_exact(tmp_path, synth_root):
