@@ -203,10 +203,10 @@ pub fn run(cfg: &Config, flow: CommandFlow, stop: &AtomicBool) -> Result<(), Bri
     let (mut scans_out, mut goals_out, mut expert_cmds_out, mut qos_mismatches) = (0u64, 0u64, 0u64, 0u64);
     // (goal id, stamp of its first publication)
     let mut goal: Option<(Goal, u64)> = None;
-    // Stamp (the simulator's clock) of the scan the goal last went out with. Simulated time,
-    // not wall time: in lockstep the simulator runs many times faster than real time, and a
-    // goal whose first publication went out before DDS had matched the robot-mode bridge
-    // must follow within a few steps, not after seconds of simulated standing still.
+    // Stamp (the simulator's clock) of the scan the goal last went out with, and when (wall
+    // time). Simulated time first: in lockstep the simulator runs many times faster than real
+    // time, and a goal whose first publication went out before DDS had matched the robot-mode
+    // bridge must follow within a few steps, not after seconds of simulated standing still.
     let mut goal_sent_at: Option<u64> = None;
     let mut goal_sent_wall = Instant::now();
     while !stop.load(Ordering::Relaxed) {
@@ -227,9 +227,10 @@ pub fn run(cfg: &Config, flow: CommandFlow, stop: &AtomicBool) -> Result<(), Bri
             published("tf", tf_pub.publish(msg::TfMessage { transforms: vec![tf] }))?;
         }
         if let Some(s) = wire::receive_latest(&scan_sub)? {
-            // The goal goes out with the first scan after it arrived, and again every
-            // GOAL_REPUBLISH_NS of simulated time for a peer that subscribed after it was
-            // first sent (same stamp: the same goal to a robot-mode bridge).
+            // The goal goes out with the first scan after it arrived, and again (`goal_due`)
+            // every GOAL_REPUBLISH_NS of simulated or GOAL_REPUBLISH_WALL of wall time for a
+            // peer that subscribed after it was first sent (same stamp: the same goal to a
+            // robot-mode bridge).
             if let Some((g, stamp)) = goal.filter(|_| goal_due(goal_sent_at, s.stamp_ns, goal_sent_wall.elapsed())) {
                 goal_sent_at = Some(s.stamp_ns);
                 goal_sent_wall = Instant::now();
