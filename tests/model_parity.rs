@@ -99,6 +99,14 @@ fn cnn_lstm_extractor_head_and_ring_buffer_match_pytorch() {
 /// alike (issue 13: ω included, not 1e-3).
 const PARITY_TOL: f32 = 1e-4;
 
+/// One frame's command against PyTorch's, v and ω in robot units within PARITY_TOL; the
+/// largest errors so far in `worst`.
+fn check_command(i: usize, o: &e2enav::core::policy::PolicyOutput, want: &[f32], worst: &mut (f32, f32)) {
+    let (ev, ew) = (((o.v as f32) - want[0]).abs(), ((o.w as f32) - want[1]).abs());
+    assert!(ev <= PARITY_TOL && ew <= PARITY_TOL, "frame {i}: tract (v {}, ω {}) vs PyTorch {want:?} (err {ev}, {ew})", o.v, o.w);
+    *worst = (worst.0.max(ev), worst.1.max(ew));
+}
+
 #[test]
 fn cnn_matches_pytorch_over_120_frames_v_and_omega_within_1e_4() {
     let fx = load_json("models/fixtures/cnn_parity.json");
@@ -113,9 +121,7 @@ fn cnn_matches_pytorch_over_120_frames_v_and_omega_within_1e_4() {
         let e = max_abs_diff(&n, &want_n[i]);
         assert!(e <= PARITY_TOL, "frame {i}: normalised tract {n:?} vs PyTorch {:?} (err {e})", want_n[i]);
         let o = p.infer().unwrap();
-        let (ev, ew) = (((o.v as f32) - want[i][0]).abs(), ((o.w as f32) - want[i][1]).abs());
-        assert!(ev <= PARITY_TOL && ew <= PARITY_TOL, "frame {i}: tract (v {}, ω {}) vs PyTorch {:?} (err {ev}, {ew})", o.v, o.w, want[i]);
-        worst = (worst.0.max(ev), worst.1.max(ew));
+        check_command(i, &o, &want[i], &mut worst);
     }
     eprintln!("cnn parity over {} frames: max |Δv| {:.2e} m/s, max |Δω| {:.2e} rad/s", raw.len(), worst.0, worst.1);
 }
@@ -135,9 +141,7 @@ fn cnn_lstm_matches_pytorch_over_120_frames_v_and_omega_within_1e_4() {
     for i in 0..raw.len() {
         p.prepare(&frame(&raw[i]), goal(&goals[i]));
         let o = p.infer().unwrap();
-        let (ev, ew) = (((o.v as f32) - want[i][0]).abs(), ((o.w as f32) - want[i][1]).abs());
-        assert!(ev <= PARITY_TOL && ew <= PARITY_TOL, "frame {i}: tract (v {}, ω {}) vs PyTorch {:?} (err {ev}, {ew})", o.v, o.w, want[i]);
-        worst = (worst.0.max(ev), worst.1.max(ew));
+        check_command(i, &o, &want[i], &mut worst);
     }
     eprintln!("cnn_lstm parity over {} frames: max |Δv| {:.2e} m/s, max |Δω| {:.2e} rad/s", raw.len(), worst.0, worst.1);
 }

@@ -209,8 +209,10 @@ def main(argv=None):
         extra += sorted(p.parent for p in (work / f"iter_{j}" / "rollouts").glob("*/meta.json"))
     # Extra demonstrations linked by several iterations count once (iteration 3 of the CNN-LSTM
     # had the BARN-like demonstrations twice before this).
-    seen = set()
-    extra = [d for d in extra if not (d.resolve() in seen or seen.add(d.resolve()))]
+    first = {}
+    for d in extra:
+        first.setdefault(d.resolve(), d)
+    extra = list(first.values())
     train_dir = it / "train"
     lr = a.lr if a.lr is not None else DEFAULT_LR[a.model]
     cmd = [sys.executable, "-m", "e2enav_train.train", "--model", a.model, "--data", a.data, "--out", train_dir,

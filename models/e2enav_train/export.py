@@ -162,16 +162,21 @@ FIXTURE_NOTE = ("raw_lidar: finite ranges are JSON numbers, non-finite ones the 
                 "range limits compared as float32); outputs from PyTorch eval mode, float32.")
 
 
+def cnn_outputs(model, raw, goal, stats):
+    """(lidar_norm, goal_norm, cmd_norm, cmd) of the CNN on raw frames, PyTorch eval mode, float32."""
+    lidar_n, goal_n = frames_block(raw, goal, stats)
+    model.eval()
+    with torch.no_grad():
+        out = model(torch.from_numpy(lidar_n), torch.from_numpy(goal_n)).numpy().astype(np.float32)
+    return lidar_n, goal_n, out, denormalize_cmd(out, stats["cmd_mean"], stats["cmd_std"])
+
+
 def write_cnn_fixture(model, stats, path: Path, data_root, seed):
     raw, goal, _ = fixture_source(data_root, 6, seed)
     raw = _special_values(raw)
     goal = goal.copy()
     goal[-1] = [0.0, 0.0, 0.0]
-    lidar_n, goal_n = frames_block(raw, goal, stats)
-    model.eval()
-    with torch.no_grad():
-        out = model(torch.from_numpy(lidar_n), torch.from_numpy(goal_n)).numpy().astype(np.float32)
-    cmd = denormalize_cmd(out, stats["cmd_mean"], stats["cmd_std"])
+    lidar_n, goal_n, out, cmd = cnn_outputs(model, raw, goal, stats)
     write_json(path, {"note": FIXTURE_NOTE, "raw_lidar_encoding": "inline-strings", "normalization": stats,
                       "raw_lidar": _encode_raw(raw), "goal_robot": f32list(goal), "lidar_norm": f32list(lidar_n),
                       "goal_norm": f32list(goal_n), "cmd_norm": f32list(out), "cmd": f32list(cmd)})
@@ -222,11 +227,7 @@ def write_cnn_parity(model, stats, path: Path, data_root, seed, n_frames=PARITY_
     """``cnn_parity.json``: n_frames frames with PyTorch's outputs (normalised and in robot units),
     for the runtime's tract-vs-PyTorch parity test over at least 100 frames (issue 13)."""
     raw, goal, step = parity_source(data_root, n_frames, seed)
-    lidar_n, goal_n = frames_block(raw, goal, stats)
-    model.eval()
-    with torch.no_grad():
-        out = model(torch.from_numpy(lidar_n), torch.from_numpy(goal_n)).numpy().astype(np.float32)
-    cmd = denormalize_cmd(out, stats["cmd_mean"], stats["cmd_std"])
+    _, _, out, cmd = cnn_outputs(model, raw, goal, stats)
     write_json(path, {"note": FIXTURE_NOTE, "raw_lidar_encoding": "inline-strings", "normalization": stats,
                       "frames": int(len(raw)), "step": [int(v) for v in step], "raw_lidar": _encode_raw(raw),
                       "goal_robot": f32list(goal), "cmd_norm": f32list(out), "cmd": f32list(cmd)})

@@ -343,7 +343,9 @@ pub fn load_cnn_lstm_with(meta_path: &Path, startup: StartupStrategy, cnn_meta: 
 }
 
 /// The split head's two graphs, checked against the shapes this runtime feeds.
-fn load_split_head(meta: &ModelMeta, backend: Backend) -> Result<SplitHead, ModelError> {
+/// Both split-head graphs are named in the metadata, else the refusal that says how to add them
+/// (the graph-run and the Rust-recurrence split heads need the same two).
+fn require_split_graphs(meta: &ModelMeta) -> Result<(), ModelError> {
     for role in ["head_project", "head_recurrent"] {
         if !meta.onnx.contains_key(role) {
             return Err(ModelError::Meta {
@@ -352,6 +354,11 @@ fn load_split_head(meta: &ModelMeta, backend: Backend) -> Result<SplitHead, Mode
             });
         }
     }
+    Ok(())
+}
+
+fn load_split_head(meta: &ModelMeta, backend: Backend) -> Result<SplitHead, ModelError> {
+    require_split_graphs(meta)?;
     let project = load_network(meta, "head_project", &[("features", &[1, FEATURES])], ("gates", &[1, 2 * GATES]), backend)?;
     let recurrent = load_network(meta, "head_recurrent", &[("fw_gates", &[1, SEQ_LEN, GATES]), ("bw_gates", &[1, GATES])], ("cmd", &[1, 2]), backend)?;
     Ok(SplitHead { project, recurrent, native: false })
@@ -393,10 +400,7 @@ pub fn load_recurrent_weights(meta: &ModelMeta) -> Result<crate::core::lstm_head
 
 /// The split head with its recurrent part in Rust; `head_project` runs on `backend`.
 fn load_native_split_head(meta: &ModelMeta, backend: Backend) -> Result<SplitHead, ModelError> {
-    if !meta.onnx.contains_key("head_recurrent") {
-        // The same refusal, naming the missing graphs, as the graph-run split head's.
-        load_split_head(meta, backend)?;
-    }
+    require_split_graphs(meta)?;
     let project = load_network(meta, "head_project", &[("features", &[1, FEATURES])], ("gates", &[1, 2 * GATES]), backend)?;
     let weights = load_recurrent_weights(meta)?;
     let head = crate::core::lstm_head::RecurrentHead::new(weights).map_err(|e| ModelError::Onnx { path: meta.onnx_path("head_recurrent"), message: e.to_string() })?;
