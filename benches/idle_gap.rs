@@ -105,6 +105,7 @@ fn main() {
         head_rows.push((format!("{name}, full head"), v[0].clone()));
         head_rows.push((format!("{name}, split head"), v[1].clone()));
     }
+    let engine_rows = engines(&repo, n);
     let cases = [
         ("back to back", Gap::None),
         ("after 0.1 ms sleep", Gap::Short(Duration::from_micros(100))),
@@ -142,6 +143,17 @@ fn main() {
     for (name, v) in &head_rows {
         println!("| {name} | {:.0} | {:.0} | {:.0} | {:.0} | {:.2} |", q(v, 0.5), q(v, 0.9), q(v, 0.99), v[v.len() - 1], q(v, 0.5) / head_base);
     }
+    if !engine_rows.is_empty() {
+        // Does the after-idle penalty follow the work or the bytes? tract f32 and onnxruntime f32
+        // read the same weight bytes and differ in work time; int8 reads 3.6× fewer bytes.
+        println!("\nCNN-LSTM ring step by engine and precision (full head, interleaved), µs, default sched");
+        println!("| engine, precision | weights read per tick (MiB) | back to back median | after 200 ms median | p99 | after ÷ back to back | after − back to back |");
+        println!("|---|---|---|---|---|---|---|");
+        for (name, mib, warm, idle) in &engine_rows {
+            let (w, i) = (q(warm, 0.5), q(idle, 0.5));
+            println!("| {name} | {mib:.1} | {w:.0} | {i:.0} | {:.0} | {:.2} | {:.0} |", q(idle, 0.99), i / w, i - w);
+        }
+    }
     let base = q(&rows[0].1, 0.5);
     println!("\nCNN-LSTM ring step (extractor + head), µs, {n} samples per idle row");
     println!("| condition | median | p90 | p99 | max | median / back-to-back |");
@@ -149,4 +161,41 @@ fn main() {
     for (name, v) in &rows {
         println!("| {name} | {:.0} | {:.0} | {:.0} | {:.0} | {:.2} |", q(v, 0.5), q(v, 0.9), q(v, 0.99), v[v.len() - 1], q(v, 0.5) / base);
     }
+}
+
+/// tract f32, onnxruntime f32 and onnxruntime int8 (the models' `variants.int8`), each back to
+/// back and after 200 ms idle, interleaved: (label, MiB of weights per tick, warm, after idle).
+#[cfg(feature = "onnxruntime")]
+fn engines(repo: &std::path::Path, n: usize) -> Vec<(String, f64, Vec<f64>, Vec<f64>)> {
+    use e2enav::ports::model::{Backend, Engine, Precision};
+    if e2enav::ports::ort_backend::find_onnxruntime().is_none() {
+        eprintln!("engine rows skipped: onnxruntime not found (ORT_DYLIB_PATH or `pip install onnxruntime==1.32.0`)");
+        return Vec::new();
+    }
+    let meta = repo.join("models/cnn_lstm.json");
+    let engines = [
+        ("tract, f32", Engine::f32(Backend::Tract)),
+        ("onnxruntime, f32", Engine::f32(Backend::Onnxruntime)),
+        ("onnxruntime, int8", Engine { backend: Backend::Onnxruntime, precision: Precision::Int8 }),
+    ];
+    let mut ps: Vec<CnnLstmPolicy> = engines.iter().map(|(_, e)| e2enav::ports::model::load_cnn_lstm_on(&meta, StartupStrategy::RepeatFirst, None, HeadMode::Full, *e).unwrap()).collect();
+    let bytes: Vec<f64> = engines.iter().map(|(_, e)| {
+        let m = e2enav::ports::model::ModelMeta::load_as(&meta, *e).unwrap();
+        ["extractor", "head"].iter().map(|r| e2enav::ports::model::initializer_bytes(&m.onnx_path(r)).unwrap() as f64).sum::<f64>() / (1u64 << 20) as f64
+    }).collect();
+    for p in ps.iter_mut() {
+        for _ in 0..20 {
+            run(p, Gap::None, 1);
+        }
+    }
+    let mut refs: Vec<&mut CnnLstmPolicy> = ps.iter_mut().collect();
+    let warm = interleaved(&mut refs, Gap::None, 500);
+    let idle = interleaved(&mut refs, Gap::Sleep, n);
+    engines.iter().zip(bytes).zip(warm.into_iter().zip(idle)).map(|(((name, _), b), (w, i))| (name.to_string(), b, w, i)).collect()
+}
+
+#[cfg(not(feature = "onnxruntime"))]
+fn engines(_: &std::path::Path, _: usize) -> Vec<(String, f64, Vec<f64>, Vec<f64>)> {
+    eprintln!("engine rows skipped: built without the onnxruntime feature");
+    Vec::new()
 }

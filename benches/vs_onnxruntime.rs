@@ -10,7 +10,7 @@
 use std::path::Path;
 use std::time::Instant;
 
-use e2enav::ports::model::{load_network, Backend, ModelMeta, OnnxModel};
+use e2enav::ports::model::{initializer_bytes, load_network, Backend, Engine, ModelMeta, OnnxModel, Precision};
 use e2enav::ports::ort_backend::find_onnxruntime;
 use e2enav::core::policy::{Network, FEATURES, GATES, SEQ_LEN};
 use e2enav_msgs::wire::BEAMS;
@@ -281,4 +281,87 @@ fn main() {
     // split_native: the extractor and head_project on each engine, the recurrence in Rust.
     let (tt, to) = (medians[1].0 + medians[3].0 + nm, medians[1].1 + medians[3].1 + nm);
     println!("| CNN-LSTM per tick (extractor + head_project + Rust recurrence) | | | {tt:.3} | {to:.3} | {:.2} | | | |", tt / to);
+    precision_table(root, &flops, peak, &frame);
+}
+
+/// One graph on one engine and precision, timed in [`precision_table`].
+struct Variant {
+    label: String,
+    net: Box<dyn Network>,
+    bytes: usize,
+}
+
+/// f32 against the int8 variants (`variants.int8`, `policy.precision = "int8"`): per graph,
+/// tract f32, onnxruntime f32, onnxruntime int8, and tract on the int8 file where tract loads it
+/// (the static-QDQ graphs; not the head's DynamicQuantizeLSTM), interleaved; then the CNN-LSTM
+/// tick (extractor + head) per engine. MACs are the f32 graph's (quantisation keeps the work).
+fn precision_table(root: &Path, flops: &serde_json::Value, peak: f64, frame: &dyn Fn(u32) -> Vec<(&'static str, Vec<usize>, Vec<f32>)>) {
+    let int8 = Engine { backend: Backend::Onnxruntime, precision: Precision::Int8 };
+    let graphs: [(&str, &str, &str, Vec<(&str, Vec<usize>, Vec<f32>)>, (&str, Vec<usize>)); 3] = [
+        ("CNN", "cnn.json", "model", frame(1), ("cmd", vec![1, 2])),
+        ("CNN-LSTM extractor", "cnn_lstm.json", "extractor", frame(3), ("features", vec![1, FEATURES])),
+        ("CNN-LSTM head", "cnn_lstm.json", "head", vec![("features", vec![1, SEQ_LEN, FEATURES], pseudo(SEQ_LEN * FEATURES, 5))], ("cmd", vec![1, 2])),
+    ];
+    println!("\nf32 vs int8 (models' `variants.int8`, policy.precision = \"int8\"), one thread, {} interleaved runs each", ROUNDS * PER_ROUND);
+    println!("| graph | engine, precision | MMAC | weights read (MiB) | median / p99 (ms) | ÷ tract f32 | GMAC/s (% of FP32 FMA peak) | max |Δ| vs tract f32 |");
+    println!("|---|---|---|---|---|---|---|---|");
+    let mut tick = [0.0f64; 4];
+    for (gi, (name, meta_file, role, inputs, (out_name, out_shape))) in graphs.iter().enumerate() {
+        let f32_meta = ModelMeta::load(&root.join("models").join(meta_file)).expect("metadata");
+        let q_meta = ModelMeta::load_as(&root.join("models").join(meta_file), int8).expect("int8 variant");
+        let in_specs: Vec<(&str, &[usize])> = inputs.iter().map(|(n, s, _)| (*n, s.as_slice())).collect();
+        let out_spec = (*out_name, out_shape.as_slice());
+        let load = |m: &ModelMeta, b| load_network(m, role, &in_specs, out_spec, b);
+        let mut vs = vec![
+            Variant { label: "tract, f32".into(), net: load(&f32_meta, Backend::Tract).expect("tract f32"), bytes: initializer_bytes(&f32_meta.onnx_path(role)).unwrap() },
+            Variant { label: "onnxruntime, f32".into(), net: load(&f32_meta, Backend::Onnxruntime).expect("ort f32"), bytes: initializer_bytes(&f32_meta.onnx_path(role)).unwrap() },
+            Variant { label: "onnxruntime, int8".into(), net: load(&q_meta, Backend::Onnxruntime).expect("ort int8"), bytes: initializer_bytes(&q_meta.onnx_path(role)).unwrap() },
+        ];
+        // tract on the int8 file (outside the variant's declared backends: measured, not shipped).
+        match OnnxModel::load(&q_meta, role, &in_specs, out_spec) {
+            Ok(m) => vs.push(Variant { label: "tract, int8 (not a shipped combination)".into(), net: Box::new(m), bytes: initializer_bytes(&q_meta.onnx_path(role)).unwrap() }),
+            Err(e) => println!("| {name} | tract, int8: does not load ({}) | | | | | | |", e.to_string().chars().take(90).collect::<String>().replace('|', "/")),
+        }
+        let ins: Vec<&[f32]> = inputs.iter().map(|(_, _, d)| d.as_slice()).collect();
+        let n_out: usize = out_shape.iter().product();
+        let outs: Vec<Vec<f32>> = vs.iter().map(|v| {
+            let mut o = vec![0f32; n_out];
+            v.net.run(&ins, &mut o).expect("run");
+            o
+        }).collect();
+        let mut times: Vec<Vec<f64>> = vs.iter().map(|_| Vec::new()).collect();
+        let mut out = vec![0f32; n_out];
+        for _ in 0..PER_ROUND {
+            for v in &vs {
+                v.net.run(&ins, &mut out).unwrap();
+            }
+        }
+        for round in 0..ROUNDS {
+            for k in 0..vs.len() {
+                let k = (k + round) % vs.len(); // rotate who goes first
+                for _ in 0..PER_ROUND {
+                    let s = Instant::now();
+                    vs[k].net.run(&ins, &mut out).unwrap();
+                    times[k].push(s.elapsed().as_secs_f64() * 1e3);
+                }
+            }
+        }
+        let file = f32_meta.onnx[*role].file.as_str();
+        let macs = flops[file]["flops"].as_f64().unwrap_or(f64::NAN) / 2.0;
+        let mut base = f64::NAN;
+        for (k, (v, t)) in vs.iter().zip(times.iter_mut()).enumerate() {
+            t.sort_by(f64::total_cmp);
+            let (med, p99) = (percentile(t, 0.5), percentile(t, 0.99));
+            if k == 0 {
+                base = med;
+            }
+            if gi > 0 && k < 3 {
+                tick[k] += med;
+            }
+            let gmacs = macs / (med * 1e-3) / 1e9;
+            let d = outs[k].iter().zip(&outs[0]).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
+            println!("| {name} | {} | {:.1} | {:.2} | {med:.3} / {p99:.3} | {:.2} | {gmacs:.1} ({:.1} %) | {d:.1e} |", v.label, macs / 1e6, v.bytes as f64 / (1u64 << 20) as f64, med / base, 100.0 * 2.0 * gmacs / peak);
+        }
+    }
+    println!("| CNN-LSTM per tick (extractor + head, medians) | tract f32 {:.3} · onnxruntime f32 {:.3} · onnxruntime int8 {:.3} ms | | | | int8 ÷ tract f32 {:.2} | | |", tick[0], tick[1], tick[2], tick[2] / tick[0]);
 }

@@ -57,6 +57,9 @@ struct Overrides {
     /// ONNX engine: "tract" or "onnxruntime" (default: the config's).
     #[arg(long)]
     backend: Option<e2enav::ports::model::Backend>,
+    /// Weights: "f32" or "int8" (the models' int8 variant; default: the config's).
+    #[arg(long)]
+    precision: Option<e2enav::ports::model::Precision>,
     /// The policy alone: switch the guard stages off (limits and NaN checks stay) and the
     /// progress checker with them.
     #[arg(long)]
@@ -116,6 +119,9 @@ impl Overrides {
         }
         if let Some(b) = self.backend {
             c.backend = b;
+        }
+        if let Some(p) = self.precision {
+            c.precision = p;
         }
         if self.no_guards {
             c.guards.enabled = false;
@@ -181,6 +187,9 @@ struct EvalArgs {
     /// ONNX engine for the learned policies, "tract" or "onnxruntime" (default: the config's).
     #[arg(long)]
     backend: Option<e2enav::ports::model::Backend>,
+    /// Weights of the learned policies, "f32" or "int8" (default: the config's).
+    #[arg(long)]
+    precision: Option<e2enav::ports::model::Precision>,
     /// Per-episode reports, traces and runtime summaries go here.
     #[arg(long, default_value = "runs/eval")]
     out: PathBuf,
@@ -288,6 +297,12 @@ struct SoakArgs {
     /// Runtime: mlockall.
     #[arg(long)]
     lock_memory: bool,
+    /// Runtime: ONNX engine, "tract" or "onnxruntime" (default: the config's).
+    #[arg(long)]
+    backend: Option<e2enav::ports::model::Backend>,
+    /// Runtime: weights, "f32" or "int8" (default: the config's).
+    #[arg(long)]
+    precision: Option<e2enav::ports::model::Precision>,
     /// Pin sim_bridge to this CPU.
     #[arg(long)]
     sim_cpu: Option<usize>,
@@ -354,7 +369,7 @@ fn eval(a: EvalArgs) -> Result<()> {
         for &p in &a.policies {
             let settings: Vec<bool> = if p == EvalPolicy::Expert { vec![true] } else { a.guards.iter().map(|g| *g == GuardSetting::On).collect() };
             for guards in settings {
-                jobs.push(EvalJob { policy: p, guards, world: world.clone(), worlds_dir: a.worlds_dir.clone(), episodes: a.episodes, seed: a.seed, config: config_path(&a.config)?, startup: a.startup, head: a.head, backend: a.backend, out_dir: a.out.clone(), parallel, route: a.route, route_map: route_map.clone(), task: e2enav::tools::eval::TaskOptions { goal_radius: a.goal_radius, min_goal_distance: a.min_goal_distance, time_limit: a.time_limit, progress_window: a.progress_window, random_episodes: a.random_episodes, dagger: a.dagger_beta.zip(a.dagger_out.clone()).map(|(beta, dir)| e2enav::tools::eval::DaggerOptions { beta, dir }) } });
+                jobs.push(EvalJob { policy: p, guards, world: world.clone(), worlds_dir: a.worlds_dir.clone(), episodes: a.episodes, seed: a.seed, config: config_path(&a.config)?, startup: a.startup, head: a.head, backend: a.backend, precision: a.precision, out_dir: a.out.clone(), parallel, route: a.route, route_map: route_map.clone(), task: e2enav::tools::eval::TaskOptions { goal_radius: a.goal_radius, min_goal_distance: a.min_goal_distance, time_limit: a.time_limit, progress_window: a.progress_window, random_episodes: a.random_episodes, dagger: a.dagger_beta.zip(a.dagger_out.clone()).map(|(beta, dir)| e2enav::tools::eval::DaggerOptions { beta, dir }) } });
             }
         }
     }
@@ -485,10 +500,17 @@ fn soak(a: SoakArgs) -> Result<()> {
     if a.lock_memory {
         runtime_args.push("--lock-memory".into());
     }
+    if let Some(b) = a.backend {
+        runtime_args.extend(["--backend".to_string(), b.name().to_string()]);
+    }
+    if let Some(p) = a.precision {
+        runtime_args.extend(["--precision".to_string(), p.name().to_string()]);
+    }
     let layout = e2enav::tools::soak::SoakLayout { runtime_args, sim_cpu: a.sim_cpu, stress_cpu: a.stress_cpu, stress_mib: a.stress_mib };
     let r = e2enav::tools::soak::soak(&sim_bin, &config_path(&a.config)?, &a.world, a.duration, &a.out, policy, limits, layout, &|n| bar.inc(n))?;
     bar.finish_and_clear();
     println!("soak {:.0} s, policy {}, {} episodes {:?}", r.duration_s, r.policy, r.episodes, r.outcomes);
+    println!("runtime: e2enav run {}", r.layout.runtime_args.join(" "));
     print!("{}", r.telemetry.table());
     let first = r.rss_kib.first().map_or(0, |x| x.1);
     let max = r.rss_kib.iter().map(|x| x.1).max().unwrap_or(0);

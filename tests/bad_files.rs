@@ -140,3 +140,38 @@ fn split_head_without_its_graphs_is_refused_by_name() {
     let e = e2enav::ports::model::load_cnn_lstm_with(&p, StartupStrategy::RepeatFirst, None, e2enav::core::policy::HeadMode::Split, e2enav::ports::model::Backend::Tract).err().expect("refused").to_string();
     assert!(e.contains("cnn_lstm_head_project.onnx"), "{e}");
 }
+
+#[test]
+fn int8_variant_refusals_name_the_file_and_what_to_do() {
+    use e2enav::core::policy::HeadMode;
+    use e2enav::ports::model::{Backend, Engine, Precision};
+    let int8 = |backend| Engine { backend, precision: Precision::Int8 };
+    // tract cannot run the int8 graphs (onnxruntime's DynamicQuantizeLSTM): refused before any graph is read.
+    let shipped = repo().join("models/cnn_lstm.json");
+    let e = e2enav::ports::model::load_cnn_lstm_on(&shipped, StartupStrategy::RepeatFirst, None, HeadMode::Full, int8(Backend::Tract)).err().expect("refused").to_string();
+    assert!(e.contains("cnn_lstm.json") && e.contains("int8 variant") && e.contains("tract") && e.contains("policy.backend = \"onnxruntime\""), "{e}");
+    // The split head has no int8 graphs.
+    let e = e2enav::ports::model::load_cnn_lstm_on(&shipped, StartupStrategy::RepeatFirst, None, HeadMode::Split, int8(Backend::Onnxruntime)).err().expect("refused").to_string();
+    assert!(e.contains("policy.head") && e.contains("\"full\""), "{e}");
+    // Metadata without the variant: says how to make it.
+    let p = scratch("no_int8", |m| {
+        m.as_object_mut().unwrap().remove("variants");
+    }, None);
+    let e = e2enav::ports::model::load_cnn_on(&p, int8(Backend::Onnxruntime)).err().expect("refused").to_string();
+    assert!(e.contains(&p.display().to_string()) && e.contains("variants.int8") && e.contains("e2enav_train.quantize"), "{e}");
+    // f32 from the same file still loads.
+    assert!(e2enav::ports::model::load_cnn_on(&p, Engine::f32(Backend::Tract)).is_ok());
+    // A variant whose file does not match its checksum: the int8 file is named.
+    let p = scratch("int8_sha", |m| {
+        m["variants"]["int8"]["onnx"]["model"]["sha256"] = "00".repeat(32).into();
+    }, None);
+    std::fs::copy(repo().join("models/cnn_int8.onnx"), p.parent().unwrap().join("cnn_int8.onnx")).unwrap();
+    let e = e2enav::ports::model::load_cnn_on(&p, int8(Backend::Onnxruntime)).err().expect("refused").to_string();
+    assert!(e.contains("cnn_int8.onnx") && e.contains("sha256"), "{e}");
+    // A variant missing a graph of its model: named.
+    let p = scratch("int8_role", |m| {
+        m["variants"]["int8"]["onnx"].as_object_mut().unwrap().remove("model");
+    }, None);
+    let e = e2enav::ports::model::load_cnn_on(&p, int8(Backend::Onnxruntime)).err().expect("refused").to_string();
+    assert!(e.contains("variants.int8.onnx.model"), "{e}");
+}

@@ -16,11 +16,11 @@ fn check_accepts_the_shipped_config_and_says_what_would_run() {
     // No --config: the binary finds config/runtime.toml from its own place in target/.
     let (ok, stdout, stderr) = run(&workspace_bin("e2enav"), &["check"]);
     assert!(ok, "{stdout}\n{stderr}");
-    for want in ["config/runtime.toml", "policy cnn_lstm (start-up: cnn_fallback, head: full, backend: tract)", "models/cnn_lstm.json", "models/cnn.json", "extractor:", "head:", "checksums, signatures and plans ok", "guards on: non_finite → goal_checker → velocity_limiter → collision_stop → ttc → escape", "\nok\n"] {
+    for want in ["config/runtime.toml", "policy cnn_lstm (start-up: cnn_fallback, head: full, backend: tract, precision: f32)", "models/cnn_lstm.json", "models/cnn.json", "extractor:", "head:", "checksums, signatures and plans ok", "guards on: non_finite → goal_checker → velocity_limiter → collision_stop → ttc → escape", "\nok\n"] {
         assert!(stdout.contains(want), "missing {want:?} in:\n{stdout}");
     }
     let (ok, stdout, _) = run(&workspace_bin("e2enav"), &["check", "--policy", "cnn", "--no-guards"]);
-    assert!(ok && stdout.contains("policy cnn (backend: tract)\n") && stdout.contains("guards off: only non_finite → velocity_limiter"), "{stdout}");
+    assert!(ok && stdout.contains("policy cnn (backend: tract, precision: f32)\n") && stdout.contains("guards off: only non_finite → velocity_limiter"), "{stdout}");
 }
 
 #[test]

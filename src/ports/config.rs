@@ -92,6 +92,7 @@ struct RawPolicy {
     startup: StartupStrategy,
     head: HeadMode,
     backend: crate::ports::model::Backend,
+    precision: crate::ports::model::Precision,
 }
 
 #[derive(Debug, Deserialize)]
@@ -167,6 +168,8 @@ pub struct Config {
     pub head: HeadMode,
     /// The engine that runs the ONNX graphs (`policy.backend`).
     pub backend: crate::ports::model::Backend,
+    /// The weights that run (`policy.precision`): f32, or the models' int8 variant.
+    pub precision: crate::ports::model::Precision,
     pub guards: GuardsConfig,
     pub progress: ProgressConfig,
     pub recovery: RecoveryConfig,
@@ -206,6 +209,11 @@ impl serde::Serialize for RouteMap {
 }
 
 impl Config {
+    /// The engine the configured models run on (`policy.backend`, `policy.precision`).
+    pub fn engine(&self) -> crate::ports::model::Engine {
+        crate::ports::model::Engine { backend: self.backend, precision: self.precision }
+    }
+
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: path.to_path_buf(), source })?;
         Self::parse(&text, path)
@@ -310,6 +318,7 @@ impl Config {
             startup: raw.policy.startup,
             head: raw.policy.head,
             backend: raw.policy.backend,
+            precision: raw.policy.precision,
             guards,
             progress,
             recovery,

@@ -34,6 +34,8 @@ pub enum ModelError {
     Inference(#[from] InferenceError),
     #[error("ONNX file {path} cannot be run by the {backend} backend: {message}")]
     Backend { path: PathBuf, backend: &'static str, message: String },
+    #[error("model metadata {path}: its {precision} variant cannot be run by the {backend} backend: {message}")]
+    VariantBackend { path: PathBuf, precision: &'static str, backend: &'static str, message: String },
     #[error("model metadata {path} says \"trained\": false (random weights); refusing to drive with it (pass --allow-untrained for tests)")]
     Untrained { path: PathBuf },
 }
@@ -50,6 +52,34 @@ pub enum Backend {
 
 crate::core::named_enum!(Backend { Tract => "tract", Onnxruntime => "onnxruntime" });
 
+/// Which weights run (`policy.precision`): the f32 export, or its int8 variant (`variants.int8`
+/// in the same metadata file, made by `python -m e2enav_train.quantize`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Precision {
+    /// The trained f32 graphs (`onnx`).
+    #[default]
+    F32,
+    /// The int8 graphs of `variants.int8` (fewer weight bytes; onnxruntime only).
+    Int8,
+}
+
+crate::core::named_enum!(Precision { F32 => "f32", Int8 => "int8" });
+
+/// How a model's graphs run: the engine and the weights' precision.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Engine {
+    pub backend: Backend,
+    pub precision: Precision,
+}
+
+impl Engine {
+    /// The f32 graphs on `backend`.
+    pub fn f32(backend: Backend) -> Self {
+        Self { backend, precision: Precision::F32 }
+    }
+}
+
 #[derive(Debug, Clone, Deserialize)]
 pub struct TensorSpec {
     pub name: String,
@@ -65,6 +95,16 @@ pub struct OnnxSpec {
 }
 
 pub use crate::core::preprocess::{LidarSpec, Normalization};
+
+/// A reduced-precision variant of the graphs (`variants.<name>` in the metadata): the same roles
+/// and signatures as `onnx`, the backends that can run them, and their measured distance from f32.
+#[derive(Debug, Clone, Deserialize)]
+pub struct VariantSpec {
+    pub onnx: std::collections::BTreeMap<String, OnnxSpec>,
+    pub backends: Vec<Backend>,
+    #[serde(default)]
+    pub vs_f32: Option<serde_json::Value>,
+}
 
 #[derive(Debug, Clone, Copy, Deserialize)]
 pub struct RobotLimits {
@@ -92,6 +132,11 @@ pub struct ModelMeta {
     pub feature_size: Option<usize>,
     pub robot_limits: RobotLimits,
     pub training: Option<serde_json::Value>,
+    #[serde(default)]
+    pub variants: std::collections::BTreeMap<String, VariantSpec>,
+    /// The graphs `onnx` holds now: f32, or the int8 variant after [`ModelMeta::load_as`].
+    #[serde(skip)]
+    pub precision: Precision,
     #[serde(skip)]
     pub path: PathBuf,
 }
@@ -106,6 +151,45 @@ impl ModelMeta {
         m.path = path.to_path_buf();
         m.validate()?;
         Ok(m)
+    }
+
+    /// Read and validate a metadata file, with `onnx` holding the graphs `engine` runs: the
+    /// f32 ones, or those of `variants.int8`, refused if that variant is missing or its graphs
+    /// are not made for `engine.backend`.
+    pub fn load_as(path: &Path, engine: Engine) -> Result<Self, ModelError> {
+        let mut m = Self::load(path)?;
+        if engine.precision == Precision::F32 {
+            return Ok(m);
+        }
+        let name = engine.precision.name();
+        let Some(v) = m.variants.remove(name) else {
+            return Err(m.bad(format!("field `variants.{name}`: missing, and policy.precision = {name:?} needs it (make it with `python -m e2enav_train.quantize {} --data <dataset root>`, or set policy.precision = \"f32\")", m.path.display())));
+        };
+        if !v.backends.contains(&engine.backend) {
+            let names: Vec<&str> = v.backends.iter().map(|b| b.name()).collect();
+            return Err(ModelError::VariantBackend {
+                path: m.path.clone(),
+                precision: name,
+                backend: engine.backend.name(),
+                message: format!("its graphs run on {names:?} only (`variants.{name}.backends`; the int8 LSTM is onnxruntime's DynamicQuantizeLSTM): set policy.backend = \"onnxruntime\", or policy.precision = \"f32\""),
+            });
+        }
+        let roles: Vec<&String> = m.onnx.keys().filter(|r| m.required_roles().contains(&r.as_str())).collect();
+        for r in roles {
+            if !v.onnx.contains_key(r) {
+                return Err(m.bad(format!("field `variants.{name}.onnx.{r}`: missing (the {name} variant must hold every graph of a {:?} model)", m.kind)));
+            }
+        }
+        m.onnx = v.onnx;
+        m.precision = engine.precision;
+        Ok(m)
+    }
+
+    fn required_roles(&self) -> &'static [&'static str] {
+        match self.kind {
+            ModelKind::Cnn => &["model"],
+            ModelKind::CnnLstm => &["extractor", "head"],
+        }
     }
 
     fn bad(&self, message: String) -> ModelError {
@@ -132,10 +216,7 @@ impl ModelMeta {
         if stds.iter().any(|s| !(s.is_finite() && *s > 1e-9)) || means.iter().any(|m| !m.is_finite()) {
             return Err(self.bad(format!("field `normalization`: expected finite means and stds > 0, found {n:?}")));
         }
-        let roles: &[&str] = match self.kind {
-            ModelKind::Cnn => &["model"],
-            ModelKind::CnnLstm => &["extractor", "head"],
-        };
+        let roles = self.required_roles();
         for r in roles {
             if !self.onnx.contains_key(*r) {
                 return Err(self.bad(format!("field `onnx.{r}`: missing (a {:?} model needs {roles:?})", self.kind)));
@@ -315,12 +396,18 @@ pub fn load_cnn(meta_path: &Path) -> Result<CnnPolicy, ModelError> {
 
 /// [`load_cnn`] run by `backend`.
 pub fn load_cnn_with(meta_path: &Path, backend: Backend) -> Result<CnnPolicy, ModelError> {
-    let (policy, _) = load_cnn_with_meta(meta_path, backend)?;
+    load_cnn_on(meta_path, Engine::f32(backend))
+}
+
+/// [`load_cnn`] with the graphs `engine` says (backend and precision).
+pub fn load_cnn_on(meta_path: &Path, engine: Engine) -> Result<CnnPolicy, ModelError> {
+    let (policy, _) = load_cnn_with_meta(meta_path, engine)?;
     Ok(policy)
 }
 
-fn load_cnn_with_meta(meta_path: &Path, backend: Backend) -> Result<(CnnPolicy, ModelMeta), ModelError> {
-    let meta = ModelMeta::load(meta_path)?;
+fn load_cnn_with_meta(meta_path: &Path, engine: Engine) -> Result<(CnnPolicy, ModelMeta), ModelError> {
+    let backend = engine.backend;
+    let meta = ModelMeta::load_as(meta_path, engine)?;
     if meta.kind != ModelKind::Cnn {
         return Err(ModelError::Meta { path: meta.path.clone(), message: format!("field `kind`: expected \"cnn\", found {:?}", meta.kind) });
     }
@@ -338,7 +425,12 @@ pub fn load_cnn_lstm(meta_path: &Path, startup: StartupStrategy, cnn_meta: Optio
 /// [`load_cnn_lstm`] with the head run as `head` says ([`HeadMode::Split`] needs the
 /// `head_project` and `head_recurrent` graphs in the metadata), by `backend` (the CNN fallback too).
 pub fn load_cnn_lstm_with(meta_path: &Path, startup: StartupStrategy, cnn_meta: Option<&Path>, head: HeadMode, backend: Backend) -> Result<CnnLstmPolicy, ModelError> {
-    let (policy, _) = load_cnn_lstm_with_meta(meta_path, startup, cnn_meta, head, backend)?;
+    load_cnn_lstm_on(meta_path, startup, cnn_meta, head, Engine::f32(backend))
+}
+
+/// [`load_cnn_lstm_with`] with the graphs `engine` says; the CNN fallback runs on the same engine.
+pub fn load_cnn_lstm_on(meta_path: &Path, startup: StartupStrategy, cnn_meta: Option<&Path>, head: HeadMode, engine: Engine) -> Result<CnnLstmPolicy, ModelError> {
+    let (policy, _) = load_cnn_lstm_with_meta(meta_path, startup, cnn_meta, head, engine)?;
     Ok(policy)
 }
 
@@ -398,6 +490,22 @@ pub fn load_recurrent_weights(meta: &ModelMeta) -> Result<crate::core::lstm_head
     Ok(crate::core::lstm_head::RecurrentHeadWeights { w_hh_t: tensor("w_hh_t")?, w1: tensor("out.0.weight")?, b1: tensor("out.0.bias")?, w2: tensor("out.2.weight")?, b2: tensor("out.2.bias")?, leaky_slope })
 }
 
+/// Bytes of an ONNX file's initializers (its weights, as stored: f32, or int8 with their scales):
+/// what one run of the graph reads. For the benches' tables.
+pub fn initializer_bytes(path: &Path) -> Result<usize, ModelError> {
+    use tract_onnx::prelude::Framework;
+    let proto = tract_onnx::onnx().proto_model_for_path(path).map_err(|e| ModelError::Onnx { path: path.to_path_buf(), message: format!("cannot decode: {e}") })?;
+    let graph = proto.graph.as_ref().ok_or_else(|| ModelError::Onnx { path: path.to_path_buf(), message: "no graph".into() })?;
+    // TensorProto data types: 1 float (4 bytes), 2 uint8, 3 int8 (1), 6 int32 (4), 7 int64 (8).
+    let size = |t: &tract_onnx::pb::TensorProto| -> usize {
+        if !t.raw_data.is_empty() {
+            return t.raw_data.len();
+        }
+        t.float_data.len() * 4 + t.int32_data.len() * if t.data_type == 2 || t.data_type == 3 { 1 } else { 4 } + t.int64_data.len() * 8
+    };
+    Ok(graph.initializer.iter().map(size).sum())
+}
+
 /// The split head with its recurrent part in Rust; `head_project` runs on `backend`.
 fn load_native_split_head(meta: &ModelMeta, backend: Backend) -> Result<SplitHead, ModelError> {
     require_split_graphs(meta)?;
@@ -407,8 +515,15 @@ fn load_native_split_head(meta: &ModelMeta, backend: Backend) -> Result<SplitHea
     Ok(SplitHead { project, recurrent: Box::new(head), native: true })
 }
 
-fn load_cnn_lstm_with_meta(meta_path: &Path, startup: StartupStrategy, cnn_meta: Option<&Path>, head_mode: HeadMode, backend: Backend) -> Result<(CnnLstmPolicy, ModelMeta), ModelError> {
-    let meta = ModelMeta::load(meta_path)?;
+fn load_cnn_lstm_with_meta(meta_path: &Path, startup: StartupStrategy, cnn_meta: Option<&Path>, head_mode: HeadMode, engine: Engine) -> Result<(CnnLstmPolicy, ModelMeta), ModelError> {
+    let backend = engine.backend;
+    let meta = ModelMeta::load_as(meta_path, engine)?;
+    if meta.precision != Precision::F32 && head_mode != HeadMode::Full {
+        return Err(ModelError::Meta {
+            path: meta.path.clone(),
+            message: format!("policy.head = {:?} needs the split head's graphs, which the {} variant does not have: set policy.head = \"full\"", head_mode.name(), meta.precision.name()),
+        });
+    }
     if meta.kind != ModelKind::CnnLstm {
         return Err(ModelError::Meta { path: meta.path.clone(), message: format!("field `kind`: expected \"cnn_lstm\", found {:?}", meta.kind) });
     }
@@ -421,7 +536,7 @@ fn load_cnn_lstm_with_meta(meta_path: &Path, startup: StartupStrategy, cnn_meta:
     let extractor = load_network(&meta, "extractor", &[("lidar", &[1, BEAMS]), ("goal", &[1, 3])], ("features", &[1, FEATURES]), backend)?;
     let head = load_network(&meta, "head", &[("features", &[1, SEQ_LEN, FEATURES])], ("cmd", &[1, 2]), backend)?;
     let fallback = match (startup, cnn_meta) {
-        (StartupStrategy::CnnFallback, Some(p)) => Some(load_cnn_with(p, backend)?),
+        (StartupStrategy::CnnFallback, Some(p)) => Some(load_cnn_on(p, engine)?),
         (StartupStrategy::CnnFallback, None) => return Err(ModelError::Meta { path: meta.path.clone(), message: "start-up strategy `cnn_fallback` needs the CNN model (policy.cnn_model)".into() }),
         (StartupStrategy::RepeatFirst, _) => None,
     };
@@ -458,11 +573,11 @@ pub fn load_policy(cfg: &Config) -> Result<(Box<dyn Policy>, ScanGeometry), Mode
     let geometry = |meta: &ModelMeta| ScanGeometry { angle_min: meta.lidar.angle_min as f32, angle_increment: meta.lidar.angle_increment as f32 };
     match cfg.policy {
         PolicyKind::Cnn => {
-            let (p, meta) = load_cnn_with_meta(&cfg.cnn_model, cfg.backend)?;
+            let (p, meta) = load_cnn_with_meta(&cfg.cnn_model, cfg.engine())?;
             Ok((Box::new(p), geometry(&meta)))
         }
         PolicyKind::CnnLstm => {
-            let (p, meta) = load_cnn_lstm_with_meta(&cfg.cnn_lstm_model, cfg.startup, Some(&cfg.cnn_model), cfg.head, cfg.backend)?;
+            let (p, meta) = load_cnn_lstm_with_meta(&cfg.cnn_lstm_model, cfg.startup, Some(&cfg.cnn_model), cfg.head, cfg.engine())?;
             Ok((Box::new(p), geometry(&meta)))
         }
     }

@@ -20,12 +20,12 @@ pub fn check(cfg: &Config) -> Result<String, CheckError> {
     let mut r = String::new();
     let _ = writeln!(r, "namespace {:?}, {} Hz ({} clock, {} trigger), stale after {} ms, goals up to {} m", cfg.namespace, 1e9 / cfg.period_ns as f64, cfg.clock.name(), cfg.trigger.name(), cfg.stale_timeout_ns / 1_000_000, cfg.max_goal_distance_m);
     let policy = match cfg.policy {
-        PolicyKind::Cnn => format!("cnn (backend: {})", cfg.backend.name()),
-        PolicyKind::CnnLstm => format!("cnn_lstm (start-up: {}, head: {}, backend: {})", cfg.startup.name(), cfg.head.name(), cfg.backend.name()),
+        PolicyKind::Cnn => format!("cnn (backend: {}, precision: {})", cfg.backend.name(), cfg.precision.name()),
+        PolicyKind::CnnLstm => format!("cnn_lstm (start-up: {}, head: {}, backend: {}, precision: {})", cfg.startup.name(), cfg.head.name(), cfg.backend.name(), cfg.precision.name()),
     };
     let _ = writeln!(r, "policy {policy}");
     for path in configured_models(cfg) {
-        let meta = ModelMeta::load(path)?;
+        let meta = ModelMeta::load_as(path, cfg.engine())?;
         let _ = writeln!(r, "  {} ({:?}, {}):", path.display(), meta.kind, if meta.trained { "trained" } else { "UNTRAINED" });
         for (role, spec) in &meta.onnx {
             let inputs: Vec<String> = spec.inputs.iter().map(|t| format!("{} {:?}", t.name, t.shape)).collect();

@@ -441,6 +441,7 @@ pub struct EvalJob {
     pub startup: Option<crate::core::policy::StartupStrategy>,
     pub head: Option<crate::core::policy::HeadMode>,
     pub backend: Option<crate::ports::model::Backend>,
+    pub precision: Option<crate::ports::model::Precision>,
     pub out_dir: PathBuf,
     /// Sim + runtime pairs run side by side (episode shards).
     pub parallel: u64,
@@ -591,6 +592,9 @@ fn run_shard(job: &EvalJob, sim_bin: &Path, name: &str, first: u64, count: u64, 
             }
             if let Some(b) = job.backend {
                 c.args(["--backend", b.name()]);
+            }
+            if let Some(p) = job.precision {
+                c.args(["--precision", p.name()]);
             }
             c.arg("--summary").arg(job.out_dir.join(format!("{name}.runtime.json")));
             c.stdout(Stdio::null()).stderr(Stdio::piped());

@@ -1,0 +1,93 @@
+//! The int8 variants (`policy.precision = "int8"`, made by `python -m e2enav_train.quantize`)
+//! run on onnxruntime and stay within their stated bound of the f32 models, frame by frame over
+//! the 120 parity frames, through the whole deployed path; and the runtime drives closed-loop
+//! episodes with them. Needs onnxruntime's shared library, as `backend_onnxruntime.rs`.
+#![cfg(feature = "onnxruntime")]
+
+mod common;
+use common::*;
+
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use e2enav::core::policy::{Policy, StartupStrategy, HeadMode};
+use e2enav::ports::model::{Backend, Engine, Precision};
+use e2enav_msgs::wire::BEAMS;
+
+/// The bounds this variant is shipped with (README "int8 variants"), in robot units: the CNN-LSTM
+/// int8 path moved v by at most 0.0015 m/s and ω by 0.026 rad/s on 600 eval1 frames (the CNN: 0.008
+/// and 0.17); the bounds leave room for other frames.
+const LSTM_BOUND: (f32, f32) = (0.01, 0.06);
+const CNN_BOUND: (f32, f32) = (0.03, 0.30);
+
+const INT8: Engine = Engine { backend: Backend::Onnxruntime, precision: Precision::Int8 };
+const F32: Engine = Engine { backend: Backend::Onnxruntime, precision: Precision::F32 };
+
+fn frame(raw: &[f32]) -> [f32; BEAMS] {
+    raw.try_into().expect("360 ranges")
+}
+
+fn goal(g: &[f32]) -> [f64; 3] {
+    [g[0] as f64, g[1] as f64, g[2] as f64]
+}
+
+/// Both policies on the parity frames from a reset; the largest |Δv|, |Δω| and the mean |Δω|.
+fn distance(mut a: Box<dyn Policy>, mut b: Box<dyn Policy>, fixture: &str) -> (f32, f32, f32) {
+    let fx = load_json(fixture);
+    let (raw, goals) = (rows(&fx["raw_lidar"]), rows(&fx["goal_robot"]));
+    assert!(raw.len() >= 100, "{} frames", raw.len());
+    a.reset();
+    b.reset();
+    let (mut dv, mut dw, mut sum_w) = (0f32, 0f32, 0f32);
+    for i in 0..raw.len() {
+        a.prepare(&frame(&raw[i]), goal(&goals[i]));
+        b.prepare(&frame(&raw[i]), goal(&goals[i]));
+        let (x, y) = (a.infer().unwrap(), b.infer().unwrap());
+        assert!(y.v.is_finite() && y.w.is_finite(), "frame {i}: int8 command ({}, {})", y.v, y.w);
+        let (ev, ew) = ((x.v - y.v).abs() as f32, (x.w - y.w).abs() as f32);
+        dv = dv.max(ev);
+        dw = dw.max(ew);
+        sum_w += ew;
+    }
+    (dv, dw, sum_w / raw.len() as f32)
+}
+
+#[test]
+fn int8_variants_stay_within_their_bound_of_f32_over_120_frames() {
+    assert!(e2enav::ports::ort_backend::find_onnxruntime().is_some(), "onnxruntime's shared library not found: `pip install onnxruntime==1.32.0` or set ORT_DYLIB_PATH");
+    let lstm = |e| -> Box<dyn Policy> { Box::new(e2enav::ports::model::load_cnn_lstm_on(&repo().join("models/cnn_lstm.json"), StartupStrategy::RepeatFirst, None, HeadMode::Full, e).unwrap()) };
+    let (dv, dw, mean_w) = distance(lstm(F32), lstm(INT8), "models/fixtures/cnn_lstm_parity.json");
+    eprintln!("cnn_lstm int8 vs f32 over 120 frames: max |Δv| {dv:.2e} m/s, max |Δω| {dw:.2e} rad/s, mean |Δω| {mean_w:.2e}");
+    assert!(dv <= LSTM_BOUND.0 && dw <= LSTM_BOUND.1, "cnn_lstm int8: |Δv| {dv}, |Δω| {dw} beyond {LSTM_BOUND:?}");
+    // Not equal to f32 either: the int8 graphs really ran.
+    assert!(mean_w > 1e-5, "int8 commands equal f32's (mean |Δω| {mean_w}): was the variant loaded?");
+
+    let cnn = |e| -> Box<dyn Policy> { Box::new(e2enav::ports::model::load_cnn_on(&repo().join("models/cnn.json"), e).unwrap()) };
+    let (dv, dw, mean_w) = distance(cnn(F32), cnn(INT8), "models/fixtures/cnn_parity.json");
+    eprintln!("cnn int8 vs f32 over 120 frames: max |Δv| {dv:.2e} m/s, max |Δω| {dw:.2e} rad/s, mean |Δω| {mean_w:.2e}");
+    assert!(dv <= CNN_BOUND.0 && dw <= CNN_BOUND.1, "cnn int8: |Δv| {dv}, |Δω| {dw} beyond {CNN_BOUND:?}");
+    assert!(mean_w > 1e-5, "int8 commands equal f32's (mean |Δω| {mean_w})");
+}
+
+#[test]
+fn runtime_drives_closed_loop_episodes_with_the_int8_variant() {
+    let ns = unique_namespace("int8");
+    let dir = temp_dir("int8_episodes");
+    let mut rt = Command::new(workspace_bin("e2enav"));
+    rt.args(["run", "--config"]).arg(repo().join("config/runtime.toml")).args(["--namespace", &ns, "--clock", "lockstep", "--backend", "onnxruntime", "--precision", "int8"]).arg("--summary").arg(dir.join("summary.json"));
+    let mut rt = Reaped::new(rt.stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap());
+    let mut sim = Command::new(workspace_bin("sim_bridge"));
+    sim.args(["serve", "--world", "eval2", "--clock", "lockstep", "--namespace", &ns, "--seed", "5", "--time-limit", "30", "--episodes", "3", "--report"]).arg(dir.join("episodes.jsonl"));
+    let mut sim = Reaped::new(sim.stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap());
+    let ok = sim.wait_for(Duration::from_secs(240)).expect("sim_bridge finishes").success();
+    rt.interrupt();
+    let st = rt.wait_for(Duration::from_secs(10)).expect("runtime exits");
+    assert!(ok && st.success(), "sim ok {ok}, runtime {st:?}");
+    let eps = read_lines(&dir.join("episodes.jsonl"));
+    assert_eq!(eps.len(), 3);
+    for e in &eps {
+        assert_eq!(e["missed_commands"], 0, "every scan answered in lockstep: {e}");
+    }
+    let ok = eps.iter().filter(|e| e["outcome"] == "success").count();
+    assert!(ok >= 2, "the int8 CNN-LSTM reaches the goals of these eval2 episodes (tract f32 does): {ok}/3");
+}
