@@ -1,6 +1,8 @@
 //! Why a tick is slower in the real loop than in the back-to-back bench: the CNN-LSTM step
 //! measured after 200 ms of idle (the 5 Hz gap) with and without the remedies the runtime
-//! offers (prewarm run, CPU pinning + SCHED_FIFO). Prints a table of medians and tails.
+//! offers (prewarm run, CPU pinning + SCHED_FIFO), and per engine and precision (tract f32,
+//! onnxruntime f32 and int8: does the penalty follow the work or the weight bytes?). Prints
+//! tables of medians and tails.
 //! Run: `cargo bench --bench idle_gap` (about 90 s; FIFO rows need root or CAP_SYS_NICE).
 
 use std::path::PathBuf;
@@ -191,7 +193,10 @@ fn engines(repo: &std::path::Path, n: usize) -> Vec<(String, f64, Vec<f64>, Vec<
     let mut refs: Vec<&mut CnnLstmPolicy> = ps.iter_mut().collect();
     let warm = interleaved(&mut refs, Gap::None, 500);
     let idle = interleaved(&mut refs, Gap::Sleep, n);
-    engines.iter().zip(bytes).zip(warm.into_iter().zip(idle)).map(|(((name, _), b), (w, i))| (name.to_string(), b, w, i)).collect()
+    let pre = interleaved(&mut refs, Gap::Prewarm(Duration::from_millis(4)), n);
+    let mut rows: Vec<(String, f64, Vec<f64>, Vec<f64>)> = engines.iter().zip(bytes.iter()).zip(warm.iter().zip(idle)).map(|(((name, _), b), (w, i))| (name.to_string(), *b, w.clone(), i)).collect();
+    rows.extend(engines.iter().zip(bytes).zip(warm.into_iter().zip(pre)).map(|(((name, _), b), (w, i))| (format!("{name}, warm-up run 4 ms before"), b, w, i)));
+    rows
 }
 
 #[cfg(not(feature = "onnxruntime"))]

@@ -1,7 +1,9 @@
 //! tract (what the runtime ships) against onnxruntime on the same ONNX files, same inputs, same
 //! machine, one thread each, measured interleaved so that machine noise hits both alike; plus the
 //! models' FLOPs (`models/flops.json`, from `models/e2enav_train/flops.py`) against this core's
-//! measured FP32 FMA peak. Prints a table of medians, p99s and ratios.
+//! measured FP32 FMA peak. Prints a table of medians, p99s and ratios; then f32 against the int8
+//! variants (`policy.precision = "int8"`) per graph and per CNN-LSTM tick, with the weight bytes
+//! each run reads.
 //!
 //! onnxruntime runs through the runtime's own backend (`src/ports/ort_backend.rs`), loaded at run
 //! time (ort's `load-dynamic`) from `ORT_DYLIB_PATH` or the pip wheel (`pip install onnxruntime==1.32.0`); without it the bench says so and does nothing.

@@ -92,6 +92,9 @@ struct Overrides {
     /// mlockall the process (realtime.lock_memory).
     #[arg(long)]
     lock_memory: bool,
+    /// Warm-up run of the policy this many ms before the next scan is due (realtime.prewarm_lead_ms).
+    #[arg(long)]
+    prewarm_lead_ms: Option<f64>,
     /// Accept models whose metadata says `"trained": false` (random weights; tests only).
     #[arg(long)]
     allow_untrained: bool,
@@ -151,6 +154,11 @@ impl Overrides {
             c.realtime.fifo_priority = self.fifo_priority;
         }
         c.realtime.lock_memory |= self.lock_memory;
+        if let Some(ms) = self.prewarm_lead_ms {
+            let half = c.period_ns as f64 / 2e6;
+            anyhow::ensure!(ms.is_finite() && (0.0..=half).contains(&ms), "--prewarm-lead-ms {ms}: expected 0 (off) up to half the period, {half} ms");
+            c.prewarm_lead_ns = (ms * 1e6).round() as u64;
+        }
         c.allow_untrained |= self.allow_untrained;
         Ok(c)
     }
@@ -303,6 +311,9 @@ struct SoakArgs {
     /// Runtime: weights, "f32" or "int8" (default: the config's).
     #[arg(long)]
     precision: Option<e2enav::ports::model::Precision>,
+    /// Runtime: warm-up run of the policy this many ms before each scan is due (default: the config's).
+    #[arg(long)]
+    prewarm_lead_ms: Option<f64>,
     /// Pin sim_bridge to this CPU.
     #[arg(long)]
     sim_cpu: Option<usize>,
@@ -505,6 +516,9 @@ fn soak(a: SoakArgs) -> Result<()> {
     }
     if let Some(p) = a.precision {
         runtime_args.extend(["--precision".to_string(), p.name().to_string()]);
+    }
+    if let Some(ms) = a.prewarm_lead_ms {
+        runtime_args.extend(["--prewarm-lead-ms".to_string(), ms.to_string()]);
     }
     let layout = e2enav::tools::soak::SoakLayout { runtime_args, sim_cpu: a.sim_cpu, stress_cpu: a.stress_cpu, stress_mib: a.stress_mib };
     let r = e2enav::tools::soak::soak(&sim_bin, &config_path(&a.config)?, &a.world, a.duration, &a.out, policy, limits, layout, &|n| bar.inc(n))?;

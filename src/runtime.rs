@@ -123,22 +123,42 @@ fn control_loop(cfg: &Config, controller: &mut Controller, ports: &mut dyn LoopP
     let mut last_scan_seq = 0u64;
     let mut last_scan_wall = 0u64;
     let mut tick_no = 0u64;
+    // Warm-up run `prewarm_lead_ns` before the next scan is due (one period after the last one):
+    // real time and scan-triggered only; none before the first scan.
+    let prewarm_ns = match (cfg.trigger, cfg.clock) {
+        (Trigger::Scan, ClockKind::Realtime) => cfg.prewarm_lead_ns,
+        _ => 0,
+    };
+    let mut warmed = true;
+    let mut prewarmed_tick = false;
     while !stop.load(Ordering::Relaxed) {
-        // Wait for a scan or the deadline, whichever comes first.
+        // Wait for a scan or the deadline, whichever comes first (and wake for the warm-up run).
         let deadline = ticker.next_deadline();
         let now = wall.now_ns();
-        if deadline > now {
+        let warm_at = (prewarm_ns > 0 && !warmed).then(|| (last_scan_wall + cfg.period_ns).saturating_sub(prewarm_ns));
+        let until = warm_at.filter(|at| *at > now).map_or(deadline, |at| at.min(deadline));
+        if until > now {
             match cfg.trigger {
                 Trigger::Scan => {
-                    ports.wait_scan(Duration::from_nanos((deadline - now).min(50_000_000)))?;
+                    ports.wait_scan(Duration::from_nanos((until - now).min(50_000_000)))?;
                 }
-                Trigger::Deadline => std::thread::sleep(Duration::from_nanos(deadline - now)),
+                Trigger::Deadline => std::thread::sleep(Duration::from_nanos(until - now)),
             }
         }
         let wake = wall.now_ns();
         ports.receive(&mut state.inputs)?;
         let inputs = state.inputs;
         let new_scan = inputs.scan.is_some_and(|s| s.seq != last_scan_seq);
+        // The warm-up run, when its time came and no new scan is waiting (one that comes during
+        // it waits at most the run).
+        if let Some(at) = warm_at {
+            if !new_scan && wake >= at && wake < deadline {
+                warmed = true;
+                // A failed warm-up only costs its time: the real run reports its own error.
+                prewarmed_tick = controller.policy.warm().is_ok();
+                continue;
+            }
+        }
         let due = wake >= ticker.next_deadline();
         let (trigger, deadline_ns, lateness) = match cfg.trigger {
             Trigger::Scan if new_scan => {
@@ -167,7 +187,9 @@ fn control_loop(cfg: &Config, controller: &mut Controller, ports: &mut dyn LoopP
         if new_scan {
             last_scan_seq = inputs.scan.map_or(0, |s| s.seq);
             last_scan_wall = wake;
+            warmed = false;
         }
+        let prewarmed = std::mem::take(&mut prewarmed_tick);
         // The control time base: wall clock, or the simulator's time in lockstep (the newest
         // scan's stamp, advanced by the wall time since it arrived so a dead sim goes stale).
         let now = match cfg.clock {
@@ -211,6 +233,7 @@ fn control_loop(cfg: &Config, controller: &mut Controller, ports: &mut dyn LoopP
                 _ => 0,
             },
             plan_ns: r.plan_ns,
+            prewarmed,
             policy_goal: r.policy_goal,
             policy_goal_odom: r.policy_goal_odom,
             policy_v: r.policy.map_or(0.0, |p| p.0),
@@ -353,5 +376,87 @@ mod tests {
         let first = ports.1[0];
         assert_eq!(first.status, CommandStatus::Stale as u32);
         assert_eq!(first.scan_seq, 41, "the stale command answers the scan that triggered it");
+    }
+
+    use crate::core::clock::ManualClock;
+    use std::cell::RefCell;
+    use std::rc::Rc;
+
+    /// Ports on a manual clock: a scan every 200 ms (the first at 200 ms); waiting moves the
+    /// clock to the next scan or to the timeout, whichever comes first. Stops after `scans`.
+    struct Timed {
+        clock: Rc<ManualClock>,
+        next_scan: u64,
+        seq: u64,
+        scans: u64,
+        stop: Rc<AtomicBool>,
+    }
+    impl LoopPorts for Timed {
+        fn wait_scan(&mut self, timeout: Duration) -> Result<bool, RuntimeError> {
+            let now = self.clock.now_ns();
+            let until = now + timeout.as_nanos() as u64;
+            self.clock.set(until.min(self.next_scan).max(now));
+            Ok(self.next_scan <= until)
+        }
+        fn receive(&mut self, inputs: &mut Inputs) -> Result<(), RuntimeError> {
+            if self.clock.now_ns() >= self.next_scan {
+                self.seq += 1;
+                inputs.scan = Some(LaserScan { seq: self.seq, stamp_ns: self.next_scan, ranges: [2.0; BEAMS], ..LaserScan::default() });
+                inputs.odom = Some(Odometry { stamp_ns: self.next_scan, seq: self.seq, ..Odometry::default() });
+                inputs.goal = Some(Goal { stamp_ns: 0, id: 1, x: 2.0, y: 0.0, theta: 0.0 });
+                self.next_scan += 200_000_000;
+                if self.seq >= self.scans {
+                    self.stop.store(true, Ordering::Relaxed);
+                }
+            }
+            Ok(())
+        }
+        fn publish(&mut self, _: VelocityCommand) -> Result<(), RuntimeError> {
+            Ok(())
+        }
+    }
+
+    /// A constant policy that notes the clock at each warm-up run.
+    struct Warmed(Rc<ManualClock>, Rc<RefCell<Vec<u64>>>);
+    impl Policy for Warmed {
+        fn name(&self) -> &'static str {
+            "warmed"
+        }
+        fn reset(&mut self) {}
+        fn prepare(&mut self, _: &[f32; BEAMS], _: [f64; 3]) {}
+        fn infer(&mut self) -> Result<PolicyOutput, InferenceError> {
+            Ok(PolicyOutput { v: 0.1, w: 0.0, source: Source::Cnn })
+        }
+        fn warm(&mut self) -> Result<(), InferenceError> {
+            self.1.borrow_mut().push(self.0.now_ns());
+            Ok(())
+        }
+    }
+
+    /// The clock at each warm-up run of a loop over 6 scans (200 ms apart) with `lead_ms`.
+    fn warm_times(clock_kind: ClockKind, lead_ms: u64) -> Vec<u64> {
+        let mut cfg = Config::load(&crate::ports::config::default_config_path().unwrap()).unwrap();
+        cfg.clock = clock_kind;
+        cfg.trigger = Trigger::Scan;
+        cfg.prewarm_lead_ns = lead_ms * 1_000_000;
+        let clock = Rc::new(ManualClock::new(1));
+        let seen = Rc::new(RefCell::new(Vec::new()));
+        let geometry = ScanGeometry { angle_min: 0.0, angle_increment: core::f32::consts::TAU / BEAMS as f32 };
+        let mut controller = Controller::new(Box::new(Warmed(clock.clone(), seen.clone())), cfg.guards.clone(), cfg.stale_timeout_ns, cfg.max_goal_distance_m, geometry);
+        let stop = Rc::new(AtomicBool::new(false));
+        let mut ports = Timed { clock: clock.clone(), next_scan: 200_000_000, seq: 0, scans: 6, stop: stop.clone() };
+        run_with_ports(&cfg, &mut controller, &mut ports, &*clock, &stop, TelemetrySink::start(None, None).unwrap(), None).unwrap();
+        let v = seen.borrow().clone();
+        v
+    }
+
+    #[test]
+    fn the_warm_up_run_comes_its_lead_before_each_due_scan_and_only_in_real_time() {
+        // After each of the first 5 scans (200, 400, … ms), one warm-up run 10 ms before the next.
+        let t = warm_times(ClockKind::Realtime, 10);
+        assert_eq!(t, (1..=5u64).map(|k| k * 200_000_000 + 190_000_000).collect::<Vec<_>>());
+        // Off, and never in lockstep (the simulator waits for the command anyway).
+        assert!(warm_times(ClockKind::Realtime, 0).is_empty());
+        assert!(warm_times(ClockKind::Lockstep, 10).is_empty());
     }
 }

@@ -81,6 +81,8 @@ struct RawRealtime {
     lock_memory: bool,
     /// PM QoS wake-up latency bound in µs while the runtime runs (0 = CPUs poll when idle); -1 = off.
     cpu_dma_latency_us: i64,
+    /// A warm-up run of the policy this long before the next scan is due; 0 = off.
+    prewarm_lead_ms: f64,
 }
 
 #[derive(Debug, Deserialize)]
@@ -182,6 +184,9 @@ pub struct Config {
     pub recording: Option<PathBuf>,
     pub print_summary: bool,
     pub realtime: crate::ports::realtime::RealtimeSettings,
+    /// Warm-up run of the policy this long before the next scan is due (real time, scan
+    /// trigger; `realtime.prewarm_lead_ms`); 0 = off.
+    pub prewarm_lead_ns: u64,
     /// Accept model metadata with `"trained": false` (random weights). Only from the command
     /// line (`--allow-untrained`), never from a config file, so a robot cannot drive on an
     /// untrained export by accident.
@@ -304,6 +309,10 @@ impl Config {
             us @ 0..=1_000_000 => Some(us as u32),
             us => return Err(ConfigError::Invalid { path: path.to_path_buf(), key: "realtime.cpu_dma_latency_us".into(), value: us.to_string(), expected: "-1 (off) or a bound in [0, 1000000] µs".into() }),
         };
+        let prewarm_ms = r.prewarm_lead_ms;
+        if !(prewarm_ms.is_finite() && (0.0..=1e3 / rate / 2.0).contains(&prewarm_ms)) {
+            return Err(ConfigError::Invalid { path: path.to_path_buf(), key: "realtime.prewarm_lead_ms".into(), value: prewarm_ms.to_string(), expected: format!("0 (off) up to half the period, {} ms", 1e3 / rate / 2.0) });
+        }
         let opt_path = |s: &str| (!s.is_empty()).then(|| base.join(s));
         Ok(Self {
             namespace: raw.namespace,
@@ -330,6 +339,7 @@ impl Config {
             recording: opt_path(&raw.telemetry.recording),
             print_summary: raw.telemetry.print_summary,
             realtime: crate::ports::realtime::RealtimeSettings { cpu, fifo_priority, lock_memory: r.lock_memory, cpu_dma_latency_us },
+            prewarm_lead_ns: (prewarm_ms * 1e6).round() as u64,
             allow_untrained: false,
         })
     }
@@ -379,6 +389,10 @@ mod tests {
         assert!(e.contains("transformer") && e.contains("cnn_lstm"), "{e}");
         let e = Config::parse(&shipped().replace("stale_timeout_s = 0.5", "stale_timeout_s = nan"), p).unwrap_err().to_string();
         assert!(e.contains("stale_timeout_s") && e.contains("NaN"), "{e}");
+        let e = Config::parse(&shipped().replace("prewarm_lead_ms = 0.0", "prewarm_lead_ms = 150.0"), p).unwrap_err().to_string();
+        assert!(e.contains("realtime.prewarm_lead_ms") && e.contains("150") && e.contains("100 ms"), "{e}");
+        let e = Config::parse(&shipped().replace("precision = \"f32\"", "precision = \"int4\""), p).unwrap_err().to_string();
+        assert!(e.contains("int4") && e.contains("int8"), "{e}");
         let e = Config::parse(&shipped().replace("fifo_priority = 0", "fifo_priority = 150"), p).unwrap_err().to_string();
         assert!(e.contains("realtime.fifo_priority") && e.contains("150") && e.contains("[1, 99]"), "{e}");
         let e = Config::parse(&shipped().replace("cpu = -1", "cpu = 4096"), p).unwrap_err().to_string();

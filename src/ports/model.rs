@@ -174,9 +174,8 @@ impl ModelMeta {
                 message: format!("its graphs run on {names:?} only (`variants.{name}.backends`; the int8 LSTM is onnxruntime's DynamicQuantizeLSTM): set policy.backend = \"onnxruntime\", or policy.precision = \"f32\""),
             });
         }
-        let roles: Vec<&String> = m.onnx.keys().filter(|r| m.required_roles().contains(&r.as_str())).collect();
-        for r in roles {
-            if !v.onnx.contains_key(r) {
+        for r in m.required_roles() {
+            if !v.onnx.contains_key(*r) {
                 return Err(m.bad(format!("field `variants.{name}.onnx.{r}`: missing (the {name} variant must hold every graph of a {:?} model)", m.kind)));
             }
         }

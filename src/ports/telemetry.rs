@@ -40,6 +40,8 @@ pub struct TickRecord {
     pub scan_to_cmd_ns: u64,
     /// Planning time of a route plan that arrived this tick (0: none).
     pub plan_ns: u64,
+    /// A warm-up run of the policy preceded this tick (`realtime.prewarm_lead_ms`).
+    pub prewarmed: bool,
     /// The goal the policy got, robot frame (the route layer's subgoal, or the goal).
     pub policy_goal: [f64; 3],
     /// The same in the odom frame (`e2enav_msgs::files::SubgoalLine`).
@@ -270,6 +272,7 @@ mod tests {
             compute_ns: 1,
             scan_to_cmd_ns: 0,
             plan_ns: 0,
+            prewarmed: false,
             policy_goal: [0.0; 3],
             policy_goal_odom: [1.5, -2.0, 0.25],
             policy_v: 0.0,
