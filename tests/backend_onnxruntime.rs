@@ -8,8 +8,6 @@
 mod common;
 use common::*;
 
-use std::process::{Command, Stdio};
-use std::time::Duration;
 
 use e2enav::core::policy::{HeadMode, Policy, StartupStrategy, FEATURES, SEQ_LEN};
 use e2enav::ports::model::Backend;
@@ -62,33 +60,11 @@ fn onnxruntime_backend_matches_pytorch_on_both_models_and_both_heads() {
     }
 }
 
-/// Lockstep episodes on eval2 with the runtime on `backend`: (successes, episodes).
-fn episodes_with(backend: &str) -> (usize, usize) {
-    let ns = unique_namespace(&format!("ort_{backend}"));
-    let dir = temp_dir(&format!("backend_{backend}"));
-    let mut rt = Command::new(workspace_bin("e2enav"));
-    rt.args(["run", "--config"]).arg(repo().join("config/runtime.toml")).args(["--namespace", &ns, "--clock", "lockstep", "--backend", backend]);
-    let mut rt = Reaped::new(rt.stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap());
-    let mut sim = Command::new(workspace_bin("sim_bridge"));
-    sim.args(["serve", "--world", "eval2", "--clock", "lockstep", "--namespace", &ns, "--seed", "5", "--time-limit", "30", "--episodes", "3", "--report"]).arg(dir.join("episodes.jsonl"));
-    let mut sim = Reaped::new(sim.stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap());
-    let ok = sim.wait_for(Duration::from_secs(240)).expect("sim_bridge finishes").success();
-    rt.interrupt();
-    let st = rt.wait_for(Duration::from_secs(10)).expect("runtime exits");
-    assert!(ok && st.success(), "{backend}: sim ok {ok}, runtime {st:?}");
-    let eps = read_lines(&dir.join("episodes.jsonl"));
-    for e in &eps {
-        assert_eq!(e["missed_commands"], 0, "{backend}: every scan answered in lockstep: {e}");
-    }
-    (eps.iter().filter(|e| e["outcome"] == "success").count(), eps.len())
-}
-
 #[test]
 fn runtime_drives_closed_loop_episodes_on_onnxruntime_as_on_tract() {
     ensure_onnxruntime();
-    let (ort_ok, ort_n) = episodes_with("onnxruntime");
-    let (tract_ok, tract_n) = episodes_with("tract");
-    assert_eq!((ort_n, tract_n), (3, 3));
+    let ort_ok = successes(&eval2_lockstep_episodes("ort_onnxruntime", &["--backend", "onnxruntime"]));
+    let tract_ok = successes(&eval2_lockstep_episodes("ort_tract", &["--backend", "tract"]));
     assert!(tract_ok >= 2, "tract reaches the goals of these eval2 episodes: {tract_ok}/3");
     // The engines differ by float rounding only: the same episodes end the same way (one may flip).
     assert!(ort_ok + 1 >= tract_ok, "onnxruntime {ort_ok}/3 vs tract {tract_ok}/3");

@@ -7,9 +7,6 @@
 mod common;
 use common::*;
 
-use std::process::{Command, Stdio};
-use std::time::Duration;
-
 use e2enav::core::policy::{Policy, StartupStrategy, HeadMode};
 use e2enav::ports::model::{Backend, Engine, Precision};
 use e2enav_msgs::wire::BEAMS;
@@ -71,23 +68,7 @@ fn int8_variants_stay_within_their_bound_of_f32_over_120_frames() {
 
 #[test]
 fn runtime_drives_closed_loop_episodes_with_the_int8_variant() {
-    let ns = unique_namespace("int8");
-    let dir = temp_dir("int8_episodes");
-    let mut rt = Command::new(workspace_bin("e2enav"));
-    rt.args(["run", "--config"]).arg(repo().join("config/runtime.toml")).args(["--namespace", &ns, "--clock", "lockstep", "--backend", "onnxruntime", "--precision", "int8"]).arg("--summary").arg(dir.join("summary.json"));
-    let mut rt = Reaped::new(rt.stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap());
-    let mut sim = Command::new(workspace_bin("sim_bridge"));
-    sim.args(["serve", "--world", "eval2", "--clock", "lockstep", "--namespace", &ns, "--seed", "5", "--time-limit", "30", "--episodes", "3", "--report"]).arg(dir.join("episodes.jsonl"));
-    let mut sim = Reaped::new(sim.stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap());
-    let ok = sim.wait_for(Duration::from_secs(240)).expect("sim_bridge finishes").success();
-    rt.interrupt();
-    let st = rt.wait_for(Duration::from_secs(10)).expect("runtime exits");
-    assert!(ok && st.success(), "sim ok {ok}, runtime {st:?}");
-    let eps = read_lines(&dir.join("episodes.jsonl"));
-    assert_eq!(eps.len(), 3);
-    for e in &eps {
-        assert_eq!(e["missed_commands"], 0, "every scan answered in lockstep: {e}");
-    }
-    let ok = eps.iter().filter(|e| e["outcome"] == "success").count();
+    let eps = eval2_lockstep_episodes("int8", &["--backend", "onnxruntime", "--precision", "int8"]);
+    let ok = successes(&eps);
     assert!(ok >= 2, "the int8 CNN-LSTM reaches the goals of these eval2 episodes (tract f32 does): {ok}/3");
 }

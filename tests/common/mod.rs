@@ -69,3 +69,34 @@ pub fn read_lines(p: &Path) -> Vec<serde_json::Value> {
     }
     e2enav_msgs::files::read_json_lines(p).unwrap_or_else(|e| panic!("{e}"))
 }
+
+/// Three seeded lockstep episodes on eval2 (30 s limit each) with the runtime started as
+/// `e2enav run --config config/runtime.toml --clock lockstep` plus `runtime_args`; both processes
+/// must exit cleanly and every scan be answered. Returns the episode reports.
+pub fn eval2_lockstep_episodes(tag: &str, runtime_args: &[&str]) -> Vec<serde_json::Value> {
+    use std::process::{Command, Stdio};
+    use std::time::Duration;
+    let ns = unique_namespace(tag);
+    let dir = temp_dir(&format!("episodes_{tag}"));
+    let mut rt = Command::new(workspace_bin("e2enav"));
+    rt.args(["run", "--config"]).arg(repo().join("config/runtime.toml")).args(["--namespace", &ns, "--clock", "lockstep"]).args(runtime_args);
+    let mut rt = Reaped::new(rt.stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap());
+    let mut sim = Command::new(workspace_bin("sim_bridge"));
+    sim.args(["serve", "--world", "eval2", "--clock", "lockstep", "--namespace", &ns, "--seed", "5", "--time-limit", "30", "--episodes", "3", "--report"]).arg(dir.join("episodes.jsonl"));
+    let mut sim = Reaped::new(sim.stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap());
+    let ok = sim.wait_for(Duration::from_secs(240)).expect("sim_bridge finishes").success();
+    rt.interrupt();
+    let st = rt.wait_for(Duration::from_secs(10)).expect("runtime exits");
+    assert!(ok && st.success(), "{runtime_args:?}: sim ok {ok}, runtime {st:?}");
+    let eps = read_lines(&dir.join("episodes.jsonl"));
+    assert_eq!(eps.len(), 3, "{runtime_args:?}: {eps:?}");
+    for e in &eps {
+        assert_eq!(e["missed_commands"], 0, "{runtime_args:?}: every scan answered in lockstep: {e}");
+    }
+    eps
+}
+
+/// Episodes among `eps` that ended in success.
+pub fn successes(eps: &[serde_json::Value]) -> usize {
+    eps.iter().filter(|e| e["outcome"] == "success").count()
+}
