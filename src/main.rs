@@ -155,9 +155,7 @@ impl Overrides {
         }
         c.realtime.lock_memory |= self.lock_memory;
         if let Some(ms) = self.prewarm_lead_ms {
-            let half = c.period_ns as f64 / 2e6;
-            anyhow::ensure!(ms.is_finite() && (0.0..=half).contains(&ms), "--prewarm-lead-ms {ms}: expected 0 (off) up to half the period, {half} ms");
-            c.prewarm_lead_ns = (ms * 1e6).round() as u64;
+            c.prewarm_lead_ns = e2enav::ports::config::prewarm_lead_ns(ms, c.period_ns).map_err(|expected| anyhow::anyhow!("--prewarm-lead-ms {ms}: expected {expected}"))?;
         }
         c.allow_untrained |= self.allow_untrained;
         Ok(c)

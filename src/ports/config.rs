@@ -213,6 +213,16 @@ impl serde::Serialize for RouteMap {
     }
 }
 
+/// `realtime.prewarm_lead_ms` in ns, checked: 0 (off) up to half of `period_ns`; else what was expected.
+pub fn prewarm_lead_ns(ms: f64, period_ns: u64) -> Result<u64, String> {
+    let half_ms = period_ns as f64 / 2e6;
+    if ms.is_finite() && (0.0..=half_ms).contains(&ms) {
+        Ok((ms * 1e6).round() as u64)
+    } else {
+        Err(format!("0 (off) up to half the period, {half_ms} ms"))
+    }
+}
+
 impl Config {
     /// The engine the configured models run on (`policy.backend`, `policy.precision`).
     pub fn engine(&self) -> crate::ports::model::Engine {
@@ -309,14 +319,12 @@ impl Config {
             us @ 0..=1_000_000 => Some(us as u32),
             us => return Err(ConfigError::Invalid { path: path.to_path_buf(), key: "realtime.cpu_dma_latency_us".into(), value: us.to_string(), expected: "-1 (off) or a bound in [0, 1000000] µs".into() }),
         };
-        let prewarm_ms = r.prewarm_lead_ms;
-        if !(prewarm_ms.is_finite() && (0.0..=1e3 / rate / 2.0).contains(&prewarm_ms)) {
-            return Err(ConfigError::Invalid { path: path.to_path_buf(), key: "realtime.prewarm_lead_ms".into(), value: prewarm_ms.to_string(), expected: format!("0 (off) up to half the period, {} ms", 1e3 / rate / 2.0) });
-        }
+        let period_ns = (1e9 / rate).round() as u64;
+        let prewarm_lead_ns = prewarm_lead_ns(r.prewarm_lead_ms, period_ns).map_err(|expected| ConfigError::Invalid { path: path.to_path_buf(), key: "realtime.prewarm_lead_ms".into(), value: r.prewarm_lead_ms.to_string(), expected })?;
         let opt_path = |s: &str| (!s.is_empty()).then(|| base.join(s));
         Ok(Self {
             namespace: raw.namespace,
-            period_ns: (1e9 / rate).round() as u64,
+            period_ns,
             clock: raw.clock,
             trigger: raw.trigger,
             stale_timeout_ns: (stale * 1e9) as u64,
@@ -339,7 +347,7 @@ impl Config {
             recording: opt_path(&raw.telemetry.recording),
             print_summary: raw.telemetry.print_summary,
             realtime: crate::ports::realtime::RealtimeSettings { cpu, fifo_priority, lock_memory: r.lock_memory, cpu_dma_latency_us },
-            prewarm_lead_ns: (prewarm_ms * 1e6).round() as u64,
+            prewarm_lead_ns,
             allow_untrained: false,
         })
     }

@@ -97,13 +97,12 @@ pub struct OnnxSpec {
 pub use crate::core::preprocess::{LidarSpec, Normalization};
 
 /// A reduced-precision variant of the graphs (`variants.<name>` in the metadata): the same roles
-/// and signatures as `onnx`, the backends that can run them, and their measured distance from f32.
+/// and signatures as `onnx`, and the backends that can run them (its other fields, how it was made
+/// and its measured distance from f32, are for people).
 #[derive(Debug, Clone, Deserialize)]
 pub struct VariantSpec {
     pub onnx: std::collections::BTreeMap<String, OnnxSpec>,
     pub backends: Vec<Backend>,
-    #[serde(default)]
-    pub vs_f32: Option<serde_json::Value>,
 }
 
 #[derive(Debug, Clone, Copy, Deserialize)]
