@@ -202,8 +202,9 @@ struct EvalArgs {
     /// Write all metrics (with one row per episode) as JSON.
     #[arg(long)]
     json: Option<PathBuf>,
-    /// Sim + runtime pairs per job, each on a shard of the episodes (results are identical
-    /// to a serial run; 0 = one per CPU).
+    /// Sim + runtime pairs at once: a job's episodes are split into up to this many shards,
+    /// and jobs with fewer episodes run side by side (results are identical to a serial run;
+    /// 0 = one per CPU).
     #[arg(long, default_value_t = 0)]
     parallel: u64,
     /// Learned policies drive with the route layer (local subgoals along a planned path).
@@ -384,12 +385,11 @@ fn eval(a: EvalArgs) -> Result<()> {
     }
     let bar = ProgressBar::new(jobs.len() as u64 * a.episodes);
     bar.set_style(ProgressStyle::with_template("{msg:<24} [{bar:40}] {pos}/{len} episodes, eta {eta}").expect("valid template").progress_chars("=> "));
-    let mut all = Vec::new();
-    for job in &jobs {
-        bar.set_message(format!("{} {}", job.policy.name(), job.world));
-        let m = e2enav::tools::eval::run_job(job, &sim_bin, &|n| bar.inc(n)).with_context(|| format!("evaluating {} on {}", job.policy.name(), job.world))?;
-        all.push(m);
-    }
+    let started = |job: &e2enav::tools::eval::EvalJob| bar.set_message(format!("{} {}", job.policy.name(), job.world));
+    let mut all = e2enav::tools::eval::run_jobs(&jobs, &sim_bin, &started, &|n| bar.inc(n)).map_err(|(i, e)| match jobs.get(i) {
+        Some(job) => anyhow::Error::from(e).context(format!("evaluating {} on {}", job.policy.name(), job.world)),
+        None => anyhow::Error::from(e),
+    })?;
     bar.finish_and_clear();
     let per_world = all.len();
     if worlds.len() > 1 {
@@ -568,7 +568,7 @@ fn run(cli: Cli) -> Result<()> {
             let (policy, geometry) = e2enav::runtime::load_policy(&cfg)?;
             // The route layer (if on) plans inline here, as in a lockstep run.
             let inline = Config { clock: ClockKind::Lockstep, ..cfg.clone() };
-            let mut c = e2enav::runtime::with_route(e2enav::core::control::Controller::new(policy, cfg.guards.clone(), cfg.stale_timeout_ns, cfg.max_goal_distance_m, geometry).with_progress(cfg.progress).with_recovery(cfg.recovery), &inline)?;
+            let mut c = e2enav::runtime::with_route(e2enav::core::control::Controller::new(policy, cfg.guards.clone(), cfg.stale_timeout_ns, cfg.max_goal_distance_m, geometry).with_progress(cfg.progress).with_recovery(cfg.recovery).with_rotation_shim(cfg.rotation_shim), &inline)?;
             let r = e2enav::ports::record::replay(&samples, &mut c);
             println!("replayed {} ticks from {}: {} commands differ", r.ticks, recording.display(), r.mismatches);
             if let Some((tick, got, want)) = r.first_mismatch {

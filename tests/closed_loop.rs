@@ -116,3 +116,67 @@ fn sharded_evaluation_equals_serial() {
     }
     assert_eq!(rows[0], rows[1], "sharded rows differ from the serial run");
 }
+
+/// Jobs with fewer episodes than `--parallel` run side by side (a BARN-like set is hundreds of
+/// one-episode jobs); every cell's rows, and their order, must equal a serial run's.
+#[test]
+fn side_by_side_jobs_equal_serial() {
+    let dir = temp_dir("side_by_side");
+    let mut cells = Vec::new();
+    for parallel in ["1", "4"] {
+        let out = dir.join(format!("p{parallel}"));
+        let st = Command::new(workspace_bin("e2enav"))
+            .args(["eval", "--policies", "cnn,cnn_lstm", "--worlds", "eval1,eval2", "--episodes", "2", "--seed", "5", "--parallel", parallel, "--out"])
+            .arg(&out)
+            .current_dir(repo())
+            .env("E2ENAV_SIM_BRIDGE", workspace_bin("sim_bridge"))
+            .stdout(Stdio::null())
+            .status()
+            .unwrap();
+        assert!(st.success(), "eval --parallel {parallel} failed: {st}");
+        let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("eval.json")).unwrap()).unwrap();
+        let per_cell: Vec<(String, String, serde_json::Value)> = m.as_array().unwrap().iter().map(|c| (c["policy"].to_string(), c["world"].to_string(), c["rows"].clone())).collect();
+        // 2 policies × 2 worlds, then one merged row per policy.
+        assert_eq!(per_cell.len(), 6, "{per_cell:?}");
+        assert!(per_cell[..4].iter().all(|(_, _, r)| r.as_array().unwrap().len() == 2));
+        cells.push(per_cell);
+    }
+    assert_eq!(cells[0], cells[1], "rows of jobs run side by side differ from the serial run");
+}
+
+/// A runtime that cannot start (here: its config names model files that do not exist) fails
+/// the evaluation with the runtime's own error; before, the simulator waited for its commands
+/// forever.
+#[test]
+fn eval_fails_when_the_runtime_exits_early() {
+    let dir = temp_dir("runtime_exits");
+    let text = std::fs::read_to_string(repo().join("config/runtime.toml")).unwrap().replace("\"../models/", "\"no_such_dir/");
+    let cfg = dir.join("broken.toml");
+    std::fs::write(&cfg, text).unwrap();
+    let mut child = Command::new(workspace_bin("e2enav"))
+        .args(["eval", "--config"])
+        .arg(&cfg)
+        .args(["--policies", "cnn_lstm", "--worlds", "eval2", "--episodes", "1", "--seed", "1", "--parallel", "1", "--out"])
+        .arg(dir.join("out"))
+        .current_dir(repo())
+        .env("E2ENAV_SIM_BRIDGE", workspace_bin("sim_bridge"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t0 = std::time::Instant::now();
+    let status = loop {
+        if let Some(st) = child.try_wait().unwrap() {
+            break st;
+        }
+        if t0.elapsed() > Duration::from_secs(120) {
+            let _ = child.kill();
+            panic!("eval still running 120 s after its runtime could not start");
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    let mut err = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
+    assert!(!status.success(), "{err}");
+    assert!(err.contains("e2enav run") && err.contains("no_such_dir"), "the runtime's error is passed on: {err}");
+}

@@ -547,6 +547,57 @@ pub fn run_job(job: &EvalJob, sim_bin: &Path, on_episode: &(dyn Fn(u64) + Sync))
     Ok(metrics(job.policy.name(), job.guards, &world, rows, status_counts(&steps), wall))
 }
 
+/// How many jobs run at once: a job uses `min(parallel, episodes)` sim + runtime pairs, and
+/// the rest of the `parallel` budget goes to further jobs (a BARN-like set is 300 jobs of one
+/// episode each, which one at a time would leave all but one core idle).
+pub fn concurrent_jobs(parallel: u64, episodes: u64) -> usize {
+    let per_job = parallel.clamp(1, episodes.max(1));
+    (parallel.max(1) / per_job).max(1) as usize
+}
+
+/// Run `jobs` through [`run_job`], [`concurrent_jobs`] at a time; the metrics come back in
+/// job order (each job is deterministic on its own, so the order of completion changes
+/// nothing but the wall time). After a failure no further job starts; the first failure in
+/// job order is returned.
+pub fn run_jobs(jobs: &[EvalJob], sim_bin: &Path, on_start: &(dyn Fn(&EvalJob) + Sync), on_episode: &(dyn Fn(u64) + Sync)) -> Result<Vec<Metrics>, (usize, EvalError)> {
+    use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+    let workers = jobs.first().map_or(1, |j| concurrent_jobs(j.parallel, j.episodes)).min(jobs.len().max(1));
+    let next = AtomicUsize::new(0);
+    let failed = AtomicBool::new(false);
+    let results: Vec<std::sync::Mutex<Option<Result<Metrics, EvalError>>>> = jobs.iter().map(|_| std::sync::Mutex::new(None)).collect();
+    std::thread::scope(|s| {
+        for _ in 0..workers {
+            s.spawn(|| loop {
+                if failed.load(Ordering::Relaxed) {
+                    break;
+                }
+                let i = next.fetch_add(1, Ordering::Relaxed);
+                let Some(job) = jobs.get(i) else { break };
+                on_start(job);
+                let r = run_job(job, sim_bin, on_episode);
+                if r.is_err() {
+                    failed.store(true, Ordering::Relaxed);
+                }
+                *results[i].lock().unwrap_or_else(|e| e.into_inner()) = Some(r);
+            });
+        }
+    });
+    let mut out = Vec::with_capacity(jobs.len());
+    for (i, r) in results.into_iter().enumerate() {
+        match r.into_inner().unwrap_or_else(|e| e.into_inner()) {
+            Some(Ok(m)) => out.push(m),
+            Some(Err(e)) => return Err((i, e)),
+            // Not started because another job failed; that job's error is returned below.
+            None => continue,
+        }
+    }
+    match out.len() == jobs.len() {
+        true => Ok(out),
+        // A job is skipped only after another failed, so this is not reached.
+        false => Err((jobs.len(), EvalError::Failed { what: "evaluation".into(), detail: "jobs were skipped without a failure".into() })),
+    }
+}
+
 fn write_jsonl<T: Serialize>(path: &Path, items: &[T]) -> Result<(), EvalError> {
     let err = |e: String| EvalError::Read { path: path.to_path_buf(), message: e };
     let mut w = std::io::BufWriter::new(std::fs::File::create(path).map_err(|e| err(e.to_string()))?);
@@ -612,10 +663,24 @@ fn run_shard(job: &EvalJob, sim_bin: &Path, name: &str, first: u64, count: u64, 
     sim.args(["--trace-expert-episodes", &e2enav_msgs::files::TRACE_EXPERT_EPISODES.to_string(), "--trace-expert-steps", &STARTUP_STEPS.to_string()]);
     sim.stdout(Stdio::null()).stderr(Stdio::piped());
     let mut sim = Reaped::spawn(&mut sim, "sim_bridge serve")?;
+    let mut runtime = runtime;
     let mut seen = 0u64;
     let status = loop {
         if let Some(st) = sim.child().try_wait().map_err(|e| EvalError::Failed { what: "sim_bridge".into(), detail: e.to_string() })? {
             break st;
+        }
+        // A runtime that exits before the simulator is done (a bad config, a model that will
+        // not load) would leave the simulator waiting for commands forever: fail the job with
+        // what the runtime said.
+        if let Some(rt) = runtime.as_mut() {
+            if let Some(st) = rt.child().try_wait().map_err(|e| EvalError::Failed { what: "e2enav run".into(), detail: e.to_string() })? {
+                let mut err = String::new();
+                if let Some(mut e) = rt.child().stderr.take() {
+                    use std::io::Read;
+                    let _ = e.read_to_string(&mut err);
+                }
+                return Err(EvalError::Failed { what: format!("e2enav run for {name}"), detail: format!("exited ({st}) before the simulator finished: {}", err.trim()) });
+            }
         }
         let n = std::fs::read_to_string(&report).map(|s| s.lines().count() as u64).unwrap_or(0);
         if n > seen {
@@ -668,6 +733,18 @@ pub fn command_table(label: &str, trace: &[TraceStep], episode: u64, max_rows: u
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
+
+    #[test]
+    fn the_parallel_budget_goes_to_shards_first_then_to_jobs() {
+        // 250 episodes per job: both pairs on one job's shards, one job at a time.
+        assert_eq!(concurrent_jobs(2, 250), 1);
+        // One episode per job (BARN-like sets): one pair per job, two jobs at once.
+        assert_eq!(concurrent_jobs(2, 1), 2);
+        assert_eq!(concurrent_jobs(4, 2), 2);
+        assert_eq!(concurrent_jobs(5, 2), 2);
+        assert_eq!(concurrent_jobs(1, 1), 1);
+        assert_eq!(concurrent_jobs(0, 0), 1);
+    }
 
     /// An episode report for tests (also `eval_report`'s): outcome, time, path and reference length.
     pub(crate) fn row(outcome: &str, t: f64, p: f64, l: f64) -> EpisodeReport {
