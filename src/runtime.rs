@@ -75,7 +75,7 @@ pub fn with_route(controller: Controller, cfg: &Config) -> std::io::Result<Contr
 /// when an error ended the loop) and telemetry flushed.
 pub fn run(cfg: &Config, stop: &AtomicBool) -> Result<Summary, RuntimeError> {
     let (policy, geometry) = load_policy(cfg)?;
-    let mut controller = with_route(Controller::new(policy, cfg.guards.clone(), cfg.stale_timeout_ns, cfg.max_goal_distance_m, geometry).with_progress(cfg.progress).with_recovery(cfg.recovery), cfg)?;
+    let mut controller = with_route(Controller::new(policy, cfg.guards.clone(), cfg.stale_timeout_ns, cfg.max_goal_distance_m, geometry).with_progress(cfg.progress).with_recovery(cfg.recovery).with_rotation_shim(cfg.rotation_shim), cfg)?;
     let node = wire::create_node(&format!("e2enav_{}", std::process::id()))?;
     let ns = cfg.namespace.as_str();
     let _owner = wire::claim_namespace(&node, ns)?;

@@ -137,11 +137,14 @@ pub enum CommandStatus {
     Failed = 14,
     /// The back-up recovery after a stall: reversing straight back, the corridor behind clear.
     BackingUp = 15,
+    /// With the route layer: the subgoal lies far off the heading, so the robot turns to it in
+    /// place before the policy drives again (the rotation shim).
+    RotatingToPath = 16,
 }
 
 impl CommandStatus {
     /// All statuses, in code order (for tables and telemetry).
-    pub const ALL: [CommandStatus; 16] = [
+    pub const ALL: [CommandStatus; 17] = [
         Self::Policy,
         Self::Limited,
         Self::AligningToGoal,
@@ -158,6 +161,7 @@ impl CommandStatus {
         Self::TtcStop,
         Self::Failed,
         Self::BackingUp,
+        Self::RotatingToPath,
     ];
 
     /// Decode a wire code; `None` for a code this build does not know.
@@ -184,6 +188,7 @@ impl CommandStatus {
             Self::TtcStop => "ttc_stop",
             Self::Failed => "failed",
             Self::BackingUp => "backing_up",
+            Self::RotatingToPath => "rotating_to_path",
         }
     }
 }

@@ -492,7 +492,7 @@ fn level(status: Option<CommandStatus>) -> u8 {
     use CommandStatus as S;
     match status {
         None => DiagnosticStatus::STALE,
-        Some(S::Policy | S::Limited | S::AligningToGoal | S::GoalReached | S::NoGoal | S::Shutdown | S::Expert) => DiagnosticStatus::OK,
+        Some(S::Policy | S::Limited | S::AligningToGoal | S::GoalReached | S::NoGoal | S::Shutdown | S::Expert | S::RotatingToPath) => DiagnosticStatus::OK,
         Some(S::Stale | S::CollisionStop | S::TtcStop | S::Escape | S::BackingUp | S::Failed) => DiagnosticStatus::WARN,
         Some(S::NonFinite | S::BadInput | S::Fault) => DiagnosticStatus::ERROR,
     }

@@ -6,6 +6,7 @@ use crate::core::guards::{GuardInput, GuardPipeline, GuardsConfig};
 use crate::core::policy::{Policy, Source};
 use crate::core::progress::{Progress, ProgressChecker, ProgressConfig};
 use crate::core::recovery::{BackUp, RecoveryConfig, RecoveryStep};
+use crate::core::rotation_shim::{RotationShim, RotationShimConfig};
 use crate::core::route::subgoal::ScanView;
 use crate::core::route::{PlannerPort, RouteLayer};
 use e2enav_msgs::frames::goal_in_robot_frame;
@@ -71,11 +72,13 @@ pub struct Controller {
     route: Option<(RouteLayer, Box<dyn PlannerPort>)>,
     recovery_cfg: RecoveryConfig,
     backup: BackUp,
+    shim_cfg: RotationShimConfig,
+    shim: RotationShim,
 }
 
 impl Controller {
     pub fn new(policy: Box<dyn Policy>, guards: GuardsConfig, stale_ns: u64, max_goal_distance: f64, geometry: ScanGeometry) -> Self {
-        Self { policy, guards: GuardPipeline::new(guards), progress_cfg: ProgressConfig::default(), progress: ProgressChecker::default(), stalls: 0, failed_goals: 0, route: None, recovery_cfg: RecoveryConfig::default(), backup: BackUp::default(), stale_ns, max_goal_distance, geometry, goal_id: 0, bad_scans: 0, bad_goals: 0, policy_errors: 0 }
+        Self { policy, guards: GuardPipeline::new(guards), progress_cfg: ProgressConfig::default(), progress: ProgressChecker::default(), stalls: 0, failed_goals: 0, route: None, recovery_cfg: RecoveryConfig::default(), backup: BackUp::default(), shim_cfg: RotationShimConfig::default(), shim: RotationShim::default(), stale_ns, max_goal_distance, geometry, goal_id: 0, bad_scans: 0, bad_goals: 0, policy_errors: 0 }
     }
 
     fn stop(&mut self, status: CommandStatus, base: TickResult) -> TickResult {
@@ -113,6 +116,7 @@ impl Controller {
             self.guards.reset();
             self.progress.reset();
             self.backup.reset();
+            self.shim.reset();
             if let Some((route, _)) = self.route.as_mut() {
                 route.reset();
             }
@@ -164,6 +168,7 @@ impl Controller {
                 Progress::Stalled { .. } => {
                     self.stalls += 1;
                     self.policy.reset();
+                    self.shim.reset();
                     self.backup.start(&self.recovery_cfg, now_ns, (odom.x, odom.y));
                     if let Some((route, _)) = self.route.as_mut() {
                         route.replan_soon();
@@ -233,11 +238,19 @@ impl Controller {
             }
         };
         r.policy = Some((pv, pw));
-        let g = self.guards.apply(pv, pw, &guard_input);
+        // With the route layer, a subgoal far off the heading is turned to in place first (the
+        // policy still saw this frame, so its window of past frames stays whole).
+        let shim_w = if self.route.is_some() { self.shim.step(&self.shim_cfg, policy_goal, self.guards.config().goal_checker.xy_tolerance) } else { None };
+        let (cv, cw) = shim_w.map_or((pv, pw), |w| (0.0, w));
+        let g = self.guards.apply(cv, cw, &guard_input);
         r.guard_ns = clock.now_ns() - t2;
         r.v = g.v;
         r.w = g.w;
-        r.status = g.status;
+        r.status = match g.status {
+            // The guards passed (or only limited) the shim's turn: say who turned.
+            CommandStatus::Policy | CommandStatus::Limited if shim_w.is_some() => CommandStatus::RotatingToPath,
+            s => s,
+        };
         r.changed_by = g.changed_by;
         r
     }
@@ -257,6 +270,17 @@ impl Controller {
 
     pub fn progress(&self) -> &ProgressConfig {
         &self.progress_cfg
+    }
+
+    /// Use these rotation-shim settings (the default: off; it acts only with the route layer).
+    pub fn with_rotation_shim(mut self, cfg: RotationShimConfig) -> Self {
+        self.shim_cfg = cfg;
+        self
+    }
+
+    /// Times the rotation shim engaged.
+    pub fn shim_engagements(&self) -> u64 {
+        self.shim.engaged
     }
 
     /// Use these recovery settings (the default: no back-up).
@@ -402,5 +426,43 @@ mod tests {
         }
         assert_eq!(c.backups(), 1);
         assert!(!seen.contains(&CommandStatus::BackingUp), "{seen:?}");
+    }
+
+    /// With the route layer and the shim on, a goal behind the robot is first turned to in
+    /// place (v = 0, turning towards it, status `rotating_to_path`); with the shim off the
+    /// policy's command goes out. Without the route layer the shim never acts.
+    #[test]
+    fn the_rotation_shim_turns_to_a_subgoal_behind_the_robot_first() {
+        let geometry = ScanGeometry { angle_min: 0.0, angle_increment: std::f32::consts::TAU / BEAMS as f32 };
+        let route_cfg = crate::core::route::RouteConfig { enabled: true, ..crate::core::route::RouteConfig::default() };
+        let controller = |shim: bool, route: bool| {
+            let resets = Rc::new(Cell::new(0));
+            let c = Controller::new(Box::new(Forward(resets)), GuardsConfig::default(), S, 50.0, geometry)
+                .with_rotation_shim(RotationShimConfig { enabled: shim, ..RotationShimConfig::default() });
+            if route {
+                c.with_route(RouteLayer::new(route_cfg, None), Box::new(crate::core::route::InlinePlanner::new(route_cfg, None)))
+            } else {
+                c
+            }
+        };
+        let clock = ManualClock::new(0);
+        let behind = |t: u64| {
+            let mut i = inputs(t, 0.0);
+            i.goal = Some(Goal { stamp_ns: 0, id: 1, x: -3.0, y: 0.4, theta: 0.0 });
+            i
+        };
+        let mut on = controller(true, true);
+        let r = on.tick(S / 5, &behind(S / 5), &clock);
+        assert_eq!(r.status, CommandStatus::RotatingToPath, "{r:?}");
+        assert_eq!(r.v, 0.0);
+        assert!(r.w > 0.0, "turns left, towards the goal behind-left: {r:?}");
+        assert_eq!(on.shim_engagements(), 1);
+        for (shim, route) in [(false, true), (true, false)] {
+            let mut c = controller(shim, route);
+            let r = c.tick(S / 5, &behind(S / 5), &clock);
+            assert_ne!(r.status, CommandStatus::RotatingToPath, "shim {shim}, route {route}: {r:?}");
+            assert!(r.v > 0.0, "the policy's forward command goes out: {r:?}");
+            assert_eq!(c.shim_engagements(), 0);
+        }
     }
 }

@@ -5,7 +5,8 @@
 //! [`lstm_head`]) and pass the command through the guard
 //! stages ([`guards`]); [`progress`] stops a robot that no longer gets anywhere, after
 //! [`recovery`] has backed it out of each stall; [`route`] turns a goal beyond the
-//! lidar's view into local subgoals along a planned path. [`clock`] defines time as a trait, so tests and the lockstep simulator
+//! lidar's view into local subgoals along a planned path, and [`rotation_shim`] turns the robot
+//! in place to a subgoal far off its heading before the policy drives there. [`clock`] defines time as a trait, so tests and the lockstep simulator
 //! drive the loop with a manual clock.
 
 pub mod clock;
@@ -16,6 +17,7 @@ pub mod policy;
 pub mod preprocess;
 pub mod progress;
 pub mod recovery;
+pub mod rotation_shim;
 pub mod route;
 pub mod window;
 

@@ -65,6 +65,7 @@ struct RawConfig {
     guards: RawGuards,
     progress_checker: RawProgress,
     recovery: RawRecovery,
+    rotation_shim: RawRotationShim,
     route: RawRoute,
     limits: RawLimits,
     telemetry: RawTelemetry,
@@ -111,6 +112,15 @@ struct RawProgress {
 struct RawRecovery {
     backup_distance_m: f64,
     backup_speed: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawRotationShim {
+    enabled: bool,
+    engage_rad: f64,
+    release_rad: f64,
+    w: f64,
 }
 
 #[derive(Debug, Deserialize)]
@@ -175,6 +185,7 @@ pub struct Config {
     pub guards: GuardsConfig,
     pub progress: ProgressConfig,
     pub recovery: RecoveryConfig,
+    pub rotation_shim: crate::core::rotation_shim::RotationShimConfig,
     pub route: RouteConfig,
     /// The route layer's prior map (`route.map`, `--route-map`), loaded with the config.
     pub route_map: Option<RouteMap>,
@@ -275,6 +286,16 @@ impl Config {
             backup_distance: check("recovery.backup_distance_m", raw.recovery.backup_distance_m, 0.0, 1.0, "m (0 = no back-up)")?,
             backup_speed: check("recovery.backup_speed", raw.recovery.backup_speed, 0.01, 0.22, "m/s (the burger reverses at most 0.22 m/s)")?,
         };
+        let rs = &raw.rotation_shim;
+        let rotation_shim = crate::core::rotation_shim::RotationShimConfig {
+            enabled: rs.enabled,
+            engage_rad: check("rotation_shim.engage_rad", rs.engage_rad, 0.1, std::f64::consts::PI, "rad")?,
+            release_rad: check("rotation_shim.release_rad", rs.release_rad, 0.0, std::f64::consts::PI, "rad")?,
+            w: check("rotation_shim.w", rs.w, 0.1, raw.limits.w_max, "rad/s (at most limits.w_max)")?,
+        };
+        if rotation_shim.release_rad >= rotation_shim.engage_rad {
+            return Err(ConfigError::Invalid { path: path.to_path_buf(), key: "rotation_shim.release_rad".into(), value: rotation_shim.release_rad.to_string(), expected: format!("less than rotation_shim.engage_rad ({})", rotation_shim.engage_rad) });
+        }
         let ro = &raw.route;
         let resolution_m = check("route.resolution_m", ro.resolution_m, 0.01, 0.5, "m")?;
         let route = RouteConfig {
@@ -339,6 +360,7 @@ impl Config {
             guards,
             progress,
             recovery,
+            rotation_shim,
             route,
             route_map,
             telemetry_records: opt_path(&raw.telemetry.records),
@@ -415,6 +437,12 @@ mod tests {
         assert!(e.contains("recovery.backup_distance_m") && e.contains("-0.2"), "{e}");
         let c = Config::parse(&shipped().replace("backup_distance_m = 0.0", "backup_distance_m = 0.15"), p).unwrap();
         assert_eq!((c.recovery.backup_distance, c.recovery.backup_speed, c.recovery.enabled()), (0.15, 0.1, true));
+        let e = Config::parse(&shipped().replace("release_rad = 0.35", "release_rad = 1.5"), p).unwrap_err().to_string();
+        assert!(e.contains("rotation_shim.release_rad") && e.contains("1.5") && e.contains("less than rotation_shim.engage_rad (1.2)"), "{e}");
+        let e = Config::parse(&shipped().replace("\nw = 1.2", "\nw = 3.5"), p).unwrap_err().to_string();
+        assert!(e.contains("rotation_shim.w") && e.contains("3.5") && e.contains("limits.w_max"), "{e}");
+        let c = Config::parse(&shipped().replacen("enabled = false               # off: on the BARN", "enabled = true # on: on the BARN", 1), p).unwrap();
+        assert!(c.rotation_shim.enabled);
     }
 
     #[test]
@@ -423,6 +451,8 @@ mod tests {
         assert_eq!(c.progress, ProgressConfig::default());
         assert_eq!(c.recovery, RecoveryConfig::default());
         assert!(!c.recovery.enabled(), "the back-up is shipped off (README: measured no gain)");
+        assert_eq!(c.rotation_shim, crate::core::rotation_shim::RotationShimConfig::default());
+        assert!(!c.rotation_shim.enabled, "the rotation shim is shipped off (README: it lost BARN-like tune worlds)");
     }
 
     #[test]

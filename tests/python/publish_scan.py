@@ -75,7 +75,7 @@ for _t, _size, _offsets in [(LaserScan, 1480, [0, 8, 16, 20, 24, 28, 32, 36, 40]
     assert ctypes.sizeof(_t) == _size and [getattr(_t, f[0]).offset for f in _t._fields_] == _offsets, _t
 
 STATUS = ["policy", "limited", "aligning", "goal_reached", "collision_stop", "stale", "non_finite", "no_goal",
-          "bad_input", "shutdown", "expert", "escape", "fault", "ttc_stop", "failed", "backing_up"]
+          "bad_input", "shutdown", "expert", "escape", "fault", "ttc_stop", "failed", "backing_up", "rotating_to_path"]
 # The contract's settings (README, "Services and their settings"), used when this script is first.
 HISTORY = {"scan": 0, "odom": 0, "goal": 1, "cmd_vel": 0}
 MAX_PUBLISHERS, MAX_SUBSCRIBERS, MAX_NOTIFIERS, MAX_LISTENERS = 4, 8, 4, 4
