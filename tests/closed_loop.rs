@@ -91,6 +91,23 @@ fn sigterm_also_stops_cleanly() {
     assert!(dir.join("summary.json").exists());
 }
 
+/// `e2enav eval <args> --parallel <parallel> --out <out>` from the repository root; its
+/// `eval.json` (one object per cell).
+fn eval_json(args: &[&str], parallel: &str, out: &std::path::Path) -> serde_json::Value {
+    let st = Command::new(workspace_bin("e2enav"))
+        .arg("eval")
+        .args(args)
+        .args(["--parallel", parallel, "--out"])
+        .arg(out)
+        .current_dir(repo())
+        .env("E2ENAV_SIM_BRIDGE", workspace_bin("sim_bridge"))
+        .stdout(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(st.success(), "eval {args:?} --parallel {parallel} failed: {st}");
+    serde_json::from_str(&std::fs::read_to_string(out.join("eval.json")).unwrap()).unwrap()
+}
+
 /// `e2enav eval --parallel 3` splits the episodes over three sim + runtime pairs; the rows
 /// must equal a serial run's exactly (episodes are deterministic per index, the runtime resets
 /// per goal and the sim's start-up handshake makes a fresh runtime's first step like any other).
@@ -99,17 +116,7 @@ fn sharded_evaluation_equals_serial() {
     let dir = temp_dir("shards");
     let mut rows = Vec::new();
     for parallel in ["1", "3"] {
-        let out = dir.join(format!("p{parallel}"));
-        let st = Command::new(workspace_bin("e2enav"))
-            .args(["eval", "--policies", "cnn_lstm", "--worlds", "eval2", "--episodes", "6", "--seed", "3", "--parallel", parallel, "--out"])
-            .arg(&out)
-            .current_dir(repo())
-            .env("E2ENAV_SIM_BRIDGE", workspace_bin("sim_bridge"))
-            .stdout(Stdio::null())
-            .status()
-            .unwrap();
-        assert!(st.success(), "eval --parallel {parallel} failed: {st}");
-        let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("eval.json")).unwrap()).unwrap();
+        let m = eval_json(&["--policies", "cnn_lstm", "--worlds", "eval2", "--episodes", "6", "--seed", "3"], parallel, &dir.join(format!("p{parallel}")));
         let r = m[0]["rows"].clone();
         assert_eq!(r.as_array().unwrap().len(), 6);
         rows.push(r);
@@ -124,17 +131,7 @@ fn side_by_side_jobs_equal_serial() {
     let dir = temp_dir("side_by_side");
     let mut cells = Vec::new();
     for parallel in ["1", "4"] {
-        let out = dir.join(format!("p{parallel}"));
-        let st = Command::new(workspace_bin("e2enav"))
-            .args(["eval", "--policies", "cnn,cnn_lstm", "--worlds", "eval1,eval2", "--episodes", "2", "--seed", "5", "--parallel", parallel, "--out"])
-            .arg(&out)
-            .current_dir(repo())
-            .env("E2ENAV_SIM_BRIDGE", workspace_bin("sim_bridge"))
-            .stdout(Stdio::null())
-            .status()
-            .unwrap();
-        assert!(st.success(), "eval --parallel {parallel} failed: {st}");
-        let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("eval.json")).unwrap()).unwrap();
+        let m = eval_json(&["--policies", "cnn,cnn_lstm", "--worlds", "eval1,eval2", "--episodes", "2", "--seed", "5"], parallel, &dir.join(format!("p{parallel}")));
         let per_cell: Vec<(String, String, serde_json::Value)> = m.as_array().unwrap().iter().map(|c| (c["policy"].to_string(), c["world"].to_string(), c["rows"].clone())).collect();
         // 2 policies × 2 worlds, then one merged row per policy.
         assert_eq!(per_cell.len(), 6, "{per_cell:?}");

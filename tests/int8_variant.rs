@@ -49,9 +49,27 @@ fn distance(mut a: Box<dyn Policy>, mut b: Box<dyn Policy>, fixture: &str) -> (f
     (dv, dw, sum_w / raw.len() as f32)
 }
 
+/// On a CPU without VNNI the int8 variants are refused, naming the file, the missing
+/// instructions and what to set (their outputs there were measured outside the bound).
+#[test]
+fn int8_variants_are_refused_on_cpus_they_were_not_validated_on() {
+    let e = e2enav::ports::model::load_cnn_on(&repo().join("models/cnn.json"), INT8).err();
+    match e2enav::ports::model::cpu_has_int8_dot_product() {
+        true => assert!(e.is_none(), "refused on a VNNI CPU: {e:?}"),
+        false => {
+            let e = e.expect("refused without VNNI").to_string();
+            assert!(e.contains("cnn.json") && e.contains("VNNI") && e.contains("policy.precision = \"f32\""), "{e}");
+        }
+    }
+}
+
 #[test]
 fn int8_variants_stay_within_their_bound_of_f32_over_120_frames() {
     assert!(e2enav::ports::ort_backend::find_onnxruntime().is_some(), "onnxruntime's shared library not found: `pip install onnxruntime==1.32.0` or set ORT_DYLIB_PATH");
+    if !e2enav::ports::model::cpu_has_int8_dot_product() {
+        // Refused here (the test above); the bound holds where the variants load.
+        return;
+    }
     let lstm = |e| -> Box<dyn Policy> { Box::new(e2enav::ports::model::load_cnn_lstm_on(&repo().join("models/cnn_lstm.json"), StartupStrategy::RepeatFirst, None, HeadMode::Full, e).unwrap()) };
     let (dv, dw, mean_w) = distance(lstm(F32), lstm(INT8), "models/fixtures/cnn_lstm_parity.json");
     eprintln!("cnn_lstm int8 vs f32 over 120 frames: max |Δv| {dv:.2e} m/s, max |Δω| {dw:.2e} rad/s, mean |Δω| {mean_w:.2e}");
@@ -68,6 +86,9 @@ fn int8_variants_stay_within_their_bound_of_f32_over_120_frames() {
 
 #[test]
 fn runtime_drives_closed_loop_episodes_with_the_int8_variant() {
+    if !e2enav::ports::model::cpu_has_int8_dot_product() {
+        return; // refused on this CPU: int8_variants_are_refused_on_cpus_they_were_not_validated_on
+    }
     let eps = eval2_lockstep_episodes("int8", &["--backend", "onnxruntime", "--precision", "int8"]);
     let ok = successes(&eps);
     assert!(ok >= 2, "the int8 CNN-LSTM reaches the goals of these eval2 episodes (tract f32 does): {ok}/3");

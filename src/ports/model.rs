@@ -36,8 +36,25 @@ pub enum ModelError {
     Backend { path: PathBuf, backend: &'static str, message: String },
     #[error("model metadata {path}: its {precision} variant cannot be run by the {backend} backend: {message}")]
     VariantBackend { path: PathBuf, precision: &'static str, backend: &'static str, message: String },
+    #[error("model metadata {path}: its {precision} variant is not validated on this CPU: {message}")]
+    VariantCpu { path: PathBuf, precision: &'static str, message: String },
     #[error("model metadata {path} says \"trained\": false (random weights); refusing to drive with it (pass --allow-untrained for tests)")]
     Untrained { path: PathBuf },
+}
+
+/// Whether this CPU has the int8 dot-product instructions the int8 variants were validated with
+/// (x86: VNNI). Without them onnxruntime's u8 x s8 matmuls go through 16-bit intermediate sums
+/// that saturate (measured: CNN-LSTM |Δω| 0.17 rad/s vs 0.011 with VNNI, same files and frames).
+/// Other architectures are not validated either.
+pub fn cpu_has_int8_dot_product() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx512vnni") || std::arch::is_x86_feature_detected!("avxvnni")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
 }
 
 /// Which engine runs the ONNX graphs (`policy.backend`).
@@ -177,6 +194,13 @@ impl ModelMeta {
             if !v.onnx.contains_key(*r) {
                 return Err(m.bad(format!("field `variants.{name}.onnx.{r}`: missing (the {name} variant must hold every graph of a {:?} model)", m.kind)));
             }
+        }
+        if engine.precision == Precision::Int8 && !cpu_has_int8_dot_product() {
+            return Err(ModelError::VariantCpu {
+                path: m.path.clone(),
+                precision: name,
+                message: "it was validated on x86 CPUs with VNNI (avx512_vnni or avx_vnni), which this one lacks; without it onnxruntime's u8 x s8 kernels saturate in 16 bits and the CNN-LSTM's int8 commands were measured 0.17 rad/s off f32 (bound 0.06): set policy.precision = \"f32\"".into(),
+            });
         }
         m.onnx = v.onnx;
         m.precision = engine.precision;
