@@ -587,15 +587,22 @@ pub fn run_jobs(jobs: &[EvalJob], sim_bin: &Path, on_start: &(dyn Fn(&EvalJob) +
         match r.into_inner().unwrap_or_else(|e| e.into_inner()) {
             Some(Ok(m)) => out.push(m),
             Some(Err(e)) => return Err((i, e)),
-            // Not started because another job failed; that job's error is returned below.
-            None => continue,
+            // Not started: another job failed, and its error is returned from its own entry.
+            None => {}
         }
     }
-    match out.len() == jobs.len() {
-        true => Ok(out),
-        // A job is skipped only after another failed, so this is not reached.
-        false => Err((jobs.len(), EvalError::Failed { what: "evaluation".into(), detail: "jobs were skipped without a failure".into() })),
+    Ok(out)
+}
+
+/// What a child wrote to its (piped) stderr, once it has exited.
+fn stderr_of(child: &mut Reaped) -> String {
+    let mut err = String::new();
+    if let Some(mut e) = child.child().stderr.take() {
+        use std::io::Read;
+        // A read error leaves what was read: the message is only for the operator.
+        let _ = e.read_to_string(&mut err);
     }
+    err.trim().to_string()
 }
 
 fn write_jsonl<T: Serialize>(path: &Path, items: &[T]) -> Result<(), EvalError> {
@@ -674,12 +681,7 @@ fn run_shard(job: &EvalJob, sim_bin: &Path, name: &str, first: u64, count: u64, 
         // what the runtime said.
         if let Some(rt) = runtime.as_mut() {
             if let Some(st) = rt.child().try_wait().map_err(|e| EvalError::Failed { what: "e2enav run".into(), detail: e.to_string() })? {
-                let mut err = String::new();
-                if let Some(mut e) = rt.child().stderr.take() {
-                    use std::io::Read;
-                    let _ = e.read_to_string(&mut err);
-                }
-                return Err(EvalError::Failed { what: format!("e2enav run for {name}"), detail: format!("exited ({st}) before the simulator finished: {}", err.trim()) });
+                return Err(EvalError::Failed { what: format!("e2enav run for {name}"), detail: format!("exited ({st}) before the simulator finished: {}", stderr_of(rt)) });
             }
         }
         let n = std::fs::read_to_string(&report).map(|s| s.lines().count() as u64).unwrap_or(0);
@@ -690,12 +692,7 @@ fn run_shard(job: &EvalJob, sim_bin: &Path, name: &str, first: u64, count: u64, 
         std::thread::sleep(Duration::from_millis(50));
     };
     if !status.success() {
-        let mut err = String::new();
-        if let Some(mut e) = sim.child().stderr.take() {
-            use std::io::Read;
-            let _ = e.read_to_string(&mut err);
-        }
-        return Err(EvalError::Failed { what: format!("sim_bridge for {name}"), detail: format!("{status}: {}", err.trim()) });
+        return Err(EvalError::Failed { what: format!("sim_bridge for {name}"), detail: format!("{status}: {}", stderr_of(&mut sim)) });
     }
     if let Some(mut rt) = runtime {
         // Ask for a clean stop (zero command, telemetry flushed); dropping reaps it.
