@@ -6,15 +6,21 @@
 //!   settings (`eval1` is also the training's validation split, `eval2` became a tune world
 //!   when the escape-turn guard was designed from its failures);
 //! - **test**: a family of kinds the training worlds lack, reported once per change and never
-//!   tuned on.
+//!   tuned on;
+//! - **tune look-alikes** (role tune): test kinds remade by the test family's generator with
+//!   other seeds (`config/worlds/make_test_worlds.py`), so a kind the policies fail on can be
+//!   studied and tuned for without looking at its test world. Not in `tune`, whose figures
+//!   (eval1 + eval2) go back many stops; `--worlds tune_lookalikes` expands to them.
 
 pub const TRAIN_WORLDS: [&str; 8] = ["rooms_a", "rooms_b", "corridor_a", "corridor_b", "clutter_a", "clutter_b", "office", "warehouse_map"];
 pub const TUNE_WORLDS: [&str; 2] = ["eval1", "eval2"];
+/// Tune look-alikes of test kinds (role tune; expanded by `tune_lookalikes`, not by `tune`).
+pub const TUNE_LOOKALIKE_WORLDS: [&str; 2] = ["tune_doorways", "tune_deadends"];
 pub const TEST_WORLDS: [&str; 6] = ["test_doorways", "test_posts", "test_cylinders", "test_deadends", "test_hall", "test_map"];
 /// The tune world that is the training's validation split.
 pub const VALIDATION_WORLD: &str = "eval1";
 
-/// Expand the role names `train`, `tune` and `test` in a world list (other entries are kept:
+/// Expand the role names `train`, `tune`, `tune_lookalikes` and `test` in a world list (other entries are kept:
 /// world names or paths to world files).
 pub fn expand(worlds: &[String]) -> Vec<String> {
     let mut out = Vec::new();
@@ -22,6 +28,7 @@ pub fn expand(worlds: &[String]) -> Vec<String> {
         match w.as_str() {
             "train" => out.extend(TRAIN_WORLDS.iter().map(|s| s.to_string())),
             "tune" => out.extend(TUNE_WORLDS.iter().map(|s| s.to_string())),
+            "tune_lookalikes" => out.extend(TUNE_LOOKALIKE_WORLDS.iter().map(|s| s.to_string())),
             "test" => out.extend(TEST_WORLDS.iter().map(|s| s.to_string())),
             other => out.push(other.to_string()),
         }
@@ -62,7 +69,7 @@ pub fn role(name: &str) -> Option<&'static str> {
     }
     if TRAIN_WORLDS.contains(&name) {
         Some("train")
-    } else if TUNE_WORLDS.contains(&name) {
+    } else if TUNE_WORLDS.contains(&name) || TUNE_LOOKALIKE_WORLDS.contains(&name) {
         Some("tune")
     } else if TEST_WORLDS.contains(&name) {
         Some("test")
@@ -89,9 +96,11 @@ mod tests {
         for w in TRAIN_WORLDS {
             assert!(!TUNE_WORLDS.contains(&w) && !TEST_WORLDS.contains(&w), "{w}");
         }
-        for w in TUNE_WORLDS {
-            assert!(!TEST_WORLDS.contains(&w), "{w}");
+        for w in TUNE_WORLDS.iter().chain(&TUNE_LOOKALIKE_WORLDS) {
+            assert!(!TEST_WORLDS.contains(w) && !TRAIN_WORLDS.contains(w), "{w}");
         }
+        assert_eq!(expand(&["tune_lookalikes".into()]), ["tune_doorways", "tune_deadends"]);
+        assert_eq!(role("tune_deadends"), Some("tune"));
         assert_eq!(expand(&["test".into(), "x.toml".into()]).len(), 7);
         assert_eq!(role("test_map"), Some("test"));
         assert_eq!(role("eval2"), Some("tune"));
@@ -102,7 +111,7 @@ mod tests {
     fn every_listed_world_has_a_file() {
         let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/worlds");
         assert_eq!(bundled_config_dir().map(|d| d.canonicalize().unwrap()), Some(dir.parent().unwrap().canonicalize().unwrap()), "found from the test binary's place in target/");
-        for w in TRAIN_WORLDS.iter().chain(&TUNE_WORLDS).chain(&TEST_WORLDS) {
+        for w in TRAIN_WORLDS.iter().chain(&TUNE_WORLDS).chain(&TUNE_LOOKALIKE_WORLDS).chain(&TEST_WORLDS) {
             assert!(dir.join(format!("{w}.toml")).is_file(), "{w}");
         }
     }

@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 pub use e2enav_msgs::files::{EpisodeReport, TraceStep};
 use e2enav_msgs::files::read_json_lines;
 
-use crate::tools::process::{sibling_binary, ProcessError, Reaped};
+use crate::tools::process::{sibling_binary, ProcessError, Reaped, StderrTail};
 
 #[derive(Debug, thiserror::Error)]
 pub enum EvalError {
@@ -594,16 +594,8 @@ pub fn run_jobs(jobs: &[EvalJob], sim_bin: &Path, on_start: &(dyn Fn(&EvalJob) +
     Ok(out)
 }
 
-/// What a child wrote to its (piped) stderr, once it has exited.
-fn stderr_of(child: &mut Reaped) -> String {
-    let mut err = String::new();
-    if let Some(mut e) = child.child().stderr.take() {
-        use std::io::Read;
-        // A read error leaves what was read: the message is only for the operator.
-        let _ = e.read_to_string(&mut err);
-    }
-    err.trim().to_string()
-}
+/// How much of a child's stderr a failed job reports (its end: where the error is).
+const STDERR_KEEP: usize = 16 * 1024;
 
 fn write_jsonl<T: Serialize>(path: &Path, items: &[T]) -> Result<(), EvalError> {
     let err = |e: String| EvalError::Read { path: path.to_path_buf(), message: e };
@@ -656,7 +648,9 @@ fn run_shard(job: &EvalJob, sim_bin: &Path, name: &str, first: u64, count: u64, 
             }
             c.arg("--summary").arg(job.out_dir.join(format!("{name}.runtime.json")));
             c.stdout(Stdio::null()).stderr(Stdio::piped());
-            Some(Reaped::spawn(&mut c, "e2enav run")?)
+            let mut rt = Reaped::spawn(&mut c, "e2enav run")?;
+            let tail = StderrTail::capture(rt.child(), STDERR_KEEP);
+            Some((rt, tail))
         }
     };
     let mut sim = Command::new(sim_bin);
@@ -670,6 +664,7 @@ fn run_shard(job: &EvalJob, sim_bin: &Path, name: &str, first: u64, count: u64, 
     sim.args(["--trace-expert-episodes", &e2enav_msgs::files::TRACE_EXPERT_EPISODES.to_string(), "--trace-expert-steps", &STARTUP_STEPS.to_string()]);
     sim.stdout(Stdio::null()).stderr(Stdio::piped());
     let mut sim = Reaped::spawn(&mut sim, "sim_bridge serve")?;
+    let sim_stderr = StderrTail::capture(sim.child(), STDERR_KEEP);
     let mut runtime = runtime;
     let mut seen = 0u64;
     let status = loop {
@@ -679,9 +674,10 @@ fn run_shard(job: &EvalJob, sim_bin: &Path, name: &str, first: u64, count: u64, 
         // A runtime that exits before the simulator is done (a bad config, a model that will
         // not load) would leave the simulator waiting for commands forever: fail the job with
         // what the runtime said.
-        if let Some(rt) = runtime.as_mut() {
+        if let Some((rt, _)) = runtime.as_mut() {
             if let Some(st) = rt.child().try_wait().map_err(|e| EvalError::Failed { what: "e2enav run".into(), detail: e.to_string() })? {
-                return Err(EvalError::Failed { what: format!("e2enav run for {name}"), detail: format!("exited ({st}) before the simulator finished: {}", stderr_of(rt)) });
+                let said = runtime.take().map(|(_, tail)| tail.text()).unwrap_or_default();
+                return Err(EvalError::Failed { what: format!("e2enav run for {name}"), detail: format!("exited ({st}) before the simulator finished: {said}") });
             }
         }
         let n = std::fs::read_to_string(&report).map(|s| s.lines().count() as u64).unwrap_or(0);
@@ -692,9 +688,9 @@ fn run_shard(job: &EvalJob, sim_bin: &Path, name: &str, first: u64, count: u64, 
         std::thread::sleep(Duration::from_millis(50));
     };
     if !status.success() {
-        return Err(EvalError::Failed { what: format!("sim_bridge for {name}"), detail: format!("{status}: {}", stderr_of(&mut sim)) });
+        return Err(EvalError::Failed { what: format!("sim_bridge for {name}"), detail: format!("{status}: {}", sim_stderr.text()) });
     }
-    if let Some(mut rt) = runtime {
+    if let Some((mut rt, _)) = runtime {
         // Ask for a clean stop (zero command, telemetry flushed); dropping reaps it.
         rt.interrupt();
         rt.wait_for(Duration::from_secs(10));

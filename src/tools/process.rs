@@ -101,9 +101,57 @@ impl Drop for Reaped {
     }
 }
 
+/// A child's stderr, read on a thread as it comes and kept as its last `keep` bytes: a child
+/// that writes more than a pipe holds (64 KiB on Linux) to a stderr nobody reads until it exits
+/// would block in its next write — a long evaluation's runtime, say, warning on every tick.
+#[derive(Debug)]
+pub struct StderrTail(Option<std::thread::JoinHandle<Vec<u8>>>);
+
+impl StderrTail {
+    /// Take `child`'s piped stderr (nothing to read if it was not piped).
+    pub fn capture(child: &mut Child, keep: usize) -> Self {
+        let Some(mut pipe) = child.stderr.take() else { return Self(None) };
+        Self(Some(std::thread::spawn(move || {
+            use std::io::Read;
+            let (mut tail, mut buf) = (Vec::new(), [0u8; 8192]);
+            // A read error ends the capture with what was read: the text is for the operator.
+            while let Ok(n @ 1..) = pipe.read(&mut buf) {
+                tail.extend_from_slice(&buf[..n]);
+                if tail.len() > 2 * keep {
+                    tail.drain(..tail.len() - keep);
+                }
+            }
+            if tail.len() > keep {
+                tail.drain(..tail.len() - keep);
+            }
+            tail
+        })))
+    }
+
+    /// What was written, trimmed; waits until the pipe closes (the child has exited).
+    pub fn text(mut self) -> String {
+        let bytes = self.0.take().and_then(|h| h.join().ok()).unwrap_or_default();
+        String::from_utf8_lossy(&bytes).trim().to_string()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_child_writing_more_than_a_pipe_holds_to_stderr_is_not_blocked_and_its_tail_is_kept() {
+        // 1 MiB to stderr, then a marker: unread, the child would block at 64 KiB forever.
+        let mut cmd = Command::new("sh");
+        cmd.args(["-c", "head -c 1048576 /dev/zero | tr '\\0' x >&2; echo last-words >&2; exit 3"]).stderr(std::process::Stdio::piped());
+        let mut c = Reaped::spawn(&mut cmd, "sh").unwrap();
+        let tail = StderrTail::capture(c.child(), 4096);
+        let st = c.wait_for(Duration::from_secs(20)).expect("the child exits: its stderr is drained");
+        assert_eq!(st.code(), Some(3));
+        let text = tail.text();
+        assert!(text.ends_with("last-words"), "{}", &text[text.len().saturating_sub(40)..]);
+        assert!(text.len() <= 4096 && text.len() > 4000, "kept {} bytes", text.len());
+    }
 
     #[test]
     fn terminate_stops_a_child_and_signalling_it_again_is_harmless() {
