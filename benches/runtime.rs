@@ -82,7 +82,7 @@ fn benches(c: &mut Criterion) {
     });
     c.bench_function("guards", |b| {
         let mut st = GuardPipeline::new(GuardsConfig::default());
-        let input = GuardInput { goal_robot: goal, ranges: &s.ranges, angle_min: 0.0, angle_increment: s.angle_increment, range_min: 0.12, range_max: 3.5, odom_pose: None };
+        let input = GuardInput { goal_robot: goal, heading_goal: goal, ranges: &s.ranges, angle_min: 0.0, angle_increment: s.angle_increment, range_min: 0.12, range_max: 3.5, odom_pose: None };
         b.iter(|| black_box(st.apply(black_box(0.2), black_box(0.3), &input)))
     });
     let geometry = ScanGeometry { angle_min: 0.0, angle_increment: s.angle_increment };

@@ -201,6 +201,7 @@ impl Controller {
         r.policy_goal_odom = [sub.0, sub.1, sub.2];
         let guard_input = GuardInput {
             goal_robot,
+            heading_goal: policy_goal,
             ranges: &scan.ranges,
             angle_min: scan.angle_min,
             angle_increment: scan.angle_increment,

@@ -1,10 +1,15 @@
 //! Stage `escape` (a nav2-style spin recovery): when an earlier stage (`collision_stop`,
 //! `ttc`) blocked translation this tick and the policy barely turns (|ω| below half the escape
-//! rate), turn in place at the escape rate (capped at the base's `w_max`) towards the freer
-//! side, so the robot cannot stall facing an obstacle (`Escape`, its own status so evaluations
-//! show how often the guard, not the policy, steered). The side is chosen once and kept while
-//! translation stays blocked, so the turn does not dither; it is forgotten as soon as
-//! translation is free again (and on a new goal). `w = 0` switches it off.
+//! rate), turn in place at the escape rate (capped at the base's `w_max`), so the robot cannot
+//! stall facing an obstacle (`Escape`, its own status so evaluations show how often the guard,
+//! not the policy, steered). Which way (`side`): towards the freer side (shipped), or towards
+//! the goal the policy steers to (the route layer's subgoal, else the goal; the freer side
+//! when that is nearly straight ahead) — built because in a door the open room behind the robot
+//! is the freer side and the turn faced it away from the door; on the tune sets it lost
+//! worlds (README), so it ships off. The
+//! side is chosen once and kept while translation stays blocked, so the turn does not dither;
+//! it is forgotten as soon as translation is free again (and on a new goal). `w = 0` switches
+//! it off.
 
 use super::{GuardStage, Scan, Tick};
 use e2enav_msgs::wire::CommandStatus;
@@ -13,7 +18,22 @@ use e2enav_msgs::wire::CommandStatus;
 pub struct Config {
     /// Escape turn rate (rad/s); the policy's own turn counts as "barely" under half of it. 0 = off.
     pub w: f64,
+    pub side: Side,
 }
+
+/// Which way an escape turns (`guards.escape.side`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Side {
+    /// Towards the larger mean range (left or right half of the scan).
+    Freer,
+    /// Towards the policy's goal, unless it lies within [`AHEAD_RAD`] of straight ahead (then
+    /// as `Freer`: the goal is behind what blocks the robot, either way round may be shorter).
+    TowardGoal,
+}
+
+/// A goal bearing within this of straight ahead (rad) says nothing about which way to turn.
+pub const AHEAD_RAD: f64 = 0.15;
 
 /// The status this stage sets when it acts.
 pub const STATUS: CommandStatus = CommandStatus::Escape;
@@ -39,10 +59,20 @@ impl Escape {
             return;
         }
         if self.side == 0.0 {
-            self.side = freer_side(scan);
+            self.side = match cfg.side {
+                Side::TowardGoal => goal_side(scan.input.heading_goal).unwrap_or_else(|| freer_side(scan)),
+                Side::Freer => freer_side(scan),
+            };
         }
         t.set(GuardStage::Escape, t.v, self.side * cfg.w.min(w_max), STATUS);
     }
+}
+
+/// +1 (turn left) when the goal (robot frame) lies to the left, −1 to the right; `None` within
+/// [`AHEAD_RAD`] of straight ahead, or for a goal at the robot or not finite.
+fn goal_side(goal: [f64; 3]) -> Option<f64> {
+    let bearing = goal[1].atan2(goal[0]);
+    (goal[0].hypot(goal[1]) > 1e-6 && bearing.is_finite() && bearing.abs() > AHEAD_RAD).then(|| bearing.signum())
 }
 
 /// +1 (turn left) when the left half of the scan is freer (larger mean range) than the right,
@@ -71,13 +101,18 @@ fn freer_side(scan: &Scan) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::super::test_util::*;
-    use super::super::{BeamDirs, GuardPipeline, GuardsConfig};
+    use super::super::{BeamDirs, GuardInput, GuardPipeline, GuardsConfig};
     use super::*;
     use e2enav_msgs::wire::BEAMS;
 
     /// Run the stage alone on a tick (blocked or not) with `ranges`.
     fn stage(e: &mut Escape, cfg: &Config, w_max: f64, blocked: bool, w: f64, ranges: &[f32; BEAMS]) -> Tick {
-        let inp = input([2.0, 0.0, 0.0], ranges);
+        stage_to(e, cfg, w_max, blocked, w, ranges, [2.0, 0.0, 0.0])
+    }
+
+    /// … with the policy steering to `heading_goal` (robot frame).
+    fn stage_to(e: &mut Escape, cfg: &Config, w_max: f64, blocked: bool, w: f64, ranges: &[f32; BEAMS], heading_goal: [f64; 3]) -> Tick {
+        let inp = GuardInput { heading_goal, ..input([2.0, 0.0, 0.0], ranges) };
         let mut d = BeamDirs::default();
         let scan = Scan { input: &inp, dirs: d.update(inp.angle_min, inp.angle_increment), extra: &[] };
         let mut t = Tick::new(0.0, w);
@@ -88,7 +123,7 @@ mod tests {
 
     #[test]
     fn turns_to_the_freer_side_only_while_blocked_and_keeps_it() {
-        let cfg = Config { w: 0.6 };
+        let cfg = Config { w: 0.6, side: Side::Freer };
         let mut e = Escape::default();
         let mut right_busy = free();
         right_busy[200..340].fill(0.4);
@@ -115,8 +150,32 @@ mod tests {
         assert_eq!(stage(&mut e, &cfg, 2.84, true, 0.0, &right_busy).w, 0.6);
         // Capped at w_max; w = 0 is off.
         let mut e = Escape::default();
-        assert_eq!(stage(&mut e, &Config { w: 2.0 }, 0.5, true, 0.0, &right_busy).w, 0.5);
-        let t = stage(&mut Escape::default(), &Config { w: 0.0 }, 2.84, true, 0.0, &right_busy);
+        assert_eq!(stage(&mut e, &Config { w: 2.0, side: Side::Freer }, 0.5, true, 0.0, &right_busy).w, 0.5);
+        let t = stage(&mut Escape::default(), &Config { w: 0.0, side: Side::Freer }, 2.84, true, 0.0, &right_busy);
+        assert_eq!((t.w, t.status), (0.0, CommandStatus::Policy));
+    }
+
+    #[test]
+    fn toward_goal_turns_to_the_goal_side_and_falls_back_to_the_freer_side_when_it_is_ahead() {
+        let cfg = Config { w: 0.6, side: Side::TowardGoal };
+        // A door below-right, the open room on the left: freer is left, the goal is right.
+        let mut right_busy = free();
+        right_busy[200..340].fill(0.4);
+        let t = stage_to(&mut Escape::default(), &cfg, 2.84, true, 0.0, &right_busy, [0.3, -1.0, -1.5]);
+        assert_eq!((t.v, t.w, t.status), (0.0, -0.6, STATUS));
+        assert_eq!(stage_to(&mut Escape::default(), &Config { side: Side::Freer, ..cfg }, 2.84, true, 0.0, &right_busy, [0.3, -1.0, -1.5]).w, 0.6);
+        // Kept while blocked, even when the goal swings to the other side.
+        let mut e = Escape::default();
+        stage_to(&mut e, &cfg, 2.84, true, 0.0, &right_busy, [0.3, -1.0, 0.0]);
+        assert_eq!(stage_to(&mut e, &cfg, 2.84, true, 0.0, &right_busy, [0.3, 1.0, 0.0]).w, -0.6);
+        // Behind on the left: left (the shorter way round).
+        assert_eq!(stage_to(&mut Escape::default(), &cfg, 2.84, true, 0.0, &free(), [-1.0, 0.2, 0.0]).w, 0.6);
+        // Nearly straight ahead, at the robot, or not finite: the freer side (here left).
+        for g in [[2.0, 0.2, 0.0], [2.0, -0.2, 0.0], [0.0, 0.0, 0.0], [f64::NAN, 1.0, 0.0]] {
+            assert_eq!(stage_to(&mut Escape::default(), &cfg, 2.84, true, 0.0, &right_busy, g).w, 0.6, "{g:?}");
+        }
+        // Not blocked: nothing, whatever the goal.
+        let t = stage_to(&mut Escape::default(), &cfg, 2.84, false, 0.0, &right_busy, [0.0, -1.0, 0.0]);
         assert_eq!((t.w, t.status), (0.0, CommandStatus::Policy));
     }
 

@@ -8,7 +8,7 @@
 //! | [`velocity_limiter`] | `Limited` (only over `Policy`) | velocity clamp and acceleration limit (braking exempt) |
 //! | [`collision_stop`] | `CollisionStop` | a return in the swept corridor ahead → no translation |
 //! | [`ttc`] | `TtcStop` | the commanded arc reaches a return within the time-to-collision bound → no translation |
-//! | [`escape`] | `Escape` | translation blocked and the policy barely turns → turn in place to the freer side |
+//! | [`escape`] | `Escape` | translation blocked and the policy barely turns → turn in place to the freer side (or towards the goal's side) |
 //!
 //! [`GuardsConfig::order`] says which stages run and in which order (validated: `non_finite`
 //! first, `velocity_limiter` present, `escape` after the stages that block translation).
@@ -78,7 +78,7 @@ impl Default for GuardsConfig {
             velocity_limiter: velocity_limiter::Config { limits: Limits::BURGER_FORWARD, dt: 0.2 },
             collision_stop: collision_stop::Config { stop_distance: 0.20, side_margin: 0.0 },
             ttc: ttc::Config { ttc: 1.0, margin: 0.0, step: 0.05 },
-            escape: escape::Config { w: 0.6 },
+            escape: escape::Config { w: 0.6, side: escape::Side::Freer },
             blind_zone_memory: 0.3,
         }
     }
@@ -97,6 +97,9 @@ impl GuardsConfig {
 pub struct GuardInput<'a> {
     /// Goal in the robot frame (x, y, θ).
     pub goal_robot: [f64; 3],
+    /// The goal the policy steers to this tick, robot frame: the route layer's subgoal, else
+    /// `goal_robot`. Where an escape turn heads (`guards.escape.side`).
+    pub heading_goal: [f64; 3],
     pub ranges: &'a [f32; BEAMS],
     pub angle_min: f32,
     pub angle_increment: f32,
@@ -353,6 +356,7 @@ pub struct RawTtc {
 #[serde(deny_unknown_fields)]
 pub struct RawEscape {
     pub w: f64,
+    pub side: escape::Side,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -406,7 +410,7 @@ impl RawGuards {
                 margin: in_range("guards.ttc.margin_m", t.margin_m, 0.0, 0.5, "m")?,
                 step: in_range("guards.ttc.step_s", t.step_s, 0.01, 0.5, "s")?,
             },
-            escape: escape::Config { w: in_range("guards.escape.w", self.escape.w, 0.0, limits.w_max, "rad/s (≤ limits.w_max, 0 = off)")? },
+            escape: escape::Config { w: in_range("guards.escape.w", self.escape.w, 0.0, limits.w_max, "rad/s (≤ limits.w_max, 0 = off)")?, side: self.escape.side },
             blind_zone_memory: in_range("guards.blind_zone_memory_m", self.blind_zone_memory_m, 0.0, 1.0, "m (0 = off)")?,
         })
     }
@@ -454,7 +458,7 @@ pub(crate) mod test_util {
 
     /// One beam per degree, beam 0 straight ahead, counter-clockwise (left) positive.
     pub fn input(goal: [f64; 3], ranges: &[f32; BEAMS]) -> GuardInput<'_> {
-        GuardInput { goal_robot: goal, ranges, angle_min: 0.0, angle_increment: std::f32::consts::TAU / 360.0, range_min: 0.12, range_max: 3.5, odom_pose: None }
+        GuardInput { goal_robot: goal, heading_goal: goal, ranges, angle_min: 0.0, angle_increment: std::f32::consts::TAU / 360.0, range_min: 0.12, range_max: 3.5, odom_pose: None }
     }
 
     /// The beam direction table for `input`'s geometry.
@@ -655,6 +659,7 @@ margin_m = 0.0
 step_s = 0.05
 [guards.escape]
 w = 0.6
+side = "freer"
 "#;
 
     /// The `[guards]` tables of a file (the rest of the file ignored).
@@ -747,7 +752,9 @@ w = 0.6
         assert!(e.contains("horizon_s"), "{e}");
         let e = parse(&SNIPPET.replace("\nmargin_m = 0.0\n", "\n")).unwrap_err();
         assert!(e.contains("margin_m"), "{e}");
-        let e = parse(&SNIPPET.replace("[guards.escape]\nw = 0.6\n", "")).unwrap_err();
+        let e = parse(&SNIPPET.replace("side = \"freer\"", "side = \"sideways\"")).unwrap_err();
+        assert!(e.contains("side") && e.contains("freer") && e.contains("toward_goal"), "{e}");
+        let e = parse(&SNIPPET.replace("[guards.escape]\nw = 0.6\nside = \"freer\"\n", "")).unwrap_err();
         assert!(e.contains("escape"), "{e}");
         // The error's fields, for callers that wrap it with the file name.
         let f: File = toml::from_str(&SNIPPET.replace("ttc_s = 1.0", "ttc_s = 12.0")).unwrap();
