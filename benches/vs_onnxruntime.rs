@@ -305,6 +305,9 @@ fn precision_table(root: &Path, flops: &serde_json::Value, peak: f64, frame: &dy
         ("CNN-LSTM head", "cnn_lstm.json", "head", vec![("features", vec![1, SEQ_LEN, FEATURES], pseudo(SEQ_LEN * FEATURES, 5))], ("cmd", vec![1, 2])),
     ];
     println!("\nf32 vs int8 (models' `variants.int8`, policy.precision = \"int8\"), one thread, {} interleaved runs each", ROUNDS * PER_ROUND);
+    if !e2enav::ports::model::cpu_has_int8_dot_product() {
+        println!("(this CPU has no VNNI: the runtime refuses the int8 variants here, and the last column shows why — measured for speed only)");
+    }
     println!("| graph | engine, precision | MMAC | weights read (MiB) | median / p99 (ms) | ÷ tract f32 | GMAC/s (% of FP32 FMA peak) | max |Δ| vs tract f32 |");
     println!("|---|---|---|---|---|---|---|---|");
     let mut tick = [0.0f64; 4];

@@ -152,9 +152,8 @@ fn int8_variant_refusals_name_the_file_and_what_to_do() {
     assert!(e.contains("cnn_lstm.json") && e.contains("int8 variant") && e.contains("tract") && e.contains("policy.backend = \"onnxruntime\""), "{e}");
     // The split head has no int8 graphs.
     let e = e2enav::ports::model::load_cnn_lstm_on(&shipped, StartupStrategy::RepeatFirst, None, HeadMode::Split, int8(Backend::Onnxruntime)).err().expect("refused").to_string();
-    // (On a CPU without VNNI the variant is refused before that: int8_variant.rs.)
-    let vnni = e2enav::ports::model::cpu_has_int8_dot_product();
-    assert!(if vnni { e.contains("policy.head") && e.contains("\"full\"") } else { e.contains("VNNI") }, "{e}");
+    // (Every file check comes before the CPU's: these refusals read the same on any CPU.)
+    assert!(e.contains("policy.head") && e.contains("\"full\""), "{e}");
     // Metadata without the variant: says how to make it.
     let p = scratch("no_int8", |m| {
         m.as_object_mut().unwrap().remove("variants");
@@ -169,7 +168,7 @@ fn int8_variant_refusals_name_the_file_and_what_to_do() {
     }, None);
     std::fs::copy(repo().join("models/cnn_int8.onnx"), p.parent().unwrap().join("cnn_int8.onnx")).unwrap();
     let e = e2enav::ports::model::load_cnn_on(&p, int8(Backend::Onnxruntime)).err().expect("refused").to_string();
-    assert!(if vnni { e.contains("cnn_int8.onnx") && e.contains("sha256") } else { e.contains("VNNI") }, "{e}");
+    assert!(e.contains("cnn_int8.onnx") && e.contains("sha256"), "{e}");
     // A variant missing a graph of its model: named.
     let p = scratch("int8_role", |m| {
         m["variants"]["int8"]["onnx"].as_object_mut().unwrap().remove("model");

@@ -195,16 +195,22 @@ impl ModelMeta {
                 return Err(m.bad(format!("field `variants.{name}.onnx.{r}`: missing (the {name} variant must hold every graph of a {:?} model)", m.kind)));
             }
         }
-        if engine.precision == Precision::Int8 && !cpu_has_int8_dot_product() {
-            return Err(ModelError::VariantCpu {
-                path: m.path.clone(),
-                precision: name,
-                message: "it was validated on x86 CPUs with VNNI (avx512_vnni or avx_vnni), which this one lacks; without it onnxruntime's u8 x s8 kernels saturate in 16 bits and the CNN-LSTM's int8 commands were measured 0.17 rad/s off f32 (bound 0.06): set policy.precision = \"f32\"".into(),
-            });
-        }
         m.onnx = v.onnx;
         m.precision = engine.precision;
         Ok(m)
+    }
+
+    /// The int8 graphs are refused on a CPU without VNNI, after every check of the files (so a
+    /// bad file is named as such on every CPU): see [`cpu_has_int8_dot_product`].
+    fn refuse_int8_without_vnni(&self) -> Result<(), ModelError> {
+        if self.precision != Precision::Int8 || cpu_has_int8_dot_product() {
+            return Ok(());
+        }
+        Err(ModelError::VariantCpu {
+            path: self.path.clone(),
+            precision: self.precision.name(),
+            message: "it was validated on x86 CPUs with VNNI (avx512_vnni or avx_vnni), which this one lacks; without it onnxruntime's u8 x s8 kernels saturate in 16 bits and the CNN-LSTM's int8 commands were measured 0.17 rad/s off f32 (bound 0.06): set policy.precision = \"f32\"".into(),
+        })
     }
 
     fn required_roles(&self) -> &'static [&'static str] {
@@ -434,6 +440,7 @@ fn load_cnn_with_meta(meta_path: &Path, engine: Engine) -> Result<(CnnPolicy, Mo
         return Err(ModelError::Meta { path: meta.path.clone(), message: format!("field `kind`: expected \"cnn\", found {:?}", meta.kind) });
     }
     let model = load_network(&meta, "model", &[("lidar", &[1, BEAMS]), ("goal", &[1, 3])], ("cmd", &[1, 2]), backend)?;
+    meta.refuse_int8_without_vnni()?;
     let pre = Preprocessor::new(&meta.lidar, &meta.normalization);
     Ok((CnnPolicy::new(model, pre), meta))
 }
@@ -562,6 +569,7 @@ fn load_cnn_lstm_with_meta(meta_path: &Path, startup: StartupStrategy, cnn_meta:
         (StartupStrategy::CnnFallback, None) => return Err(ModelError::Meta { path: meta.path.clone(), message: "start-up strategy `cnn_fallback` needs the CNN model (policy.cnn_model)".into() }),
         (StartupStrategy::RepeatFirst, _) => None,
     };
+    meta.refuse_int8_without_vnni()?;
     let pre = Preprocessor::new(&meta.lidar, &meta.normalization);
     let mut policy = CnnLstmPolicy::new(extractor, head, pre, startup, fallback);
     match head_mode {
