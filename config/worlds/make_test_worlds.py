@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Writes the test family `test_*.toml` (and the map `maps/test_apartment.{yaml,pgm}`), and the
-tune look-alikes `tune_doorways.toml` and `tune_deadends.toml` (the same generators, other seeds).
+tune look-alikes `tune_doorways.toml` and `tune_deadends{,_b,_c}.toml` (the same generators, other seeds).
 
 The test family holds kinds of world the training worlds do not have, and no guard,
 threshold, checkpoint or training choice is made by looking at its results (README,
@@ -199,7 +199,10 @@ def main():
     # Tune look-alikes (role tune, msgs/src/worlds.rs): the same generators with other seeds, so
     # that the failures of the kinds the long-goal tasks lose most on can be studied without
     # looking at the test worlds.
-    for name, make, seed in [("tune_doorways", doorways, 201), ("tune_deadends", deadends, 204)]:
+    # tune_deadends_b and _c (seeds 206, 207): alleys deep enough that the gap between an
+    # alley's end wall and the outer wall is a 0.3-0.4 m squeeze, where the long-goal tasks of
+    # the dead-end kind fail (tune_deadends, seed 204, has none).
+    for name, make, seed in [("tune_doorways", doorways, 201), ("tune_deadends", deadends, 204), ("tune_deadends_b", deadends, 206), ("tune_deadends_c", deadends, 207)]:
         with open(os.path.join(HERE, f"{name}.toml"), "w") as f:
             f.write(make(random.Random(seed), name))
         print(f"wrote {name}.toml")
