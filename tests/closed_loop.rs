@@ -150,30 +150,20 @@ fn eval_fails_when_the_runtime_exits_early() {
     let text = std::fs::read_to_string(repo().join("config/runtime.toml")).unwrap().replace("\"../models/", "\"no_such_dir/");
     let cfg = dir.join("broken.toml");
     std::fs::write(&cfg, text).unwrap();
-    let mut child = Command::new(workspace_bin("e2enav"))
-        .args(["eval", "--config"])
+    let mut eval = Command::new(workspace_bin("e2enav"));
+    eval.args(["eval", "--config"])
         .arg(&cfg)
         .args(["--policies", "cnn_lstm", "--worlds", "eval2", "--episodes", "1", "--seed", "1", "--parallel", "1", "--out"])
         .arg(dir.join("out"))
         .current_dir(repo())
         .env("E2ENAV_SIM_BRIDGE", workspace_bin("sim_bridge"))
         .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let t0 = std::time::Instant::now();
-    let status = loop {
-        if let Some(st) = child.try_wait().unwrap() {
-            break st;
-        }
-        if t0.elapsed() > Duration::from_secs(120) {
-            let _ = child.kill();
-            panic!("eval still running 120 s after its runtime could not start");
-        }
-        std::thread::sleep(Duration::from_millis(100));
-    };
+        .stderr(Stdio::piped());
+    // Killed and reaped on drop, also when the wait below panics.
+    let mut child = Reaped::spawn(&mut eval, "e2enav eval").unwrap();
+    let status = child.wait_for(Duration::from_secs(120)).expect("eval ends within 120 s of its runtime failing to start");
     let mut err = String::new();
-    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
+    std::io::Read::read_to_string(&mut child.child().stderr.take().unwrap(), &mut err).unwrap();
     assert!(!status.success(), "{err}");
     assert!(err.contains("e2enav run") && err.contains("no_such_dir"), "the runtime's error is passed on: {err}");
 }

@@ -616,7 +616,7 @@ fn run_shard(job: &EvalJob, sim_bin: &Path, name: &str, first: u64, count: u64, 
         let _ = std::fs::remove_file(p);
     }
     let ns = format!("eval{}_{}", std::process::id(), name.replace(|c: char| !c.is_ascii_alphanumeric(), "_"));
-    let runtime = match job.policy {
+    let mut runtime = match job.policy {
         EvalPolicy::Expert => None,
         p => {
             let mut c = Command::new(sibling_binary("e2enav")?);
@@ -665,7 +665,6 @@ fn run_shard(job: &EvalJob, sim_bin: &Path, name: &str, first: u64, count: u64, 
     sim.stdout(Stdio::null()).stderr(Stdio::piped());
     let mut sim = Reaped::spawn(&mut sim, "sim_bridge serve")?;
     let sim_stderr = StderrTail::capture(sim.child(), STDERR_KEEP);
-    let mut runtime = runtime;
     let mut seen = 0u64;
     let status = loop {
         if let Some(st) = sim.child().try_wait().map_err(|e| EvalError::Failed { what: "sim_bridge".into(), detail: e.to_string() })? {
