@@ -60,6 +60,10 @@ struct Overrides {
     /// Weights: "f32" or "int8" (the models' int8 variant; default: the config's).
     #[arg(long)]
     precision: Option<e2enav::ports::model::Precision>,
+    /// CNN-LSTM metadata file instead of the config's policy.cnn_lstm_model (e.g.
+    /// models/cnn_lstm_dagger4.json, the model with an int8 variant).
+    #[arg(long, value_name = "JSON")]
+    cnn_lstm_model: Option<PathBuf>,
     /// The policy alone: switch the guard stages off (limits and NaN checks stay) and the
     /// progress checker with them.
     #[arg(long)]
@@ -125,6 +129,9 @@ impl Overrides {
         }
         if let Some(p) = self.precision {
             c.precision = p;
+        }
+        if let Some(m) = &self.cnn_lstm_model {
+            c.cnn_lstm_model = m.clone();
         }
         if self.no_guards {
             c.guards.enabled = false;
@@ -196,6 +203,9 @@ struct EvalArgs {
     /// Weights of the learned policies, "f32" or "int8" (default: the config's).
     #[arg(long)]
     precision: Option<e2enav::ports::model::Precision>,
+    /// CNN-LSTM metadata file instead of the config's (passed to each runtime).
+    #[arg(long, value_name = "JSON")]
+    cnn_lstm_model: Option<PathBuf>,
     /// Per-episode reports, traces and runtime summaries go here.
     #[arg(long, default_value = "runs/eval")]
     out: PathBuf,
@@ -310,6 +320,9 @@ struct SoakArgs {
     /// Runtime: weights, "f32" or "int8" (default: the config's).
     #[arg(long)]
     precision: Option<e2enav::ports::model::Precision>,
+    /// Runtime: CNN-LSTM metadata file instead of the config's.
+    #[arg(long, value_name = "JSON")]
+    cnn_lstm_model: Option<PathBuf>,
     /// Runtime: warm-up run of the policy this many ms before each scan is due (default: the config's).
     #[arg(long)]
     prewarm_lead_ms: Option<f64>,
@@ -379,7 +392,7 @@ fn eval(a: EvalArgs) -> Result<()> {
         for &p in &a.policies {
             let settings: Vec<bool> = if p == EvalPolicy::Expert { vec![true] } else { a.guards.iter().map(|g| *g == GuardSetting::On).collect() };
             for guards in settings {
-                jobs.push(EvalJob { policy: p, guards, world: world.clone(), worlds_dir: a.worlds_dir.clone(), episodes: a.episodes, seed: a.seed, config: config_path(&a.config)?, startup: a.startup, head: a.head, backend: a.backend, precision: a.precision, out_dir: a.out.clone(), parallel, route: a.route, route_map: route_map.clone(), task: e2enav::tools::eval::TaskOptions { goal_radius: a.goal_radius, min_goal_distance: a.min_goal_distance, time_limit: a.time_limit, progress_window: a.progress_window, random_episodes: a.random_episodes, dagger: a.dagger_beta.zip(a.dagger_out.clone()).map(|(beta, dir)| e2enav::tools::eval::DaggerOptions { beta, dir }) } });
+                jobs.push(EvalJob { policy: p, guards, world: world.clone(), worlds_dir: a.worlds_dir.clone(), episodes: a.episodes, seed: a.seed, config: config_path(&a.config)?, startup: a.startup, head: a.head, backend: a.backend, precision: a.precision, cnn_lstm_model: a.cnn_lstm_model.clone(), out_dir: a.out.clone(), parallel, route: a.route, route_map: route_map.clone(), task: e2enav::tools::eval::TaskOptions { goal_radius: a.goal_radius, min_goal_distance: a.min_goal_distance, time_limit: a.time_limit, progress_window: a.progress_window, random_episodes: a.random_episodes, dagger: a.dagger_beta.zip(a.dagger_out.clone()).map(|(beta, dir)| e2enav::tools::eval::DaggerOptions { beta, dir }) } });
             }
         }
     }
@@ -514,6 +527,9 @@ fn soak(a: SoakArgs) -> Result<()> {
     }
     if let Some(p) = a.precision {
         runtime_args.extend(["--precision".to_string(), p.name().to_string()]);
+    }
+    if let Some(m) = &a.cnn_lstm_model {
+        runtime_args.extend(["--cnn-lstm-model".to_string(), m.display().to_string()]);
     }
     if let Some(ms) = a.prewarm_lead_ms {
         runtime_args.extend(["--prewarm-lead-ms".to_string(), ms.to_string()]);

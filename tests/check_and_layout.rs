@@ -23,6 +23,17 @@ fn check_accepts_the_shipped_config_and_says_what_would_run() {
     assert!(ok && stdout.contains("policy cnn (backend: tract, precision: f32)\n") && stdout.contains("guards off: only non_finite → velocity_limiter"), "{stdout}");
 }
 
+/// `--cnn-lstm-model` swaps the CNN-LSTM file: the shipped one (DAgger iteration 2) has no int8
+/// variant, iteration 4's has, and the refusal says which field is missing.
+#[test]
+fn check_takes_another_cnn_lstm_file_and_refuses_int8_where_the_file_has_none() {
+    let dagger4 = repo().join("models/cnn_lstm_dagger4.json").display().to_string();
+    let (ok, stdout, stderr) = run(&workspace_bin("e2enav"), &["check", "--cnn-lstm-model", &dagger4]);
+    assert!(ok && stdout.contains("models/cnn_lstm_dagger4.json") && !stdout.contains("models/cnn_lstm.json"), "{stdout}\n{stderr}");
+    let (ok, stdout, stderr) = run(&workspace_bin("e2enav"), &["check", "--backend", "onnxruntime", "--precision", "int8"]);
+    assert!(!ok && stderr.contains("cnn_lstm.json") && stderr.contains("variants.int8"), "{stdout}\n{stderr}");
+}
+
 #[test]
 fn check_fails_on_a_model_that_does_not_match_its_metadata() {
     let dir = temp_dir("check_bad_model");

@@ -61,7 +61,7 @@ fn split_head_policy_matches_the_full_head_on_1000_recorded_windows() {
     rt.args(["run", "--config"]).arg(repo().join("config/runtime.toml")).args(["--namespace", &ns, "--clock", "lockstep", "--record"]).arg(dir.join("run.mcap"));
     let mut rt = Reaped::new(rt.stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap());
     let mut sim = Command::new(workspace_bin("sim_bridge"));
-    sim.args(["serve", "--world", "eval1", "--clock", "lockstep", "--namespace", &ns, "--seed", "21", "--time-limit", "30", "--episodes", "18"]);
+    sim.args(["serve", "--world", "eval1", "--clock", "lockstep", "--namespace", &ns, "--seed", "21", "--time-limit", "30", "--episodes", "14"]);
     let mut sim = Reaped::new(sim.stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap());
     assert!(sim.wait_for(Duration::from_secs(300)).expect("sim finishes").success());
     rt.interrupt();

@@ -442,6 +442,8 @@ pub struct EvalJob {
     pub head: Option<crate::core::policy::HeadMode>,
     pub backend: Option<crate::ports::model::Backend>,
     pub precision: Option<crate::ports::model::Precision>,
+    /// CNN-LSTM metadata file instead of the config's (`--cnn-lstm-model`).
+    pub cnn_lstm_model: Option<PathBuf>,
     pub out_dir: PathBuf,
     /// Sim + runtime pairs run side by side (episode shards).
     pub parallel: u64,
@@ -645,6 +647,9 @@ fn run_shard(job: &EvalJob, sim_bin: &Path, name: &str, first: u64, count: u64, 
             }
             if let Some(p) = job.precision {
                 c.args(["--precision", p.name()]);
+            }
+            if let Some(m) = &job.cnn_lstm_model {
+                c.arg("--cnn-lstm-model").arg(m);
             }
             c.arg("--summary").arg(job.out_dir.join(format!("{name}.runtime.json")));
             c.stdout(Stdio::null()).stderr(Stdio::piped());
