@@ -9,7 +9,7 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 
 use e2enav::core::policy::{HeadMode, StartupStrategy};
-use e2enav::ports::config::{ClockKind, Config, PolicyKind, Trigger};
+use e2enav::ports::config::{ClockKind, Config, ModelChoice, PolicyKind, Trigger};
 #[cfg(feature = "tools")]
 use e2enav::tools::eval::{EvalJob, EvalPolicy};
 #[cfg(feature = "tools")]
@@ -54,16 +54,8 @@ struct Overrides {
     /// CNN-LSTM head: "split" (each frame projected once) or "full" (default: the config's).
     #[arg(long)]
     head: Option<HeadMode>,
-    /// ONNX engine: "tract" or "onnxruntime" (default: the config's).
-    #[arg(long)]
-    backend: Option<e2enav::ports::model::Backend>,
-    /// Weights: "f32" or "int8" (the models' int8 variant; default: the config's).
-    #[arg(long)]
-    precision: Option<e2enav::ports::model::Precision>,
-    /// CNN-LSTM metadata file instead of the config's policy.cnn_lstm_model (e.g.
-    /// models/cnn_lstm_dagger4.json, the model with an int8 variant).
-    #[arg(long, value_name = "JSON")]
-    cnn_lstm_model: Option<PathBuf>,
+    #[command(flatten)]
+    model: ModelChoice,
     /// The policy alone: switch the guard stages off (limits and NaN checks stay) and the
     /// progress checker with them.
     #[arg(long)]
@@ -124,15 +116,7 @@ impl Overrides {
         if let Some(h) = self.head {
             c.head = h;
         }
-        if let Some(b) = self.backend {
-            c.backend = b;
-        }
-        if let Some(p) = self.precision {
-            c.precision = p;
-        }
-        if let Some(m) = &self.cnn_lstm_model {
-            c.cnn_lstm_model = m.clone();
-        }
+        self.model.apply(&mut c);
         if self.no_guards {
             c.guards.enabled = false;
             c.progress.enabled = false;
@@ -197,15 +181,9 @@ struct EvalArgs {
     /// CNN-LSTM head mode, "split" or "full" (default: the config's).
     #[arg(long)]
     head: Option<HeadMode>,
-    /// ONNX engine for the learned policies, "tract" or "onnxruntime" (default: the config's).
-    #[arg(long)]
-    backend: Option<e2enav::ports::model::Backend>,
-    /// Weights of the learned policies, "f32" or "int8" (default: the config's).
-    #[arg(long)]
-    precision: Option<e2enav::ports::model::Precision>,
-    /// CNN-LSTM metadata file instead of the config's (passed to each runtime).
-    #[arg(long, value_name = "JSON")]
-    cnn_lstm_model: Option<PathBuf>,
+    /// The learned policies' model (passed to each runtime).
+    #[command(flatten)]
+    model: ModelChoice,
     /// Per-episode reports, traces and runtime summaries go here.
     #[arg(long, default_value = "runs/eval")]
     out: PathBuf,
@@ -314,15 +292,9 @@ struct SoakArgs {
     /// Runtime: mlockall.
     #[arg(long)]
     lock_memory: bool,
-    /// Runtime: ONNX engine, "tract" or "onnxruntime" (default: the config's).
-    #[arg(long)]
-    backend: Option<e2enav::ports::model::Backend>,
-    /// Runtime: weights, "f32" or "int8" (default: the config's).
-    #[arg(long)]
-    precision: Option<e2enav::ports::model::Precision>,
-    /// Runtime: CNN-LSTM metadata file instead of the config's.
-    #[arg(long, value_name = "JSON")]
-    cnn_lstm_model: Option<PathBuf>,
+    /// The runtime's model.
+    #[command(flatten)]
+    model: ModelChoice,
     /// Runtime: warm-up run of the policy this many ms before each scan is due (default: the config's).
     #[arg(long)]
     prewarm_lead_ms: Option<f64>,
@@ -392,7 +364,7 @@ fn eval(a: EvalArgs) -> Result<()> {
         for &p in &a.policies {
             let settings: Vec<bool> = if p == EvalPolicy::Expert { vec![true] } else { a.guards.iter().map(|g| *g == GuardSetting::On).collect() };
             for guards in settings {
-                jobs.push(EvalJob { policy: p, guards, world: world.clone(), worlds_dir: a.worlds_dir.clone(), episodes: a.episodes, seed: a.seed, config: config_path(&a.config)?, startup: a.startup, head: a.head, backend: a.backend, precision: a.precision, cnn_lstm_model: a.cnn_lstm_model.clone(), out_dir: a.out.clone(), parallel, route: a.route, route_map: route_map.clone(), task: e2enav::tools::eval::TaskOptions { goal_radius: a.goal_radius, min_goal_distance: a.min_goal_distance, time_limit: a.time_limit, progress_window: a.progress_window, random_episodes: a.random_episodes, dagger: a.dagger_beta.zip(a.dagger_out.clone()).map(|(beta, dir)| e2enav::tools::eval::DaggerOptions { beta, dir }) } });
+                jobs.push(EvalJob { policy: p, guards, world: world.clone(), worlds_dir: a.worlds_dir.clone(), episodes: a.episodes, seed: a.seed, config: config_path(&a.config)?, startup: a.startup, head: a.head, model: a.model.clone(), out_dir: a.out.clone(), parallel, route: a.route, route_map: route_map.clone(), task: e2enav::tools::eval::TaskOptions { goal_radius: a.goal_radius, min_goal_distance: a.min_goal_distance, time_limit: a.time_limit, progress_window: a.progress_window, random_episodes: a.random_episodes, dagger: a.dagger_beta.zip(a.dagger_out.clone()).map(|(beta, dir)| e2enav::tools::eval::DaggerOptions { beta, dir }) } });
             }
         }
     }
@@ -522,15 +494,7 @@ fn soak(a: SoakArgs) -> Result<()> {
     if a.lock_memory {
         runtime_args.push("--lock-memory".into());
     }
-    if let Some(b) = a.backend {
-        runtime_args.extend(["--backend".to_string(), b.name().to_string()]);
-    }
-    if let Some(p) = a.precision {
-        runtime_args.extend(["--precision".to_string(), p.name().to_string()]);
-    }
-    if let Some(m) = &a.cnn_lstm_model {
-        runtime_args.extend(["--cnn-lstm-model".to_string(), m.display().to_string()]);
-    }
+    runtime_args.extend(a.model.runtime_args().iter().map(|x| x.to_string_lossy().into_owned()));
     if let Some(ms) = a.prewarm_lead_ms {
         runtime_args.extend(["--prewarm-lead-ms".to_string(), ms.to_string()]);
     }

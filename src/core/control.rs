@@ -171,7 +171,7 @@ impl Controller {
                     self.shim.reset();
                     self.backup.start(&self.recovery_cfg, now_ns, (odom.x, odom.y));
                     if let Some((route, _)) = self.route.as_mut() {
-                        route.replan_soon();
+                        route.stalled_at((odom.x, odom.y));
                     }
                 }
                 Progress::Failed => {

@@ -133,8 +133,10 @@ struct RawRoute {
     inflation_m: f64,
     penalty: f64,
     lookahead_m: f64,
+    sight_half_width_m: f64,
     replan_period_s: f64,
     min_switch_saving: f64,
+    stall_mark_radius_m: f64,
     /// Prior map (map_server YAML, relative to this file); "" = none.
     map: String,
 }
@@ -161,6 +163,52 @@ struct RawTelemetry {
     /// JSON-lines file of the route layer's plans ("" = off).
     plans: String,
     print_summary: bool,
+}
+
+/// Which model the runtime runs, chosen on the command line over the config's: one set of
+/// flags for `run`, `check`, `eval` (passed to each runtime) and `soak` (passed to the runtime).
+#[derive(clap::Args, Debug, Clone, Default, PartialEq)]
+pub struct ModelChoice {
+    /// ONNX engine: "tract" or "onnxruntime" (default: the config's policy.backend).
+    #[arg(long)]
+    pub backend: Option<crate::ports::model::Backend>,
+    /// Weights: "f32" or "int8" (the model's int8 variant; default: the config's policy.precision).
+    #[arg(long)]
+    pub precision: Option<crate::ports::model::Precision>,
+    /// CNN-LSTM metadata file instead of the config's policy.cnn_lstm_model (e.g.
+    /// models/cnn_lstm_dagger4.json, the model with an int8 variant).
+    #[arg(long, value_name = "JSON")]
+    pub cnn_lstm_model: Option<PathBuf>,
+}
+
+impl ModelChoice {
+    /// The config with these choices over its own.
+    pub fn apply(&self, c: &mut Config) {
+        if let Some(b) = self.backend {
+            c.backend = b;
+        }
+        if let Some(p) = self.precision {
+            c.precision = p;
+        }
+        if let Some(m) = &self.cnn_lstm_model {
+            c.cnn_lstm_model = m.clone();
+        }
+    }
+
+    /// The same choices as `e2enav run` arguments, for a runtime another process starts.
+    pub fn runtime_args(&self) -> Vec<std::ffi::OsString> {
+        let mut a: Vec<std::ffi::OsString> = Vec::new();
+        if let Some(b) = self.backend {
+            a.extend(["--backend".into(), b.name().into()]);
+        }
+        if let Some(p) = self.precision {
+            a.extend(["--precision".into(), p.name().into()]);
+        }
+        if let Some(m) = &self.cnn_lstm_model {
+            a.extend(["--cnn-lstm-model".into(), m.clone().into_os_string()]);
+        }
+        a
+    }
 }
 
 /// Validated runtime configuration.
@@ -306,8 +354,10 @@ impl Config {
             inflation_m: check("route.inflation_m", ro.inflation_m, 0.01, 2.0, "m")?,
             penalty: check("route.penalty", ro.penalty, 0.0, 100.0, "")?,
             lookahead_m: check("route.lookahead_m", ro.lookahead_m, 0.3, 3.0, "m (inside the policies' training range, goals ≤ 3 m)")?,
+            sight_half_width_m: check("route.sight_half_width_m", ro.sight_half_width_m, 0.0, 0.3, "m (0 = a ray)")?,
             replan_period_ns: (check("route.replan_period_s", ro.replan_period_s, 0.1, 60.0, "s")? * 1e9).round() as u64,
             min_switch_saving: check("route.min_switch_saving", ro.min_switch_saving, 0.0, 0.9, "(a fraction of the current path's cost)")?,
+            stall_mark_radius_m: check("route.stall_mark_radius_m", ro.stall_mark_radius_m, 0.0, 2.0, "m (0 = off)")?,
         };
         let route_map = match ro.map.as_str() {
             "" => None,
@@ -386,6 +436,28 @@ pub fn default_config_path() -> Option<PathBuf> {
 mod tests {
     use super::*;
 
+    /// The flags a runtime is started with parse back to the same choice, and applying it
+    /// changes only what it names.
+    #[test]
+    fn a_model_choice_survives_the_trip_through_runtime_arguments() {
+        #[derive(clap::Parser)]
+        struct Cli {
+            #[command(flatten)]
+            model: ModelChoice,
+        }
+        use clap::Parser;
+        let choice = ModelChoice { backend: Some(crate::ports::model::Backend::Onnxruntime), precision: Some(crate::ports::model::Precision::Int8), cnn_lstm_model: Some(PathBuf::from("models/cnn_lstm_dagger4.json")) };
+        let args = std::iter::once(std::ffi::OsString::from("e2enav")).chain(choice.runtime_args());
+        assert_eq!(Cli::try_parse_from(args).unwrap().model, choice);
+        assert!(ModelChoice::default().runtime_args().is_empty());
+        let mut c = Config::load(&shipped_path()).unwrap();
+        let before = c.clone();
+        ModelChoice::default().apply(&mut c);
+        assert_eq!((c.backend, c.precision, &c.cnn_lstm_model), (before.backend, before.precision, &before.cnn_lstm_model));
+        ModelChoice { cnn_lstm_model: Some(PathBuf::from("other.json")), ..ModelChoice::default() }.apply(&mut c);
+        assert_eq!((c.backend, c.cnn_lstm_model.as_path()), (before.backend, Path::new("other.json")));
+    }
+
     /// The checkout's config (tests know where the source is; the binary does not).
     fn shipped_path() -> PathBuf {
         Path::new(env!("CARGO_MANIFEST_DIR")).join("config/runtime.toml")
@@ -431,6 +503,8 @@ mod tests {
         assert!(e.contains("route.min_switch_saving") && e.contains("1.5") && e.contains("[0, 0.9]"), "{e}");
         let c = Config::parse(&shipped().replace("min_switch_saving = 0.0", "min_switch_saving = 0.2"), p).unwrap();
         assert_eq!(c.route.min_switch_saving, 0.2);
+        let e = Config::parse(&shipped().replace("sight_half_width_m = 0.0", "sight_half_width_m = -0.1"), p).unwrap_err().to_string();
+        assert!(e.contains("route.sight_half_width_m") && e.contains("-0.1") && e.contains("[0, 0.3]"), "{e}");
         let e = Config::parse(&shipped().replace("backup_speed = 0.1", "backup_speed = 0.5"), p).unwrap_err().to_string();
         assert!(e.contains("recovery.backup_speed") && e.contains("0.5") && e.contains("[0.01, 0.22]"), "{e}");
         let e = Config::parse(&shipped().replace("backup_distance_m = 0.0", "backup_distance_m = -0.2"), p).unwrap_err().to_string();

@@ -440,10 +440,8 @@ pub struct EvalJob {
     pub config: PathBuf,
     pub startup: Option<crate::core::policy::StartupStrategy>,
     pub head: Option<crate::core::policy::HeadMode>,
-    pub backend: Option<crate::ports::model::Backend>,
-    pub precision: Option<crate::ports::model::Precision>,
-    /// CNN-LSTM metadata file instead of the config's (`--cnn-lstm-model`).
-    pub cnn_lstm_model: Option<PathBuf>,
+    /// Engine, weights and CNN-LSTM file over the config's (passed to each runtime).
+    pub model: crate::ports::config::ModelChoice,
     pub out_dir: PathBuf,
     /// Sim + runtime pairs run side by side (episode shards).
     pub parallel: u64,
@@ -642,15 +640,7 @@ fn run_shard(job: &EvalJob, sim_bin: &Path, name: &str, first: u64, count: u64, 
             if let Some(h) = job.head {
                 c.args(["--head", h.name()]);
             }
-            if let Some(b) = job.backend {
-                c.args(["--backend", b.name()]);
-            }
-            if let Some(p) = job.precision {
-                c.args(["--precision", p.name()]);
-            }
-            if let Some(m) = &job.cnn_lstm_model {
-                c.arg("--cnn-lstm-model").arg(m);
-            }
+            c.args(job.model.runtime_args());
             c.arg("--summary").arg(job.out_dir.join(format!("{name}.runtime.json")));
             c.stdout(Stdio::null()).stderr(Stdio::piped());
             let mut rt = Reaped::spawn(&mut c, "e2enav run")?;

@@ -44,6 +44,9 @@ pub struct RouteConfig {
     pub penalty: f64,
     /// Subgoal distance along the path (m): inside the policies' training range (goals ≤ 3 m).
     pub lookahead_m: f64,
+    /// "In sight" for a subgoal: no scan return within this of the straight segment to it (m;
+    /// 0 = a ray, three beams). See [`subgoal`].
+    pub sight_half_width_m: f64,
     /// Replan at least this often (ns), and whenever the path is blocked or a stall was seen.
     pub replan_period_ns: u64,
     /// Hysteresis: a periodic plan replaces the current path, while that is still passable
@@ -51,11 +54,19 @@ pub struct RouteConfig {
     /// take the newest plan). Without it two near-equal routes round a cluster flip at each
     /// replan as the lidar fills the grid, and the subgoal jumps between them.
     pub min_switch_saving: f64,
+    /// Where the robot stalled on this goal the planner prices as if it passed an obstacle
+    /// as close as it may (the full `penalty`), within this radius (m; 0 = off): the next
+    /// plans prefer another passage over the one the policy could not get through, and still
+    /// take it where there is no other.
+    pub stall_mark_radius_m: f64,
 }
+
+/// Stall marks kept per goal (the oldest is dropped beyond this).
+pub const STALL_MARKS: usize = 8;
 
 impl Default for RouteConfig {
     fn default() -> Self {
-        Self { enabled: false, resolution_m: 0.05, window_m: 24.0, min_clearance_m: 0.12, inflation_m: 0.35, penalty: 3.0, lookahead_m: 1.0, replan_period_ns: 1_000_000_000, min_switch_saving: 0.0 }
+        Self { enabled: false, resolution_m: 0.05, window_m: 24.0, min_clearance_m: 0.12, inflation_m: 0.35, penalty: 3.0, lookahead_m: 1.0, sight_half_width_m: 0.0, replan_period_ns: 1_000_000_000, min_switch_saving: 0.0, stall_mark_radius_m: 0.0 }
     }
 }
 
@@ -75,6 +86,8 @@ pub struct PlanRequest {
     /// or take the new plan regardless, as after a stall): kept unless the new plan is
     /// cheaper by `min_switch_saving`.
     pub current: Vec<[f64; 2]>,
+    /// Where the robot stalled on this goal (odom frame): see `stall_mark_radius_m`.
+    pub stall_marks: heapless::Vec<[f64; 2], STALL_MARKS>,
 }
 
 impl PlanRequest {
@@ -82,7 +95,7 @@ impl PlanRequest {
     /// most to the longest path once per buffer).
     pub fn for_config(cfg: &RouteConfig) -> Self {
         let cells = ObstacleGrid::cells_for(cfg);
-        Self { occupied: vec![false; cells * cells], cells, resolution: cfg.resolution_m, origin: [0.0; 2], start: [0.0; 2], goal: [0.0; 2], goal_id: 0, current: Vec::with_capacity(4096) }
+        Self { occupied: vec![false; cells * cells], cells, resolution: cfg.resolution_m, origin: [0.0; 2], start: [0.0; 2], goal: [0.0; 2], goal_id: 0, current: Vec::with_capacity(4096), stall_marks: heapless::Vec::new() }
     }
 }
 
@@ -115,8 +128,8 @@ pub struct PlanResult {
 pub fn plan(req: &PlanRequest, cfg: &RouteConfig, prior: Option<&PriorMap>) -> PlanOutcome {
     let n = req.cells;
     let window = clearance_from_occupancy(&req.occupied, n, n, req.resolution, NavGrid::CAP);
-    let grid = match prior {
-        None => NavGrid::from_clearance(Vec2::new(req.origin[0], req.origin[1]), req.resolution, n, n, window),
+    let (origin, w, h, mut clearance) = match prior {
+        None => (Vec2::new(req.origin[0], req.origin[1]), n, n, window),
         Some(m) => {
             // Both layers lie on one lattice (the window is anchored at the map's corner):
             // the window's offset from the map in whole cells.
@@ -137,9 +150,11 @@ pub fn plan(req: &PlanRequest, cfg: &RouteConfig, prior: Option<&PriorMap>) -> P
                 }
             }
             let origin = Vec2::new(m.origin[0] + lx as f64 * req.resolution, m.origin[1] + ly as f64 * req.resolution);
-            NavGrid::from_clearance(origin, req.resolution, w, h, clearance)
+            (origin, w, h, clearance)
         }
     };
+    mark_stalls(&mut clearance, origin, w, h, req, cfg);
+    let grid = NavGrid::from_clearance(origin, req.resolution, w, h, clearance);
     let margin = 2.0 * req.resolution;
     let clamp = |v: f64, o: f64, cells: usize| v.clamp(o + margin, o + cells as f64 * req.resolution - margin);
     let goal = Vec2::new(clamp(req.goal[0], grid.origin.x, grid.width), clamp(req.goal[1], grid.origin.y, grid.height));
@@ -154,6 +169,31 @@ pub fn plan(req: &PlanRequest, cfg: &RouteConfig, prior: Option<&PriorMap>) -> P
         }
     }
     new.map_or(PlanOutcome::NoPath, PlanOutcome::Path)
+}
+
+/// Lower the clearance within `stall_mark_radius_m` of each stall mark to just above
+/// `min_clearance_m`: passable, at the highest price per metre the planner knows.
+fn mark_stalls(clearance: &mut [f32], origin: Vec2, w: usize, h: usize, req: &PlanRequest, cfg: &RouteConfig) {
+    let r = cfg.stall_mark_radius_m;
+    if r <= 0.0 {
+        return;
+    }
+    let floor = (cfg.min_clearance_m + 0.5 * req.resolution) as f32;
+    let res = req.resolution;
+    for m in &req.stall_marks {
+        let cell = |v: f64, o: f64, cells: usize| (((v - o) / res).floor() as i64).clamp(0, cells as i64 - 1) as usize;
+        let (c0, c1) = (cell(m[0] - r, origin.x, w), cell(m[0] + r, origin.x, w));
+        let (r0, r1) = (cell(m[1] - r, origin.y, h), cell(m[1] + r, origin.y, h));
+        for row in r0..=r1 {
+            for col in c0..=c1 {
+                let (x, y) = (origin.x + (col as f64 + 0.5) * res, origin.y + (row as f64 + 0.5) * res);
+                if (x - m[0]).hypot(y - m[1]) <= r {
+                    let c = &mut clearance[row * w + col];
+                    *c = c.min(floor);
+                }
+            }
+        }
+    }
 }
 
 /// The cost of driving on along the request's current path from the start, or `None` when
@@ -221,6 +261,8 @@ pub struct RouteLayer {
     replan_now: bool,
     /// The next request takes the new plan whatever it costs (after a stall).
     fresh_plan: bool,
+    /// Where the robot stalled on this goal (newest last).
+    stall_marks: heapless::HistoryBuf<[f64; 2], STALL_MARKS>,
     /// The planner's buffer of the newest path, kept for [`RouteLayer::take_new_path`].
     new_path: Option<Vec<[f64; 2]>>,
     /// Added to the path's remaining length so that [`RouteLayer::distance_to_go`] does not
@@ -244,7 +286,7 @@ impl RouteLayer {
             // A grid path has at most a point per cell it crosses; 4 × (w + h) covers detours.
             Some(m) => (ObstacleGrid::anchored(&cfg, m.origin), (4 * (m.width + m.height + 2 * window)).max(4096)),
         };
-        Self { cfg, grid, path: Vec::with_capacity(capacity), path_goal_id: 0, last_request_ns: None, replan_now: true, fresh_plan: false, new_path: None, to_go_offset: 0.0, plans: 0, plans_failed: 0, plans_kept: 0, last_plan_ns: 0 }
+        Self { cfg, grid, path: Vec::with_capacity(capacity), path_goal_id: 0, last_request_ns: None, replan_now: true, fresh_plan: false, stall_marks: heapless::HistoryBuf::new(), new_path: None, to_go_offset: 0.0, plans: 0, plans_failed: 0, plans_kept: 0, last_plan_ns: 0 }
     }
 
     /// How far the robot still has to go, for the progress checker: the length of the path
@@ -276,6 +318,7 @@ impl RouteLayer {
         self.path_goal_id = 0;
         self.to_go_offset = 0.0;
         self.replan_now = true;
+        self.stall_marks.clear();
     }
 
     /// Ask for a plan on the next tick, and take it even if the current path is still
@@ -283,6 +326,18 @@ impl RouteLayer {
     pub fn replan_soon(&mut self) {
         self.replan_now = true;
         self.fresh_plan = true;
+    }
+
+    /// A stall at `pos` (odom frame): replan as [`RouteLayer::replan_soon`], and price the
+    /// place on this goal's next plans (`stall_mark_radius_m`).
+    pub fn stalled_at(&mut self, pos: (f64, f64)) {
+        self.replan_soon();
+        self.stall_marks.write([pos.0, pos.1]);
+    }
+
+    /// Where the robot stalled on this goal (oldest first).
+    pub fn stall_marks(&self) -> impl Iterator<Item = &[f64; 2]> {
+        self.stall_marks.oldest_ordered()
     }
 
     pub fn path(&self) -> &[[f64; 2]] {
@@ -324,7 +379,7 @@ impl RouteLayer {
         }
         let due = self.last_request_ns.is_none_or(|t| now_ns.saturating_sub(t) >= self.cfg.replan_period_ns);
         if due || self.replan_now || !have_path {
-            let (grid, path) = (&self.grid, &self.path);
+            let (grid, path, marks) = (&self.grid, &self.path, &self.stall_marks);
             // The current path travels with the request only where hysteresis can keep it.
             let keepable = have_path && !self.fresh_plan && self.cfg.min_switch_saving > 0.0;
             let current = if keepable { &path[subgoal::nearest_index(path, pose)..] } else { &[] };
@@ -335,6 +390,8 @@ impl RouteLayer {
                 req.goal_id = goal_id;
                 req.current.clear();
                 req.current.extend_from_slice(current);
+                req.stall_marks.clear();
+                req.stall_marks.extend(marks.oldest_ordered().copied());
             });
             if sent {
                 self.last_request_ns = Some(now_ns);
@@ -343,7 +400,7 @@ impl RouteLayer {
             }
         }
         let path = if self.path_goal_id == goal_id { &self.path[..] } else { &[] };
-        subgoal::choose(path, pose, goal, scan, self.cfg.lookahead_m)
+        subgoal::choose(path, pose, goal, scan, self.cfg.lookahead_m, self.cfg.sight_half_width_m)
     }
 }
 
@@ -448,6 +505,39 @@ mod tests {
 
     /// Hysteresis: of two routes round a block, the one being driven is kept; a much shorter
     /// one, a blocked current one, one for another end, or hysteresis off takes the new plan.
+    /// A stall mark on the side of a block the plan took sends the next plan round the other
+    /// side; with marks on both sides (nothing else to try) the goal still gets a path.
+    #[test]
+    fn a_stall_mark_sends_the_next_plan_round_the_other_side() {
+        let cfg = RouteConfig { enabled: true, window_m: 8.0, stall_mark_radius_m: 0.5, ..RouteConfig::default() };
+        let mut req = PlanRequest::for_config(&cfg);
+        req.origin = [-4.0, -4.0];
+        // A 0.3 × 0.6 m block centred on (2, 0) between the start (0, 0) and the goal (4, 0),
+        // a wall along y = ±1 so that each side is one passage.
+        for r in 0..req.cells {
+            for c in 0..req.cells {
+                let (x, y) = (-4.0 + (c as f64 + 0.5) * 0.05, -4.0 + (r as f64 + 0.5) * 0.05);
+                req.occupied[r * req.cells + c] = ((x - 2.0).abs() < 0.15 && y.abs() < 0.3) || ((y.abs() - 1.0).abs() < 0.05 && (x - 2.0).abs() < 1.5);
+            }
+        }
+        (req.start, req.goal) = ([0.0, 0.0], [4.0, 0.0]);
+        let side = |p: &[[f64; 2]]| p.iter().map(|q| q[1]).fold(0.0, |a: f64, y| if y.abs() > a.abs() { y } else { a });
+        let PlanOutcome::Path(first) = plan(&req, &cfg, None) else { panic!("no path") };
+        let s1 = side(&first);
+        assert!(s1.abs() > 0.35, "round the block: {s1}");
+        // Stalled in the passage it took: the other one now.
+        req.stall_marks.push([2.0, 0.6 * s1.signum()]).unwrap();
+        let PlanOutcome::Path(second) = plan(&req, &cfg, None) else { panic!("no path") };
+        let s2 = side(&second);
+        assert!(s2.signum() != s1.signum() && s2.abs() > 0.35, "the other side: {s1} then {s2}");
+        // Off (radius 0): the marks change nothing.
+        let off = RouteConfig { stall_mark_radius_m: 0.0, ..cfg };
+        assert_eq!(plan(&req, &off, None), PlanOutcome::Path(first.clone()));
+        // Both passages marked: still a path (a mark prices a place, it never closes it).
+        req.stall_marks.push([2.0, -0.6 * s1.signum()]).unwrap();
+        assert!(matches!(plan(&req, &cfg, None), PlanOutcome::Path(_)));
+    }
+
     #[test]
     fn a_passable_current_path_is_kept_unless_the_new_plan_saves_enough() {
         let cfg = RouteConfig { enabled: true, window_m: 8.0, min_switch_saving: 0.2, ..RouteConfig::default() };
@@ -502,13 +592,23 @@ mod tests {
         }
         assert_eq!((route.plans, route.plans_kept), (2, 1));
         assert!(route.take_new_path().is_none());
-        // A stall: the next plan is taken whatever it costs.
-        route.replan_soon();
+        // A stall: the next plan is taken whatever it costs, and the place is remembered.
+        route.stalled_at((0.5, 0.0));
         for t in [1_000_000_003, 1_000_000_004] {
             route.update(t, (0.0, 0.0, 0.0), goal, 1, &open, &mut planner);
         }
         assert_eq!((route.plans, route.plans_kept), (3, 1));
         assert!(route.take_new_path().is_some());
+        assert_eq!(planner.buf.stall_marks.as_slice(), &[[0.5, 0.0]]);
+        // The newest STALL_MARKS are kept; a new goal forgets them.
+        for k in 0..STALL_MARKS + 2 {
+            route.stalled_at((k as f64, 0.0));
+        }
+        let kept: Vec<[f64; 2]> = route.stall_marks().copied().collect();
+        assert_eq!(kept.len(), STALL_MARKS);
+        assert_eq!((kept[0], kept[STALL_MARKS - 1]), ([2.0, 0.0], [(STALL_MARKS + 1) as f64, 0.0]));
+        route.reset();
+        assert_eq!(route.stall_marks().count(), 0);
     }
 
     /// Returns of a wall at x = `x` between `y0` and `y1`, seen from the origin facing +x.
