@@ -10,6 +10,15 @@
 //! side is chosen once and kept while translation stays blocked, so the turn does not dither;
 //! it is forgotten as soon as translation is free again (and on a new goal). `w = 0` switches
 //! it off.
+//!
+//! **Clear-out** (`contact_m > 0`): a turn in place does not help a robot pressed against an
+//! obstacle (a return nearer than `contact_m` to its centre, a couple of centimetres from the
+//! footprint): whichever way it faces the subgoal the obstacle is in the corridor ahead, the
+//! policy turns back to it, and the robot turns on the spot until the progress checker gives
+//! up (the BARN-like tune failures). Then, while translation is blocked, the stage turns the
+//! nearest return round to the back (|bearing| ≥ [`BEHIND_RAD`]) and drives straight out at
+//! `clear_v` until that return is [`RELEASE_MARGIN_M`] further off, the corridor ahead holds a
+//! return, or [`MAX_CLEAR_TICKS`] ticks passed; then the policy has the robot again.
 
 use super::{GuardStage, Scan, Tick};
 use e2enav_msgs::wire::CommandStatus;
@@ -19,7 +28,19 @@ pub struct Config {
     /// Escape turn rate (rad/s); the policy's own turn counts as "barely" under half of it. 0 = off.
     pub w: f64,
     pub side: Side,
+    /// Clear-out when translation is blocked and a return is nearer than this to the centre
+    /// (m; 0 = off).
+    pub contact_m: f64,
+    /// Clear-out's straight drive (m/s).
+    pub clear_v: f64,
 }
+
+/// Clear-out turns until the nearest return lies at least this far off the heading (rad) …
+pub const BEHIND_RAD: f64 = 2.0 * std::f64::consts::FRAC_PI_3;
+/// … and drives until it is this much further than `contact_m` (m) …
+pub const RELEASE_MARGIN_M: f64 = 0.04;
+/// … for at most this many ticks (3 s at 5 Hz) per clear-out.
+pub const MAX_CLEAR_TICKS: u32 = 15;
 
 /// Which way an escape turns (`guards.escape.side`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -42,15 +63,22 @@ pub const STATUS: CommandStatus = CommandStatus::Escape;
 pub(crate) struct Escape {
     /// Turn direction of the current escape: +1 left, −1 right, 0 none chosen.
     side: f64,
+    /// Ticks of the clear-out in progress (0: none).
+    clearing: u32,
 }
 
 impl Escape {
     pub(crate) fn reset(&mut self) {
         self.side = 0.0;
+        self.clearing = 0;
     }
 
-    /// `w_max` is the base's turn rate limit (rad/s).
-    pub(crate) fn apply(&mut self, cfg: &Config, w_max: f64, t: &mut Tick, scan: &Scan) {
+    /// `w_max` is the base's turn rate limit (rad/s); `ahead` says whether collision_stop's
+    /// corridor ahead holds a return (for clear-out's straight drive).
+    pub(crate) fn apply(&mut self, cfg: &Config, w_max: f64, t: &mut Tick, scan: &Scan, ahead: &dyn Fn() -> bool) {
+        if self.clear_out(cfg, w_max, t, scan, ahead) {
+            return;
+        }
         if !t.blocked {
             self.side = 0.0;
             return;
@@ -66,6 +94,39 @@ impl Escape {
         }
         t.set(GuardStage::Escape, t.v, self.side * cfg.w.min(w_max), STATUS);
     }
+
+    /// Clear-out (module doc); true when it set the command this tick.
+    fn clear_out(&mut self, cfg: &Config, w_max: f64, t: &mut Tick, scan: &Scan, ahead: &dyn Fn() -> bool) -> bool {
+        if !(cfg.contact_m > 0.0 && cfg.w > 0.0) {
+            return false;
+        }
+        let Some((r, bearing)) = nearest(scan) else {
+            self.clearing = 0;
+            return false;
+        };
+        if self.clearing == 0 {
+            if !(t.blocked && r < cfg.contact_m) {
+                return false;
+            }
+        } else if r >= cfg.contact_m + RELEASE_MARGIN_M || self.clearing >= MAX_CLEAR_TICKS {
+            self.clearing = 0;
+            return false;
+        }
+        self.clearing += 1;
+        if bearing.abs() >= BEHIND_RAD && !ahead() {
+            t.set(GuardStage::Escape, cfg.clear_v, 0.0, STATUS);
+        } else {
+            // Turn the nearest return towards the back, the short way round.
+            let away = if bearing >= 0.0 { -1.0 } else { 1.0 };
+            t.set(GuardStage::Escape, 0.0, away * cfg.w.min(w_max), STATUS);
+        }
+        true
+    }
+}
+
+/// The nearest return (scan and blind-zone memory): (range, bearing in the robot frame).
+fn nearest(scan: &Scan) -> Option<(f64, f64)> {
+    scan.returns().min_by(|a, b| a.0.total_cmp(&b.0)).map(|(r, c, s)| (r, s.atan2(c)))
 }
 
 /// +1 (turn left) when the goal (robot frame) lies to the left, −1 to the right; `None` within
@@ -117,13 +178,61 @@ mod tests {
         let scan = Scan { input: &inp, dirs: d.update(inp.angle_min, inp.angle_increment), extra: &[] };
         let mut t = Tick::new(0.0, w);
         t.blocked = blocked;
-        e.apply(cfg, w_max, &mut t, &scan);
+        e.apply(cfg, w_max, &mut t, &scan, &|| false);
         t
+    }
+
+    /// One return at `bearing_deg` (beam per degree, left positive) and `r` m.
+    fn one_return(bearing_deg: i32, r: f32) -> [f32; BEAMS] {
+        let mut ranges = free();
+        ranges[bearing_deg.rem_euclid(BEAMS as i32) as usize] = r;
+        ranges
+    }
+
+    /// Pressed against an obstacle ahead-left: clear-out turns it to the back the short way,
+    /// drives straight out, and hands back once it is `RELEASE_MARGIN_M` further off; never
+    /// longer than `MAX_CLEAR_TICKS`; off with `contact_m = 0`.
+    #[test]
+    fn clear_out_turns_a_pressed_obstacle_to_the_back_and_drives_away_from_it() {
+        let mut cfg = GuardsConfig::default();
+        cfg.escape.contact_m = 0.14;
+        let mut p = GuardPipeline::new(cfg.clone());
+        let goal = [2.0, 0.0, 0.0];
+        // 0.125 m at 20° left: in the corridor ahead (collision stop), 2 cm off the footprint.
+        // The policy turns left fast (a plain escape would not act): clear-out turns right.
+        let out = p.apply(0.2, 1.0, &input(goal, &one_return(20, 0.125)));
+        assert_eq!((out.v, out.w, out.status), (0.0, -0.6, STATUS), "{out:?}");
+        // Turned: the return is behind-left now, translation free; the policy would turn back.
+        let out = p.apply(0.2, 1.0, &input(goal, &one_return(130, 0.125)));
+        assert_eq!((out.v, out.w, out.status), (0.05, 0.0, STATUS), "{out:?}");
+        let out = p.apply(0.2, 1.0, &input(goal, &one_return(130, 0.17)));
+        assert_eq!((out.v, out.w, out.status), (0.05, 0.0, STATUS), "{out:?}");
+        // 0.19 m ≥ 0.14 + 0.04: the policy's command again.
+        let out = p.apply(0.2, 1.0, &input(goal, &one_return(130, 0.19)));
+        assert!(out.v == 0.2 && out.w > 0.5 && out.status != STATUS, "{out:?}");
+        // Something in the corridor ahead while driving out: turn instead (never into it).
+        let mut p = GuardPipeline::new(cfg.clone());
+        p.apply(0.2, 1.0, &input(goal, &one_return(20, 0.125)));
+        let mut both = one_return(-130, 0.125);
+        both[0] = 0.15;
+        let out = p.apply(0.2, 1.0, &input(goal, &both));
+        assert_eq!((out.v, out.w, out.status), (0.0, 0.6, STATUS), "{out:?}");
+        // Stuck where nothing releases it: at most MAX_CLEAR_TICKS ticks of clear-out.
+        let mut p = GuardPipeline::new(cfg.clone());
+        let ticks = (0..3 * MAX_CLEAR_TICKS).take_while(|_| p.apply(0.2, 1.0, &input(goal, &one_return(130, 0.125))).status == STATUS).count();
+        assert_eq!(ticks, 0, "not blocked at the start: no clear-out");
+        p.apply(0.2, 1.0, &input(goal, &one_return(20, 0.125)));
+        let ticks = 1 + (0..3 * MAX_CLEAR_TICKS).take_while(|_| p.apply(0.2, 1.0, &input(goal, &one_return(130, 0.125))).status == STATUS).count();
+        assert_eq!(ticks, MAX_CLEAR_TICKS as usize);
+        // Off: the first tick is a plain collision stop (the policy turns fast enough).
+        cfg.escape.contact_m = 0.0;
+        let out = GuardPipeline::new(cfg).apply(0.2, 1.0, &input(goal, &one_return(20, 0.125)));
+        assert!(out.v == 0.0 && out.w > 0.5 && out.status == super::super::collision_stop::STATUS, "{out:?}");
     }
 
     #[test]
     fn turns_to_the_freer_side_only_while_blocked_and_keeps_it() {
-        let cfg = Config { w: 0.6, side: Side::Freer };
+        let cfg = Config { w: 0.6, side: Side::Freer, contact_m: 0.0, clear_v: 0.05 };
         let mut e = Escape::default();
         let mut right_busy = free();
         right_busy[200..340].fill(0.4);
@@ -150,14 +259,14 @@ mod tests {
         assert_eq!(stage(&mut e, &cfg, 2.84, true, 0.0, &right_busy).w, 0.6);
         // Capped at w_max; w = 0 is off.
         let mut e = Escape::default();
-        assert_eq!(stage(&mut e, &Config { w: 2.0, side: Side::Freer }, 0.5, true, 0.0, &right_busy).w, 0.5);
-        let t = stage(&mut Escape::default(), &Config { w: 0.0, side: Side::Freer }, 2.84, true, 0.0, &right_busy);
+        assert_eq!(stage(&mut e, &Config { w: 2.0, side: Side::Freer, contact_m: 0.0, clear_v: 0.05 }, 0.5, true, 0.0, &right_busy).w, 0.5);
+        let t = stage(&mut Escape::default(), &Config { w: 0.0, side: Side::Freer, contact_m: 0.0, clear_v: 0.05 }, 2.84, true, 0.0, &right_busy);
         assert_eq!((t.w, t.status), (0.0, CommandStatus::Policy));
     }
 
     #[test]
     fn toward_goal_turns_to_the_goal_side_and_falls_back_to_the_freer_side_when_it_is_ahead() {
-        let cfg = Config { w: 0.6, side: Side::TowardGoal };
+        let cfg = Config { w: 0.6, side: Side::TowardGoal, contact_m: 0.0, clear_v: 0.05 };
         // A door below-right, the open room on the left: freer is left, the goal is right.
         let mut right_busy = free();
         right_busy[200..340].fill(0.4);

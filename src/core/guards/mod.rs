@@ -78,7 +78,7 @@ impl Default for GuardsConfig {
             velocity_limiter: velocity_limiter::Config { limits: Limits::BURGER_FORWARD, dt: 0.2 },
             collision_stop: collision_stop::Config { stop_distance: 0.20, side_margin: 0.0 },
             ttc: ttc::Config { ttc: 1.0, margin: 0.0, step: 0.05 },
-            escape: escape::Config { w: 0.6, side: escape::Side::Freer },
+            escape: escape::Config { w: 0.6, side: escape::Side::Freer, contact_m: 0.0, clear_v: 0.05 },
             blind_zone_memory: 0.3,
         }
     }
@@ -274,7 +274,7 @@ impl GuardPipeline {
                 GuardStage::GoalChecker => goal_checker.apply(&cfg.goal_checker, &mut t, input.goal_robot),
                 GuardStage::CollisionStop => collision_stop::apply(&cfg.collision_stop, cfg.footprint_radius, &mut t, &scan),
                 GuardStage::Ttc => ttc::apply(&cfg.ttc, cfg.footprint_radius, &mut t, &scan),
-                GuardStage::Escape => escape.apply(&cfg.escape, limits.w_max, &mut t, &scan),
+                GuardStage::Escape => escape.apply(&cfg.escape, limits.w_max, &mut t, &scan, &|| collision_stop::obstacle_ahead(&cfg.collision_stop, cfg.footprint_radius, &scan, true)),
             }
         }
         // Final invariant: finite and inside the limits, whatever the stages did.
@@ -357,6 +357,8 @@ pub struct RawTtc {
 pub struct RawEscape {
     pub w: f64,
     pub side: escape::Side,
+    pub contact_m: f64,
+    pub clear_v: f64,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -410,7 +412,12 @@ impl RawGuards {
                 margin: in_range("guards.ttc.margin_m", t.margin_m, 0.0, 0.5, "m")?,
                 step: in_range("guards.ttc.step_s", t.step_s, 0.01, 0.5, "s")?,
             },
-            escape: escape::Config { w: in_range("guards.escape.w", self.escape.w, 0.0, limits.w_max, "rad/s (≤ limits.w_max, 0 = off)")?, side: self.escape.side },
+            escape: escape::Config {
+                w: in_range("guards.escape.w", self.escape.w, 0.0, limits.w_max, "rad/s (≤ limits.w_max, 0 = off)")?,
+                side: self.escape.side,
+                contact_m: in_range("guards.escape.contact_m", self.escape.contact_m, 0.0, 0.5, "m (0 = off)")?,
+                clear_v: in_range("guards.escape.clear_v", self.escape.clear_v, 0.01, limits.v_max.max(0.01), "m/s (≤ limits.v_max)")?,
+            },
             blind_zone_memory: in_range("guards.blind_zone_memory_m", self.blind_zone_memory_m, 0.0, 1.0, "m (0 = off)")?,
         })
     }
@@ -660,6 +667,8 @@ step_s = 0.05
 [guards.escape]
 w = 0.6
 side = "freer"
+contact_m = 0.0
+clear_v = 0.05
 "#;
 
     /// The `[guards]` tables of a file (the rest of the file ignored).
@@ -739,6 +748,8 @@ side = "freer"
         assert!(e.contains("`guards.goal_checker.align_w_max`") && e.contains("2.84") && e.contains("limits.w_max"), "{e}");
         let e = parse(&SNIPPET.replace("w = 0.6", "w = 3.0")).unwrap_err();
         assert!(e.contains("`guards.escape.w`") && e.contains("2.84"), "{e}");
+        let e = parse(&SNIPPET.replace("clear_v = 0.05", "clear_v = 0.5")).unwrap_err();
+        assert!(e.contains("`guards.escape.clear_v`") && e.contains("0.5") && e.contains("limits.v_max"), "{e}");
         let e = parse(&SNIPPET.replace("footprint_radius_m = 0.105", "footprint_radius_m = 1.5")).unwrap_err();
         assert!(e.contains("`guards.footprint_radius_m`") && e.contains("[0, 1] m"), "{e}");
         let e = parse(&SNIPPET.replace("side_margin_m = 0.0", "side_margin_m = 0.6")).unwrap_err();
@@ -754,7 +765,7 @@ side = "freer"
         assert!(e.contains("margin_m"), "{e}");
         let e = parse(&SNIPPET.replace("side = \"freer\"", "side = \"sideways\"")).unwrap_err();
         assert!(e.contains("side") && e.contains("freer") && e.contains("toward_goal"), "{e}");
-        let e = parse(&SNIPPET.replace("[guards.escape]\nw = 0.6\nside = \"freer\"\n", "")).unwrap_err();
+        let e = parse(&SNIPPET.replace("[guards.escape]\nw = 0.6\nside = \"freer\"\ncontact_m = 0.0\nclear_v = 0.05\n", "")).unwrap_err();
         assert!(e.contains("escape"), "{e}");
         // The error's fields, for callers that wrap it with the file name.
         let f: File = toml::from_str(&SNIPPET.replace("ttc_s = 1.0", "ttc_s = 12.0")).unwrap();
