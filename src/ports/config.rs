@@ -133,7 +133,6 @@ struct RawRoute {
     inflation_m: f64,
     penalty: f64,
     lookahead_m: f64,
-    sight_half_width_m: f64,
     replan_period_s: f64,
     min_switch_saving: f64,
     stall_mark_radius_m: f64,
@@ -354,7 +353,6 @@ impl Config {
             inflation_m: check("route.inflation_m", ro.inflation_m, 0.01, 2.0, "m")?,
             penalty: check("route.penalty", ro.penalty, 0.0, 100.0, "")?,
             lookahead_m: check("route.lookahead_m", ro.lookahead_m, 0.3, 3.0, "m (inside the policies' training range, goals ≤ 3 m)")?,
-            sight_half_width_m: check("route.sight_half_width_m", ro.sight_half_width_m, 0.0, 0.3, "m (0 = a ray)")?,
             replan_period_ns: (check("route.replan_period_s", ro.replan_period_s, 0.1, 60.0, "s")? * 1e9).round() as u64,
             min_switch_saving: check("route.min_switch_saving", ro.min_switch_saving, 0.0, 0.9, "(a fraction of the current path's cost)")?,
             stall_mark_radius_m: check("route.stall_mark_radius_m", ro.stall_mark_radius_m, 0.0, 2.0, "m (0 = off)")?,
@@ -503,8 +501,8 @@ mod tests {
         assert!(e.contains("route.min_switch_saving") && e.contains("1.5") && e.contains("[0, 0.9]"), "{e}");
         let c = Config::parse(&shipped().replace("min_switch_saving = 0.0", "min_switch_saving = 0.2"), p).unwrap();
         assert_eq!(c.route.min_switch_saving, 0.2);
-        let e = Config::parse(&shipped().replace("sight_half_width_m = 0.0", "sight_half_width_m = -0.1"), p).unwrap_err().to_string();
-        assert!(e.contains("route.sight_half_width_m") && e.contains("-0.1") && e.contains("[0, 0.3]"), "{e}");
+        let e = Config::parse(&shipped().replace("stall_mark_radius_m = 0.0", "stall_mark_radius_m = -0.1"), p).unwrap_err().to_string();
+        assert!(e.contains("route.stall_mark_radius_m") && e.contains("-0.1") && e.contains("[0, 2]"), "{e}");
         let e = Config::parse(&shipped().replace("backup_speed = 0.1", "backup_speed = 0.5"), p).unwrap_err().to_string();
         assert!(e.contains("recovery.backup_speed") && e.contains("0.5") && e.contains("[0.01, 0.22]"), "{e}");
         let e = Config::parse(&shipped().replace("backup_distance_m = 0.0", "backup_distance_m = -0.2"), p).unwrap_err().to_string();

@@ -44,9 +44,6 @@ pub struct RouteConfig {
     pub penalty: f64,
     /// Subgoal distance along the path (m): inside the policies' training range (goals ≤ 3 m).
     pub lookahead_m: f64,
-    /// "In sight" for a subgoal: no scan return within this of the straight segment to it (m;
-    /// 0 = a ray, three beams). See [`subgoal`].
-    pub sight_half_width_m: f64,
     /// Replan at least this often (ns), and whenever the path is blocked or a stall was seen.
     pub replan_period_ns: u64,
     /// Hysteresis: a periodic plan replaces the current path, while that is still passable
@@ -66,7 +63,7 @@ pub const STALL_MARKS: usize = 8;
 
 impl Default for RouteConfig {
     fn default() -> Self {
-        Self { enabled: false, resolution_m: 0.05, window_m: 24.0, min_clearance_m: 0.12, inflation_m: 0.35, penalty: 3.0, lookahead_m: 1.0, sight_half_width_m: 0.0, replan_period_ns: 1_000_000_000, min_switch_saving: 0.0, stall_mark_radius_m: 0.0 }
+        Self { enabled: false, resolution_m: 0.05, window_m: 24.0, min_clearance_m: 0.12, inflation_m: 0.35, penalty: 3.0, lookahead_m: 1.0, replan_period_ns: 1_000_000_000, min_switch_saving: 0.0, stall_mark_radius_m: 0.0 }
     }
 }
 
@@ -400,7 +397,7 @@ impl RouteLayer {
             }
         }
         let path = if self.path_goal_id == goal_id { &self.path[..] } else { &[] };
-        subgoal::choose(path, pose, goal, scan, self.cfg.lookahead_m, self.cfg.sight_half_width_m)
+        subgoal::choose(path, pose, goal, scan, self.cfg.lookahead_m)
     }
 }
 
