@@ -54,14 +54,16 @@ fn split_head_on_reference_windows(mode: HeadMode) {
 
 #[test]
 fn split_head_policy_matches_the_full_head_on_1000_recorded_windows() {
-    // Record a closed-loop lockstep run: real simulator scans, odometry and goals.
+    // Record a closed-loop lockstep run: real simulator scans, odometry and goals. 20 episodes
+    // of at most 30 s: well over 1000 windows whichever shipped model drives (a better model
+    // ends its episodes sooner; 14 episodes sufficed for one CNN-LSTM, not for the other).
     let ns = unique_namespace("split");
     let dir = temp_dir("head_split");
     let mut rt = Command::new(workspace_bin("e2enav"));
     rt.args(["run", "--config"]).arg(repo().join("config/runtime.toml")).args(["--namespace", &ns, "--clock", "lockstep", "--record"]).arg(dir.join("run.mcap"));
     let mut rt = Reaped::new(rt.stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap());
     let mut sim = Command::new(workspace_bin("sim_bridge"));
-    sim.args(["serve", "--world", "eval1", "--clock", "lockstep", "--namespace", &ns, "--seed", "21", "--time-limit", "30", "--episodes", "14"]);
+    sim.args(["serve", "--world", "eval1", "--clock", "lockstep", "--namespace", &ns, "--seed", "21", "--time-limit", "30", "--episodes", "20"]);
     let mut sim = Reaped::new(sim.stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap());
     assert!(sim.wait_for(Duration::from_secs(300)).expect("sim finishes").success());
     rt.interrupt();
