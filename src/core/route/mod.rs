@@ -11,7 +11,8 @@
 //! - [`plan`]: A* on that grid, inflated by the footprint with a cost that grows near
 //!   obstacles (`e2enav_planning`, the planner the simulator's expert uses). It runs on a
 //!   planner thread ([`PlannerPort`], implemented in `ports::planner`): the tick hands it a
-//!   copy of the grid and takes the newest path when one is ready, never waiting.
+//!   copy of the grid and takes the newest path when one is ready, never waiting. Where the
+//!   robot stalled on the goal can be priced as well (`stall_mark_radius_m`, off by default).
 //! - [`subgoal`]: the point on the path at the look-ahead (≤ `lookahead_m`, in line of sight on
 //!   the current scan) with its heading along the path; the real goal pose for the last segment.
 //!
