@@ -16,7 +16,7 @@ fn check_accepts_the_shipped_config_and_says_what_would_run() {
     // No --config: the binary finds config/runtime.toml from its own place in target/.
     let (ok, stdout, stderr) = run(&workspace_bin("e2enav"), &["check"]);
     assert!(ok, "{stdout}\n{stderr}");
-    for want in ["config/runtime.toml", "policy cnn_lstm (start-up: cnn_fallback, head: full, backend: tract, precision: f32)", "models/cnn_lstm.json", "models/cnn.json", "extractor:", "head:", "checksums, signatures and plans ok", "guards on: non_finite → goal_checker → velocity_limiter → collision_stop → ttc → escape", "\nok\n"] {
+    for want in ["config/runtime.toml", "policy cnn_lstm (start-up: cnn_fallback, head: full, backend: tract, precision: f32)", "models/cnn_lstm.json", "models/cnn.json", "extractor:", "head:", "checksums, signatures and plans ok", "guards on: non_finite → goal_checker → velocity_limiter → collision_stop → ttc → escape", "escape: turn at 0.6 rad/s to the freer side, clear-out off", "recovery on a stall: none", "\nok\n"] {
         assert!(stdout.contains(want), "missing {want:?} in:\n{stdout}");
     }
     let (ok, stdout, _) = run(&workspace_bin("e2enav"), &["check", "--policy", "cnn", "--no-guards"]);

@@ -44,6 +44,11 @@ pub fn check(cfg: &Config) -> Result<String, CheckError> {
         let always: Vec<&str> = g.order.iter().filter(|s| matches!(s, GuardStage::NonFinite | GuardStage::VelocityLimiter)).map(|s| s.name()).collect();
         let _ = writeln!(r, "guards off: only {}", always.join(" → "));
     }
+    if g.enabled && g.runs(GuardStage::Escape) {
+        let e = &g.escape;
+        let clear = if e.contact_m > 0.0 { format!("clear-out when a return is nearer than {} m (out at {} m/s)", e.contact_m, e.clear_v) } else { "clear-out off".into() };
+        let _ = writeln!(r, "escape: turn at {} rad/s to the {} side, {clear}", e.w, e.side.name());
+    }
     let p = &cfg.progress;
     if p.enabled {
         let _ = writeln!(r, "progress checker: ≥ {} m per {} s, {} stalls allowed per goal, then `failed`", p.min_progress_m, p.window_ns as f64 / 1e9, p.max_replans);
@@ -56,10 +61,15 @@ pub fn check(cfg: &Config) -> Result<String, CheckError> {
             Some(m) => format!("prior map {} ({} × {} cells of {} m, its frame = the odom frame)", m.path.display(), m.grid.width, m.grid.height, m.grid.resolution),
             None => "no prior map (unknown space is free)".into(),
         };
-        let _ = writeln!(r, "route layer: {} m rolling window at {} m, subgoals {} m ahead, {map}", ro.window_m, ro.resolution_m, ro.lookahead_m);
+        let marks = if ro.stall_mark_radius_m > 0.0 { format!("stall marks {} m", ro.stall_mark_radius_m) } else { "stall marks off".into() };
+        let _ = writeln!(r, "route layer: {} m rolling window at {} m, subgoals {} m ahead, {marks}, {map}", ro.window_m, ro.resolution_m, ro.lookahead_m);
+        let shim = &cfg.rotation_shim;
+        let _ = writeln!(r, "rotation shim: {}", if shim.enabled { format!("turn in place at {} rad/s to a subgoal more than {} rad off the heading", shim.w, shim.engage_rad) } else { "off".into() });
     } else {
         let _ = writeln!(r, "route layer off");
     }
+    let rc = &cfg.recovery;
+    let _ = writeln!(r, "recovery on a stall: {}", if rc.backup_distance > 0.0 { format!("back up {} m at {} m/s", rc.backup_distance, rc.backup_speed) } else { "none (the policy restarts)".into() });
     let l = &g.velocity_limiter.limits;
     let _ = writeln!(r, "limits v [{}, {}] m/s, |ω| ≤ {} rad/s, acc {} m/s², {} rad/s²", l.v_min, l.v_max, l.w_max, l.acc_v, l.acc_w);
     let rt = &cfg.realtime;

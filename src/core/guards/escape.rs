@@ -53,6 +53,16 @@ pub enum Side {
     TowardGoal,
 }
 
+impl Side {
+    /// The config's spelling (`guards.escape.side`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Side::Freer => "freer",
+            Side::TowardGoal => "toward_goal",
+        }
+    }
+}
+
 /// A goal bearing within this of straight ahead (rad) says nothing about which way to turn.
 pub const AHEAD_RAD: f64 = 0.15;
 
