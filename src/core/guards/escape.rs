@@ -53,15 +53,7 @@ pub enum Side {
     TowardGoal,
 }
 
-impl Side {
-    /// The config's spelling (`guards.escape.side`).
-    pub fn name(self) -> &'static str {
-        match self {
-            Side::Freer => "freer",
-            Side::TowardGoal => "toward_goal",
-        }
-    }
-}
+crate::core::named_enum!(Side { Freer => "freer", TowardGoal => "toward_goal" });
 
 /// A goal bearing within this of straight ahead (rad) says nothing about which way to turn.
 pub const AHEAD_RAD: f64 = 0.15;
@@ -107,7 +99,8 @@ impl Escape {
 
     /// Clear-out (module doc); true when it set the command this tick.
     fn clear_out(&mut self, cfg: &Config, w_max: f64, t: &mut Tick, scan: &Scan, ahead: &dyn Fn() -> bool) -> bool {
-        if !(cfg.contact_m > 0.0 && cfg.w > 0.0) {
+        // Off, or none in progress and nothing blocked: no need to look for the nearest return.
+        if !(cfg.contact_m > 0.0 && cfg.w > 0.0) || (self.clearing == 0 && !t.blocked) {
             return false;
         }
         let Some((r, bearing)) = nearest(scan) else {
@@ -115,7 +108,7 @@ impl Escape {
             return false;
         };
         if self.clearing == 0 {
-            if !(t.blocked && r < cfg.contact_m) {
+            if r >= cfg.contact_m {
                 return false;
             }
         } else if r >= cfg.contact_m + RELEASE_MARGIN_M || self.clearing >= MAX_CLEAR_TICKS {

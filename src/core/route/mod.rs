@@ -501,25 +501,34 @@ mod tests {
         assert_eq!(route.distance_to_go((0.0, 0.0), (3.0, 4.0), 2), 5.0);
     }
 
-    /// Hysteresis: of two routes round a block, the one being driven is kept; a much shorter
-    /// one, a blocked current one, one for another end, or hysteresis off takes the new plan.
+    /// A request on an 8 m window from (−4, −4) with the cells whose centre `occupied` says
+    /// marked; start (0, 0), goal (4, 0).
+    fn block_request(cfg: &RouteConfig, occupied: impl Fn(f64, f64) -> bool) -> PlanRequest {
+        let mut req = PlanRequest::for_config(cfg);
+        req.origin = [-4.0, -4.0];
+        for r in 0..req.cells {
+            for c in 0..req.cells {
+                let (x, y) = (-4.0 + (c as f64 + 0.5) * 0.05, -4.0 + (r as f64 + 0.5) * 0.05);
+                req.occupied[r * req.cells + c] = occupied(x, y);
+            }
+        }
+        (req.start, req.goal) = ([0.0, 0.0], [4.0, 0.0]);
+        req
+    }
+
+    /// The path's largest sideways excursion (signed y): which side of the block it takes.
+    fn side(path: &[[f64; 2]]) -> f64 {
+        path.iter().map(|q| q[1]).fold(0.0, |a: f64, y| if y.abs() > a.abs() { y } else { a })
+    }
+
     /// A stall mark on the side of a block the plan took sends the next plan round the other
     /// side; with marks on both sides (nothing else to try) the goal still gets a path.
     #[test]
     fn a_stall_mark_sends_the_next_plan_round_the_other_side() {
         let cfg = RouteConfig { enabled: true, window_m: 8.0, stall_mark_radius_m: 0.5, ..RouteConfig::default() };
-        let mut req = PlanRequest::for_config(&cfg);
-        req.origin = [-4.0, -4.0];
         // A 0.3 × 0.6 m block centred on (2, 0) between the start (0, 0) and the goal (4, 0),
         // a wall along y = ±1 so that each side is one passage.
-        for r in 0..req.cells {
-            for c in 0..req.cells {
-                let (x, y) = (-4.0 + (c as f64 + 0.5) * 0.05, -4.0 + (r as f64 + 0.5) * 0.05);
-                req.occupied[r * req.cells + c] = ((x - 2.0).abs() < 0.15 && y.abs() < 0.3) || ((y.abs() - 1.0).abs() < 0.05 && (x - 2.0).abs() < 1.5);
-            }
-        }
-        (req.start, req.goal) = ([0.0, 0.0], [4.0, 0.0]);
-        let side = |p: &[[f64; 2]]| p.iter().map(|q| q[1]).fold(0.0, |a: f64, y| if y.abs() > a.abs() { y } else { a });
+        let mut req = block_request(&cfg, |x, y| ((x - 2.0).abs() < 0.15 && y.abs() < 0.3) || ((y.abs() - 1.0).abs() < 0.05 && (x - 2.0).abs() < 1.5));
         let PlanOutcome::Path(first) = plan(&req, &cfg, None) else { panic!("no path") };
         let s1 = side(&first);
         assert!(s1.abs() > 0.35, "round the block: {s1}");
@@ -536,21 +545,15 @@ mod tests {
         assert!(matches!(plan(&req, &cfg, None), PlanOutcome::Path(_)));
     }
 
+    /// Hysteresis: of two routes round a block, the one being driven is kept; a much shorter
+    /// one, a blocked current one, one for another end, or hysteresis off takes the new plan.
     #[test]
     fn a_passable_current_path_is_kept_unless_the_new_plan_saves_enough() {
         let cfg = RouteConfig { enabled: true, window_m: 8.0, min_switch_saving: 0.2, ..RouteConfig::default() };
-        let mut req = PlanRequest::for_config(&cfg);
-        req.origin = [-4.0, -4.0];
         // A 0.3 × 0.6 m block centred on (2, 0), between the start (0, 0) and the goal (4, 0).
-        for r in 0..req.cells {
-            for c in 0..req.cells {
-                let (x, y) = (-4.0 + (c as f64 + 0.5) * 0.05, -4.0 + (r as f64 + 0.5) * 0.05);
-                req.occupied[r * req.cells + c] = (x - 2.0).abs() < 0.15 && y.abs() < 0.3;
-            }
-        }
-        (req.start, req.goal) = ([0.0, 0.0], [4.0, 0.0]);
+        let mut req = block_request(&cfg, |x, y| (x - 2.0).abs() < 0.15 && y.abs() < 0.3);
         let PlanOutcome::Path(first) = plan(&req, &cfg, None) else { panic!("no path") };
-        let side = first.iter().map(|p| p[1]).fold(0.0, |a: f64, y| if y.abs() > a.abs() { y } else { a });
+        let side = side(&first);
         assert!(side.abs() > 0.4, "round the block: {side}");
         // The same route mirrored onto the other side costs the same: kept.
         let mirrored: Vec<[f64; 2]> = first.iter().map(|p| [p[0], -p[1]]).collect();
