@@ -350,6 +350,13 @@ fn eval(a: EvalArgs) -> Result<()> {
     let sim_bin = e2enav::tools::eval::sim_bridge_binary()?;
     let parallel = if a.parallel == 0 { std::thread::available_parallelism().map_or(1, |n| n.get() as u64) } else { a.parallel };
     let worlds = e2enav_msgs::worlds::expand(&a.worlds);
+    // Every runtime of this evaluation reads one copy of the config taken now (paths made
+    // absolute), so an edit to the original while the evaluation runs reaches none of them.
+    let given = config_path(&a.config)?;
+    let snapshot = e2enav::ports::config::snapshot(&given).with_context(|| format!("--config {}", given.display()))?;
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating --out {}", a.out.display()))?;
+    let config = a.out.join("runtime.toml");
+    std::fs::write(&config, snapshot).with_context(|| format!("writing the config snapshot {}", config.display()))?;
     let mut jobs = Vec::new();
     if let Some(m) = a.route_map.as_deref().filter(|m| *m != "world") {
         // Refused here, before any process starts, with the file and field named.
@@ -364,7 +371,7 @@ fn eval(a: EvalArgs) -> Result<()> {
         for &p in &a.policies {
             let settings: Vec<bool> = if p == EvalPolicy::Expert { vec![true] } else { a.guards.iter().map(|g| *g == GuardSetting::On).collect() };
             for guards in settings {
-                jobs.push(EvalJob { policy: p, guards, world: world.clone(), worlds_dir: a.worlds_dir.clone(), episodes: a.episodes, seed: a.seed, config: config_path(&a.config)?, startup: a.startup, head: a.head, model: a.model.clone(), out_dir: a.out.clone(), parallel, route: a.route, route_map: route_map.clone(), task: e2enav::tools::eval::TaskOptions { goal_radius: a.goal_radius, min_goal_distance: a.min_goal_distance, time_limit: a.time_limit, progress_window: a.progress_window, random_episodes: a.random_episodes, dagger: a.dagger_beta.zip(a.dagger_out.clone()).map(|(beta, dir)| e2enav::tools::eval::DaggerOptions { beta, dir }) } });
+                jobs.push(EvalJob { policy: p, guards, world: world.clone(), worlds_dir: a.worlds_dir.clone(), episodes: a.episodes, seed: a.seed, config: config.clone(), startup: a.startup, head: a.head, model: a.model.clone(), out_dir: a.out.clone(), parallel, route: a.route, route_map: route_map.clone(), task: e2enav::tools::eval::TaskOptions { goal_radius: a.goal_radius, min_goal_distance: a.min_goal_distance, time_limit: a.time_limit, progress_window: a.progress_window, random_episodes: a.random_episodes, dagger: a.dagger_beta.zip(a.dagger_out.clone()).map(|(beta, dir)| e2enav::tools::eval::DaggerOptions { beta, dir }) } });
             }
         }
     }

@@ -1,5 +1,6 @@
 //! `e2enav eval` takes worlds from anywhere: a world file by path (its `name` names the
-//! outputs), a `--worlds-dir`, and refuses an unknown world without listing folders.
+//! outputs), a `--worlds-dir`, and refuses an unknown world without listing folders; its
+//! runtimes read a snapshot of the config taken at the start.
 
 mod common;
 use common::*;
@@ -30,6 +31,10 @@ fn a_world_file_by_path_and_a_worlds_dir() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(out_dir.join("expert_guarded_my_lobby.episodes.jsonl").is_file());
     assert_eq!(read_lines(&out_dir.join("expert_guarded_my_lobby.episodes.jsonl")).len(), 2);
+    // The runtimes read one snapshot of the config taken at the start, its paths absolute.
+    let snap = std::fs::read_to_string(out_dir.join("runtime.toml")).unwrap();
+    let models = repo().join("config/../models/cnn_lstm.json");
+    assert!(snap.contains(&format!("cnn_lstm_model = \"{}\"", models.display())), "{snap}");
     // By name from another folder.
     let out = run("w", &["--worlds-dir", sub.to_str().unwrap()]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));

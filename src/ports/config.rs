@@ -423,6 +423,30 @@ impl Config {
     }
 }
 
+/// The keys that hold paths (relative to the config file), as (table, key).
+pub const PATH_KEYS: [(&str, &str); 7] = [("policy", "cnn_model"), ("policy", "cnn_lstm_model"), ("route", "map"), ("telemetry", "records"), ("telemetry", "summary"), ("telemetry", "recording"), ("telemetry", "plans")];
+
+/// The config at `path` as a self-contained copy: checked to load (parse, validate, the route
+/// map read), then its values with every path made absolute, so the copy names the same files
+/// from any folder. Why: an evaluation starts its runtimes one after another over many minutes,
+/// and an edit to the original meanwhile reached the later ones (a stop's experiment was spoilt
+/// that way); each runtime reads the copy taken once at the start instead.
+pub fn snapshot(path: &Path) -> Result<String, ConfigError> {
+    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: path.to_path_buf(), source })?;
+    Config::parse(&text, path)?;
+    let mut table: toml::Table = toml::from_str(&text).map_err(|e| ConfigError::Parse { path: path.to_path_buf(), message: e.to_string() })?;
+    let base = std::path::absolute(path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."))).map_err(|source| ConfigError::Read { path: path.to_path_buf(), source })?;
+    for (t, k) in PATH_KEYS {
+        if let Some(toml::Value::String(v)) = table.get_mut(t).and_then(|t| t.as_table_mut()).and_then(|t| t.get_mut(k)) {
+            if !v.is_empty() {
+                *v = base.join(&*v).to_string_lossy().into_owned();
+            }
+        }
+    }
+    let body = toml::to_string(&table).map_err(|e| ConfigError::Parse { path: path.to_path_buf(), message: format!("cannot write the snapshot: {e}") })?;
+    Ok(format!("# Snapshot of {} (paths made absolute), taken when the evaluation started.\n{body}", path.display()))
+}
+
 /// The bundled default config: `config/runtime.toml` beside the binary (see
 /// `e2enav_msgs::worlds::bundled_config_dir`). `None` when the binary was moved away from its
 /// config; then `--config` must name one.
@@ -433,6 +457,38 @@ pub fn default_config_path() -> Option<PathBuf> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A snapshot loads from another folder to the same validated config (models and the
+    /// route map found by their absolute paths), and a bad config is refused, naming it.
+    #[test]
+    fn a_config_snapshot_loads_the_same_files_from_anywhere() {
+        let repo = Path::new(env!("CARGO_MANIFEST_DIR"));
+        let dir = std::env::temp_dir().join(format!("e2enav_snapshot_{}", std::process::id()));
+        std::fs::create_dir_all(dir.join("orig/maps")).unwrap();
+        std::fs::create_dir_all(dir.join("deep/er")).unwrap();
+        for f in ["test_apartment.yaml", "test_apartment.pgm"] {
+            std::fs::copy(repo.join("config/worlds/maps").join(f), dir.join("orig/maps").join(f)).unwrap();
+        }
+        // The shipped config with a route map and a telemetry path, all relative to it.
+        let text = std::fs::read_to_string(repo.join("config/runtime.toml")).unwrap().replace("map = \"\"", "map = \"maps/test_apartment.yaml\"").replace("summary = \"\"", "summary = \"../runs/s.json\"");
+        let original = dir.join("orig/runtime.toml");
+        std::fs::write(&original, &text).unwrap();
+        let snap = snapshot(&original).unwrap();
+        let copy = dir.join("deep/er/runtime.toml");
+        std::fs::write(&copy, &snap).unwrap();
+        let (a, b) = (Config::load(&original).unwrap(), Config::load(&copy).unwrap());
+        assert!(b.cnn_lstm_model.is_absolute() && b.route_map.is_some(), "{snap}");
+        assert_eq!((b.cnn_model.clone(), b.cnn_lstm_model.clone()), (dir.join("orig/../models/cnn.json"), dir.join("orig/../models/cnn_lstm.json")));
+        assert_eq!((a.cnn_model.clone(), a.cnn_lstm_model.clone()), (b.cnn_model.clone(), b.cnn_lstm_model.clone()));
+        assert_eq!(b.telemetry_summary, Some(dir.join("orig/../runs/s.json")));
+        let same = |c: &Config| serde_json::to_value((&c.guards, &c.route, &c.progress, c.period_ns, &c.telemetry_records)).unwrap();
+        assert_eq!(same(&a), same(&b));
+        // Refused before any copy is written: the error names the file and the key.
+        std::fs::write(dir.join("bad.toml"), text.replace("rate_hz = 5.0", "rate_hz = -5.0")).unwrap();
+        let e = snapshot(&dir.join("bad.toml")).unwrap_err().to_string();
+        assert!(e.contains("bad.toml") && e.contains("rate_hz"), "{e}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
 
     /// The flags a runtime is started with parse back to the same choice, and applying it
     /// changes only what it names.
