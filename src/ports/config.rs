@@ -90,8 +90,8 @@ struct RawRealtime {
 #[serde(deny_unknown_fields)]
 struct RawPolicy {
     kind: PolicyKind,
-    cnn_model: PathBuf,
-    cnn_lstm_model: PathBuf,
+    cnn_model: String,
+    cnn_lstm_model: String,
     startup: StartupStrategy,
     head: HeadMode,
     backend: crate::ports::model::Backend,
@@ -294,8 +294,13 @@ impl Config {
 
     /// Parse then validate. `path` names the file in errors and anchors relative paths.
     pub fn parse(text: &str, path: &Path) -> Result<Self, ConfigError> {
-        let raw: RawConfig = toml::from_str(text).map_err(|e| ConfigError::Parse { path: path.to_path_buf(), message: e.to_string().trim_end().replace('\n', " ") })?;
-        let base = path.parent().unwrap_or(Path::new("."));
+        let mut raw: RawConfig = toml::from_str(text).map_err(|e| ConfigError::Parse { path: path.to_path_buf(), message: e.to_string().trim_end().replace('\n', " ") })?;
+        for (key, v) in [("policy.cnn_model", &raw.policy.cnn_model), ("policy.cnn_lstm_model", &raw.policy.cnn_lstm_model)] {
+            if v.is_empty() {
+                return Err(ConfigError::Invalid { path: path.to_path_buf(), key: key.into(), value: "\"\"".into(), expected: "the path of a model's metadata JSON, relative to the config file".into() });
+            }
+        }
+        raw.resolve_paths(path.parent().unwrap_or(Path::new(".")));
         let invalid = |key: &str, value: f64, expected: &str| ConfigError::Invalid { path: path.to_path_buf(), key: key.into(), value: value.to_string(), expected: expected.into() };
         let check = |key: &str, v: f64, lo: f64, hi: f64, unit: &str| -> Result<f64, ConfigError> {
             if v.is_finite() && v >= lo && v <= hi {
@@ -361,7 +366,7 @@ impl Config {
             "" => None,
             m => {
                 let bad = |expected: String| ConfigError::Invalid { path: path.to_path_buf(), key: "route.map".into(), value: format!("{m:?}"), expected };
-                let map = RouteMap::load(&base.join(m)).map_err(|e| bad(format!("a ROS map_server YAML with a readable image, relative to the config file ({e})")))?;
+                let map = RouteMap::load(Path::new(m)).map_err(|e| bad(format!("a ROS map_server YAML with a readable image, relative to the config file ({e})")))?;
                 let (lo, hi) = map.grid.bounds();
                 let cells = ((hi.x - lo.x) / resolution_m).ceil() * ((hi.y - lo.y) / resolution_m).ceil();
                 if cells > e2enav_planning::map_server::MAX_CELLS as f64 {
@@ -390,7 +395,7 @@ impl Config {
         };
         let period_ns = (1e9 / rate).round() as u64;
         let prewarm_lead_ns = prewarm_lead_ns(r.prewarm_lead_ms, period_ns).map_err(|expected| ConfigError::Invalid { path: path.to_path_buf(), key: "realtime.prewarm_lead_ms".into(), value: r.prewarm_lead_ms.to_string(), expected })?;
-        let opt_path = |s: &str| (!s.is_empty()).then(|| base.join(s));
+        let opt_path = |s: &str| (!s.is_empty()).then(|| PathBuf::from(s));
         Ok(Self {
             namespace: raw.namespace,
             period_ns,
@@ -399,8 +404,8 @@ impl Config {
             stale_timeout_ns: (stale * 1e9) as u64,
             max_goal_distance_m: max_goal,
             policy: raw.policy.kind,
-            cnn_model: base.join(raw.policy.cnn_model),
-            cnn_lstm_model: base.join(raw.policy.cnn_lstm_model),
+            cnn_model: PathBuf::from(raw.policy.cnn_model),
+            cnn_lstm_model: PathBuf::from(raw.policy.cnn_lstm_model),
             startup: raw.policy.startup,
             head: raw.policy.head,
             backend: raw.policy.backend,
@@ -423,8 +428,31 @@ impl Config {
     }
 }
 
-/// The keys that hold paths (relative to the config file), as (table, key).
-pub const PATH_KEYS: [(&str, &str); 7] = [("policy", "cnn_model"), ("policy", "cnn_lstm_model"), ("route", "map"), ("telemetry", "records"), ("telemetry", "summary"), ("telemetry", "recording"), ("telemetry", "plans")];
+impl RawConfig {
+    /// Every key that holds a path, as (table, key, value): the one list `Config::parse` resolves
+    /// against the config file's folder and `snapshot` makes absolute. A new path key goes here.
+    fn paths_mut(&mut self) -> [(&'static str, &'static str, &mut String); 7] {
+        let (p, t) = (&mut self.policy, &mut self.telemetry);
+        [
+            ("policy", "cnn_model", &mut p.cnn_model),
+            ("policy", "cnn_lstm_model", &mut p.cnn_lstm_model),
+            ("route", "map", &mut self.route.map),
+            ("telemetry", "records", &mut t.records),
+            ("telemetry", "summary", &mut t.summary),
+            ("telemetry", "recording", &mut t.recording),
+            ("telemetry", "plans", &mut t.plans),
+        ]
+    }
+
+    /// Resolve every non-empty path against `base` (a config's paths are relative to its file).
+    fn resolve_paths(&mut self, base: &Path) {
+        for (_, _, v) in self.paths_mut() {
+            if !v.is_empty() {
+                *v = base.join(&*v).to_string_lossy().into_owned();
+            }
+        }
+    }
+}
 
 /// The config at `path` as a self-contained copy: checked to load (parse, validate, the route
 /// map read), then its values with every path made absolute, so the copy names the same files
@@ -436,11 +464,11 @@ pub fn snapshot(path: &Path) -> Result<String, ConfigError> {
     Config::parse(&text, path)?;
     let mut table: toml::Table = toml::from_str(&text).map_err(|e| ConfigError::Parse { path: path.to_path_buf(), message: e.to_string() })?;
     let base = std::path::absolute(path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."))).map_err(|source| ConfigError::Read { path: path.to_path_buf(), source })?;
-    for (t, k) in PATH_KEYS {
-        if let Some(toml::Value::String(v)) = table.get_mut(t).and_then(|t| t.as_table_mut()).and_then(|t| t.get_mut(k)) {
-            if !v.is_empty() {
-                *v = base.join(&*v).to_string_lossy().into_owned();
-            }
+    let mut raw: RawConfig = toml::from_str(&text).map_err(|e| ConfigError::Parse { path: path.to_path_buf(), message: e.to_string() })?;
+    raw.resolve_paths(&base);
+    for (t, k, v) in raw.paths_mut() {
+        if let Some(slot) = table.get_mut(t).and_then(|t| t.as_table_mut()).and_then(|t| t.get_mut(k)) {
+            *slot = toml::Value::String(std::mem::take(v));
         }
     }
     let body = toml::to_string(&table).map_err(|e| ConfigError::Parse { path: path.to_path_buf(), message: format!("cannot write the snapshot: {e}") })?;
@@ -487,6 +515,9 @@ mod tests {
         std::fs::write(dir.join("bad.toml"), text.replace("rate_hz = 5.0", "rate_hz = -5.0")).unwrap();
         let e = snapshot(&dir.join("bad.toml")).unwrap_err().to_string();
         assert!(e.contains("bad.toml") && e.contains("rate_hz"), "{e}");
+        // An empty model path is refused by name, not resolved to the config's folder.
+        let e = Config::parse(&text.replace("cnn_model = \"../models/cnn.json\"", "cnn_model = \"\""), &original).unwrap_err().to_string();
+        assert!(e.contains("policy.cnn_model") && e.contains("metadata JSON"), "{e}");
         std::fs::remove_dir_all(&dir).ok();
     }
 
