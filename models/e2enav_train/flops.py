@@ -66,8 +66,10 @@ def count(path: Path) -> dict:
 def main() -> int:
     root = Path(__file__).resolve().parents[1]
     out = {}
+    # The shipped pair and the CNN-LSTM shipped beside it (iteration 4: the model with an int8 variant,
+    # which the bench's f32-vs-int8 table runs).
     for name in ["cnn.onnx", "cnn_lstm_extractor.onnx", "cnn_lstm_head.onnx", "cnn_lstm_head_project.onnx",
-                 "cnn_lstm_head_recurrent.onnx"]:
+                 "cnn_lstm_head_recurrent.onnx", "cnn_lstm_dagger4_extractor.onnx", "cnn_lstm_dagger4_head.onnx"]:
         out[name] = count(root / name)
         print(f"{name}: {out[name]['flops'] / 1e6:.1f} MFLOP, {out[name]['params']:,} parameters ({out[name]['weight_bytes'] / 2**20:.1f} MiB)")
     (root / "flops.json").write_text(json.dumps(out, indent=2) + "\n")
