@@ -93,6 +93,25 @@ class SteeringHead(nn.Module):
         y, _ = self.lstm(feats)
         return self.out(y)
 
+    def forward_last(self, feats: torch.Tensor) -> torch.Tensor:  # [B,T,512] -> [B,2]
+        """``forward(feats)[:, -1]`` with this head's own parameters (so it trains them), computed as
+        the deployed head does (``DeployHead``): the forward direction over all T steps, the
+        backward direction's single step on the last frame from a zero state. About half the work
+        of the full bidirectional pass, for a loss on the last step only."""
+        lstm, h = self.lstm, self.hidden
+        xp = feats @ lstm.weight_ih_l0.T + (lstm.bias_ih_l0 + lstm.bias_hh_l0)  # [B,T,4h], all steps at once
+        hf = feats.new_zeros(feats.shape[0], h)
+        cf = hf
+        for t in range(feats.shape[1]):
+            g = xp[:, t] + hf @ lstm.weight_hh_l0.T
+            i, f, gg, o = g.split(h, dim=1)
+            cf = torch.sigmoid(f) * cf + torch.sigmoid(i) * torch.tanh(gg)
+            hf = torch.sigmoid(o) * torch.tanh(cf)
+        g = feats[:, -1] @ lstm.weight_ih_l0_reverse.T + (lstm.bias_ih_l0_reverse + lstm.bias_hh_l0_reverse)
+        i, _, gg, o = g.split(h, dim=1)
+        hb = torch.sigmoid(o) * torch.tanh(torch.sigmoid(i) * torch.tanh(gg))
+        return self.out(torch.cat([hf, hb], dim=1))
+
 
 class CNNLSTM(nn.Module):
     kind = "cnn_lstm"

@@ -3,6 +3,8 @@
     python -m e2enav_train.train --model cnn      --data ../data/default --out runs/cnn      --bf16
     python -m e2enav_train.train --model cnn_lstm --data ../data/default --out runs/cnn_lstm --bf16
     python -m e2enav_train.train ... --resume        # continue a stopped run from <out>/last.pt
+    python -m e2enav_train.train --model cnn_lstm ... --init-from ../models/cnn_lstm.json --freeze-extractor
+                                                     # train the head only, on features computed once
 
 Writes to --out: last.pt (full state, every epoch and every --checkpoint-minutes), best.pt (best eval1
 loss; what export.py reads), log.csv / log.json (per-epoch losses, lr, wall time), summary.json.
@@ -70,6 +72,10 @@ def parse_args(argv=None):
     ap.add_argument("--loss-steps", choices=["all", "last"], default="all",
                     help="CNN-LSTM: loss on every window step (thesis) or on the last step only (deployment; "
                          "required after --init-from, whose backward recurrent weights are not exported)")
+    ap.add_argument("--freeze-extractor", action="store_true",
+                    help="CNN-LSTM: keep the per-frame extractor as it is and train the head only, on every "
+                         "frame's features computed once (eval mode) and cached in <out>/features_*.npy: a step "
+                         "costs the head's work alone, so a CPU can train it to convergence")
     ap.add_argument("--no-progress", action="store_true", help="no tqdm bar (log files)")
     ap.add_argument("--stop-after-batches", type=int, default=None, help=argparse.SUPPRESS)  # tests: simulated kill
     return ap.parse_args(argv)
@@ -132,13 +138,89 @@ class Trainer:
         self.model = build_model(self.config).to(self.dev)
         if self.init_model is not None:
             self.model.load_state_dict(self.init_model.state_dict())
+        if a.freeze_extractor and a.model != "cnn_lstm":
+            raise SystemExit("--freeze-extractor: only the CNN-LSTM has a separate extractor")
+        if a.freeze_extractor and self.init_model is None:
+            raise SystemExit("--freeze-extractor needs --init-from (a trained extractor to keep)")
+        self.feat = self.vfeat = None
+        if a.freeze_extractor:
+            self.win_all = all_windows(self.train.episode_bounds(), SEQ_LEN)
+            self.vwin_all = all_windows(self.val.episode_bounds(), SEQ_LEN)
+            self.feat = self._cached_features("train", self.ptrain)
+            self.vfeat = self._cached_features("eval1", self.pval)
         self.lr = a.lr if a.lr is not None else DEFAULT_LR[a.model]
-        self.opt = torch.optim.Adam(self.model.parameters(), lr=self.lr, weight_decay=a.weight_decay)
+        self.opt = torch.optim.Adam(self._trainable(), lr=self.lr, weight_decay=a.weight_decay)
         self.sched = torch.optim.lr_scheduler.ReduceLROnPlateau(self.opt, mode="min", factor=a.lr_factor,
                                                                 patience=a.lr_patience)
         self.state = {"epoch": 0, "batch": 0, "sum_loss": 0.0, "n_batches": 0, "best_val": math.inf,
                       "best_epoch": -1, "bad_epochs": 0, "history": [], "wall_time_s": 0.0,
                       "epoch_wall_s": 0.0, "done": False}
+
+    # ------------------------------------------------------------------ frozen extractor
+    def _trainable(self):
+        return self.model.head.parameters() if self.a.freeze_extractor else self.model.parameters()
+
+    def _extractor_digest(self) -> str:
+        import hashlib
+        h = hashlib.sha256()
+        for k, v in sorted(self.model.extractor.state_dict().items()):
+            h.update(k.encode())
+            h.update(v.detach().cpu().float().numpy().tobytes())
+        return h.hexdigest()
+
+    def _cached_features(self, name: str, prep) -> torch.Tensor:
+        """[N,512] extractor features of every frame (eval mode, fp32), from <out>/features_<name>.npy
+        when it was written for this extractor and these frames, else computed and written."""
+        path, tag = self.out / f"features_{name}.npy", self.out / f"features_{name}.json"
+        key = {"extractor_sha256": self._extractor_digest(), "frames": int(prep.lidar.shape[0]),
+               "lidar_sum": float(np.asarray(prep.lidar[::97], np.float64).sum())}
+        if path.exists() and tag.exists() and json.loads(tag.read_text()) == key:
+            f = np.load(path)
+            print(f"features {name}: {f.shape[0]} frames from {path}", flush=True)
+            return torch.from_numpy(f).to(self.dev)
+        t0 = time.time()
+        ex = self.model.extractor.eval()
+        n = prep.lidar.shape[0]
+        out = np.empty((n, 512), np.float32)
+        with torch.no_grad():
+            for i in range(0, n, 2048):
+                out[i:i + 2048] = ex(torch.from_numpy(prep.lidar[i:i + 2048]).to(self.dev),
+                                     torch.from_numpy(prep.goal[i:i + 2048]).to(self.dev)).float().cpu().numpy()
+        np.save(self.out / f"features_{name}.tmp.npy", out)
+        os.replace(self.out / f"features_{name}.tmp.npy", path)
+        tag.write_text(json.dumps(key))
+        print(f"features {name}: {n} frames computed in {time.time() - t0:.0f}s -> {path}", flush=True)
+        return torch.from_numpy(out).to(self.dev)
+
+    def _step_frozen(self, order: np.ndarray, b: int):
+        """One head-only step: random target frames (like the CNN's batches), each with its window."""
+        tg = order[b * self.a.batch:(b + 1) * self.a.batch]
+        wf = self.win_all[tg]
+        if self.a.history_dropout > 0:
+            drop = self.drop_rng.random(len(wf)) < self.a.history_dropout
+            wf = wf.copy()
+            wf[drop] = wf[drop, -1:]
+        wf = torch.from_numpy(wf).to(self.dev)
+        with self._autocast():
+            if self.a.loss_steps == "last":  # the deployed output only: the head's cheaper last-step pass
+                pred = self.model.head.forward_last(self.feat[wf])  # [B,2]
+            else:
+                pred = self.model.head(self.feat[wf])  # [B,8,2]
+        if self.a.loss_steps == "last":
+            se = (pred.float() - self.tgt[wf[:, -1]]) ** 2
+            return (se * self.w[wf[:, -1], None]).mean()
+        se = (pred.float() - self.tgt[wf]) ** 2
+        return (se * self.w[wf][..., None]).mean()
+
+    def _validate_frozen(self):
+        self.model.eval()
+        n = self.vfeat.shape[0]
+        steps = np.empty((n, SEQ_LEN, 2), np.float32)
+        with torch.no_grad():
+            for i in range(0, n, 4096):
+                w = torch.from_numpy(self.vwin_all[i:i + 4096]).to(self.dev)
+                steps[i:i + 4096] = self.model.head(self.vfeat[w]).float().cpu().numpy()
+        return steps[:, -1], steps
 
     # ------------------------------------------------------------------ checkpoints
     def _ckpt(self, full: bool) -> dict:
@@ -166,7 +248,7 @@ class Trainer:
         self.config = ck["config"]
         self.model = build_model(self.config).to(self.dev)
         self.model.load_state_dict(ck["model"])
-        self.opt = torch.optim.Adam(self.model.parameters(), lr=self.lr, weight_decay=self.a.weight_decay)
+        self.opt = torch.optim.Adam(self._trainable(), lr=self.lr, weight_decay=self.a.weight_decay)
         self.opt.load_state_dict(ck["opt"])
         self.sched.optimizer = self.opt
         self.sched.load_state_dict(ck["sched"])
@@ -188,6 +270,7 @@ class Trainer:
                 "device": str(self.dev), "model_config": self.config,
                 "init_from": repo_relative(self.a.init_from) if self.a.init_from else None, "init_val": self.state.get("init_val"),
                 "extra_train": [repo_relative(d) for d in self.a.extra_train], "loss_steps": self.a.loss_steps, "history_dropout": self.a.history_dropout,
+                "freeze_extractor": self.a.freeze_extractor,
                 "train_parts": self.train.meta.get("parts")}
 
     # ------------------------------------------------------------------ steps
@@ -195,7 +278,7 @@ class Trainer:
         return torch.autocast(self.dev.type, dtype=torch.bfloat16, enabled=self.a.bf16)
 
     def n_batches(self) -> int:
-        if self.a.model == "cnn":
+        if self.a.model == "cnn" or self.a.freeze_extractor:
             n = math.ceil(self.train.n / self.a.batch)
         else:
             n = math.ceil(len(self.chunks) / self.chunks_per_batch())
@@ -206,7 +289,9 @@ class Trainer:
 
     def step(self, order: np.ndarray, b: int) -> float:
         self.model.train()
-        if self.a.model == "cnn":
+        if self.a.freeze_extractor:
+            loss = self._step_frozen(order, b)
+        elif self.a.model == "cnn":
             idx = torch.from_numpy(order[b * self.a.batch:(b + 1) * self.a.batch]).to(self.dev)
             with self._autocast():
                 pred = self.model(self.lid[idx], self.goal[idx])
@@ -253,7 +338,10 @@ class Trainer:
             pred = predict_torch(self.model, self.pval, 1024, self.dev)
             extra = {}
         else:
-            pred, steps = predict_torch(self.model, self.pval, 1024, self.dev, all_steps=True)
+            if self.a.freeze_extractor:
+                pred, steps = self._validate_frozen()
+            else:
+                pred, steps = predict_torch(self.model, self.pval, 1024, self.dev, all_steps=True)
             bounds = self.val.episode_bounds()
             wf = all_windows(bounds, SEQ_LEN)
             extra = {"val_loss_all_steps": float(((steps - self.pval.target[wf]) ** 2).mean())}
@@ -273,7 +361,7 @@ class Trainer:
             print(f"--init-from {a.init_from}: eval1 val {st['init_val']['val_loss']:.4f} before fine-tuning", flush=True)
         last_ck = time.time()
         self._run_batches = 0
-        n_items = self.train.n if a.model == "cnn" else len(self.chunks)
+        n_items = self.train.n if a.model == "cnn" or a.freeze_extractor else len(self.chunks)
         while st["epoch"] < a.epochs and not st["done"]:
             ep = st["epoch"]
             order = epoch_order(n_items, a.seed, ep)

@@ -52,3 +52,29 @@ def test_fine_tune_from_an_export_starts_at_the_export(tmp_path, synth_root, exp
     # all-steps loss is refused after an import (the backward recurrent weights are not exported)
     with pytest.raises(SystemExit, match="loss-steps last"):
         train.main([x for x in base if x not in ("--loss-steps", "last")] + ["--out", str(tmp_path / "x")])
+
+
+def test_freeze_extractor_trains_the_head_only_on_cached_features(tmp_path, synth_root, exported):
+    base = ["--model", "cnn_lstm", "--data", str(synth_root), "--epochs", "1", "--batch", "16", "--no-progress",
+            "--init-from", str(exported / "cnn_lstm.json"), "--loss-steps", "last", "--history-dropout", "0.5",
+            "--freeze-extractor", "--out", str(tmp_path / "fz")]
+    t = train.main(base)
+    m0, _, _ = onnx_import.import_model(exported / "cnn_lstm.json")
+    ex0, ex1 = m0.extractor.state_dict(), t.model.extractor.state_dict()
+    assert all(torch.equal(ex0[k], ex1[k]) for k in ex0)  # the extractor is exactly the export's
+    h0, h1 = m0.head.state_dict(), t.model.head.state_dict()
+    assert any(not torch.equal(h0[k], h1[k]) for k in h0)  # the head moved
+    # the cached features are the extractor's eval-mode outputs, and a second run reuses them
+    f = np.load(tmp_path / "fz" / "features_train.npy")
+    with torch.no_grad():
+        ref = m0.extractor.eval()(torch.from_numpy(t.ptrain.lidar), torch.from_numpy(t.ptrain.goal)).numpy()
+    assert np.abs(f - ref).max() < 1e-5
+    s = json.loads((tmp_path / "fz" / "summary.json").read_text())
+    assert s["freeze_extractor"] is True and s["epochs"] == 1
+    # validation on cached features equals the full model's prediction
+    from e2enav_train.predict import predict_torch
+    pred, _ = t._validate_frozen()
+    assert np.abs(pred - predict_torch(t.model, t.pval, 64, "cpu")).max() < 1e-5
+    # only with an import to keep, and only for the CNN-LSTM
+    with pytest.raises(SystemExit, match="needs --init-from"):
+        train.main([x for x in base if x not in ("--init-from", str(exported / "cnn_lstm.json"))] + ["--out", str(tmp_path / "x")])
