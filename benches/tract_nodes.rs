@@ -3,8 +3,10 @@
 //! rewrite or a tract knob is compared side by side on this noisy machine.
 //!
 //! Run: `cargo bench --bench tract_nodes` (the shipped CNN, extractor and head), or name files;
-//! `FILE@KNOB=value,…` builds that plan inside a tract knob scope (e.g.
-//! `models/cnn_lstm_extractor.onnx@TRACT_LAZY_IM2COL_MIN_KERNEL=3`; knobs: tract-data's `knobs`).
+//! plans are built with the runtime's knobs (`ports::model::build_plan`: lazy im2col from kernel
+//! volume 3), and `FILE@KNOB=value,…` overrides them (e.g.
+//! `models/cnn_lstm_extractor.onnx@TRACT_LAZY_IM2COL_MIN_KERNEL=6`, tract's default; knobs:
+//! tract-data's `knobs`).
 //! Files of one run must take the same inputs: the interleaved table compares them to the first.
 use std::collections::BTreeMap;
 use std::time::Instant;
@@ -24,7 +26,12 @@ const PER_ROUND: usize = 20;
 /// scope) and deterministic inputs of the runtime's shapes.
 fn load(spec: &str) -> TractResult<(Plan, TVec<TValue>)> {
     let (file, knobs) = spec.split_once('@').unwrap_or((spec, ""));
-    let pairs: Vec<(&str, &str)> = knobs.split(',').filter(|s| !s.is_empty()).map(|kv| kv.split_once('=').ok_or_else(|| anyhow::anyhow!("{spec}: knob {kv:?} is not KNOB=value"))).collect::<TractResult<_>>()?;
+    let mut pairs: Vec<(&str, &str)> = vec![("TRACT_LAZY_IM2COL_MIN_KERNEL", e2enav::ports::model::LAZY_IM2COL_MIN_KERNEL)];
+    for kv in knobs.split(',').filter(|s| !s.is_empty()) {
+        let (k, v) = kv.split_once('=').ok_or_else(|| anyhow::anyhow!("{spec}: knob {kv:?} is not KNOB=value"))?;
+        pairs.retain(|(name, _)| *name != k);
+        pairs.push((k, v));
+    }
     KnobScope::new(pairs)?.enter(|| {
         let mut model = tract_onnx::onnx().model_for_path(file)?;
         // Two inputs: (lidar, goal) of the CNN or the extractor; one: the head's feature window.
@@ -69,7 +76,7 @@ fn main() -> TractResult<()> {
         let mut by_op: BTreeMap<String, f64> = BTreeMap::new();
         let mut total = 0.0;
         for (id, t) in times.iter_mut().enumerate() {
-            let m = median(t);
+            let m = if t.is_empty() { 0.0 } else { median(t) }; // not evaluated per run (constants)
             let node = plan.model().node(id);
             *by_op.entry(node.op().name().to_string()).or_default() += m;
             total += m;

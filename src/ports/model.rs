@@ -7,6 +7,7 @@ use std::sync::Arc;
 use serde::Deserialize;
 use sha2::{Digest, Sha256};
 use tract_onnx::prelude::*;
+use tract_onnx::tract_core::tract_data::knobs::KnobScope;
 
 use e2enav_msgs::wire::BEAMS;
 
@@ -289,6 +290,9 @@ fn panic_text(panic: &(dyn std::any::Any + Send)) -> String {
     panic.downcast_ref::<&str>().map(|s| s.to_string()).or_else(|| panic.downcast_ref::<String>().cloned()).unwrap_or_else(|| "unknown panic".into())
 }
 
+/// The smallest convolution kernel volume tract runs as lazy im2col (see `build_plan`).
+pub const LAZY_IM2COL_MIN_KERNEL: &str = "3";
+
 /// Parse `bytes` with tract, check the graph's own input/output names, fix the input shapes and
 /// build the optimised plan.
 fn build_plan(path: &Path, bytes: &[u8], expected_inputs: &[(&str, &[usize])], expected_output: (&str, &[usize])) -> Result<Arc<TypedRunnableModel>, ModelError> {
@@ -308,13 +312,19 @@ fn build_plan(path: &Path, bytes: &[u8], expected_inputs: &[(&str, &[usize])], e
     for (i, (name, shape)) in expected_inputs.iter().enumerate() {
         model = model.with_input_fact(i, f32::fact(*shape).into()).map_err(|e| sig(format!("input {name:?}"), format!("f32 {shape:?}"), format!("{e:#}")))?;
     }
-    let typed = model.into_optimized().map_err(onnx_err)?;
+    // Every convolution as lazy im2col (tract packs the patches inside the matrix product
+    // instead of writing the im2col matrix first): the same sums in the same order, bit-identical
+    // outputs, and 4.4 % off the extractor, 1.5 % off the CNN on this VM (`cargo bench --bench
+    // tract_nodes -- F F@TRACT_LAZY_IM2COL_MIN_KERNEL=3`, interleaved). tract's default keeps
+    // eager im2col below a kernel volume of 6, i.e. for our kernels 5 and 3.
+    let knobs = KnobScope::new([("TRACT_LAZY_IM2COL_MIN_KERNEL", LAZY_IM2COL_MIN_KERNEL)]).map_err(onnx_err)?;
+    let typed = knobs.enter(|| model.into_optimized()).map_err(onnx_err)?;
     let out_fact = typed.output_fact(0).map_err(onnx_err)?.clone();
     let out_shape: Option<Vec<usize>> = out_fact.shape.as_concrete().map(|s| s.to_vec());
     if out_shape.as_deref() != Some(expected_output.1) || out_fact.datum_type != f32::datum_type() {
         return Err(sig(format!("output {:?}", expected_output.0), format!("f32 {:?}", expected_output.1), format!("{:?} {:?}", out_fact.datum_type, out_fact.shape)));
     }
-    let plan = typed.into_runnable().map_err(onnx_err)?;
+    let plan = knobs.enter(|| typed.into_runnable()).map_err(onnx_err)?;
     Ok(plan)
 }
 
