@@ -137,6 +137,8 @@ def main(argv=None):
                     help="more demonstrations (e.g. `sim_bridge collect --worlds …` on BARN-like train worlds), "
                          "aggregated from this iteration on")
     ap.add_argument("--history-dropout", type=float, default=0.0, help="CNN-LSTM: train.py --history-dropout")
+    ap.add_argument("--freeze-extractor", action="store_true",
+                    help="CNN-LSTM: train.py --freeze-extractor (the previous model's extractor kept, its head trained on cached features)")
     ap.add_argument("--max-batches", type=int, default=None, help="smoke runs: cap batches per epoch")
     ap.add_argument("--max-frames", type=int, default=None, help="smoke runs: cap demonstration frames")
     ap.add_argument("--fresh", action="store_true", help="redo this iteration's rollouts")
@@ -220,6 +222,8 @@ def main(argv=None):
            "--lr", lr, "--batch", a.batch, "--bf16", "--balance", "omega", "--no-progress", "--resume"]
     if a.model == "cnn_lstm":
         cmd += ["--loss-steps", "last", "--history-dropout", a.history_dropout]
+        if a.freeze_extractor:
+            cmd += ["--freeze-extractor"]
     if a.max_batches:
         cmd += ["--max-batches", a.max_batches]
     if a.max_frames:
