@@ -26,7 +26,7 @@ const PER_ROUND: usize = 20;
 /// scope) and deterministic inputs of the runtime's shapes.
 fn load(spec: &str) -> TractResult<(Plan, TVec<TValue>)> {
     let (file, knobs) = spec.split_once('@').unwrap_or((spec, ""));
-    let mut pairs: Vec<(&str, &str)> = vec![("TRACT_LAZY_IM2COL_MIN_KERNEL", e2enav::ports::model::LAZY_IM2COL_MIN_KERNEL)];
+    let mut pairs: Vec<(&str, &str)> = e2enav::ports::model::PLAN_KNOBS.to_vec();
     for kv in knobs.split(',').filter(|s| !s.is_empty()) {
         let (k, v) = kv.split_once('=').ok_or_else(|| anyhow::anyhow!("{spec}: knob {kv:?} is not KNOB=value"))?;
         pairs.retain(|(name, _)| *name != k);

@@ -290,8 +290,9 @@ fn panic_text(panic: &(dyn std::any::Any + Send)) -> String {
     panic.downcast_ref::<&str>().map(|s| s.to_string()).or_else(|| panic.downcast_ref::<String>().cloned()).unwrap_or_else(|| "unknown panic".into())
 }
 
-/// The smallest convolution kernel volume tract runs as lazy im2col (see `build_plan`).
-pub const LAZY_IM2COL_MIN_KERNEL: &str = "3";
+/// The tract knobs every plan is built under (see `build_plan`), for the benches to build the
+/// runtime's plans: every convolution as lazy im2col, from kernel volume 3 (tract's default 6).
+pub const PLAN_KNOBS: [(&str, &str); 1] = [("TRACT_LAZY_IM2COL_MIN_KERNEL", "3")];
 
 /// Parse `bytes` with tract, check the graph's own input/output names, fix the input shapes and
 /// build the optimised plan.
@@ -317,7 +318,7 @@ fn build_plan(path: &Path, bytes: &[u8], expected_inputs: &[(&str, &[usize])], e
     // outputs, and 4.4 % off the extractor, 1.5 % off the CNN on this VM (`cargo bench --bench
     // tract_nodes -- F F@TRACT_LAZY_IM2COL_MIN_KERNEL=3`, interleaved). tract's default keeps
     // eager im2col below a kernel volume of 6, i.e. for our kernels 5 and 3.
-    let knobs = KnobScope::new([("TRACT_LAZY_IM2COL_MIN_KERNEL", LAZY_IM2COL_MIN_KERNEL)]).map_err(onnx_err)?;
+    let knobs = KnobScope::new(PLAN_KNOBS).map_err(onnx_err)?;
     let typed = knobs.enter(|| model.into_optimized()).map_err(onnx_err)?;
     let out_fact = typed.output_fact(0).map_err(onnx_err)?.clone();
     let out_shape: Option<Vec<usize>> = out_fact.shape.as_concrete().map(|s| s.to_vec());
