@@ -139,6 +139,9 @@ def main(argv=None):
     ap.add_argument("--history-dropout", type=float, default=0.0, help="CNN-LSTM: train.py --history-dropout")
     ap.add_argument("--freeze-extractor", action="store_true",
                     help="CNN-LSTM: train.py --freeze-extractor (the previous model's extractor kept, its head trained on cached features)")
+    ap.add_argument("--features-from", default=None, metavar="DIR",
+                    help="with --freeze-extractor: train.py --features-from (an earlier iteration's train folder, "
+                         "whose cached features cover a prefix of this aggregate)")
     ap.add_argument("--max-batches", type=int, default=None, help="smoke runs: cap batches per epoch")
     ap.add_argument("--max-frames", type=int, default=None, help="smoke runs: cap demonstration frames")
     ap.add_argument("--fresh", action="store_true", help="redo this iteration's rollouts")
@@ -224,6 +227,8 @@ def main(argv=None):
         cmd += ["--loss-steps", "last", "--history-dropout", a.history_dropout]
         if a.freeze_extractor:
             cmd += ["--freeze-extractor"]
+            if a.features_from:
+                cmd += ["--features-from", Path(a.features_from).resolve()]
     if a.max_batches:
         cmd += ["--max-batches", a.max_batches]
     if a.max_frames:

@@ -76,6 +76,10 @@ def parse_args(argv=None):
                     help="CNN-LSTM: keep the per-frame extractor as it is and train the head only, on every "
                          "frame's features computed once (eval mode) and cached in <out>/features_*.npy: a step "
                          "costs the head's work alone, so a CPU can train it to convergence")
+    ap.add_argument("--features-from", default=None, metavar="DIR",
+                    help="with --freeze-extractor: an earlier run's folder whose cached features are of the same "
+                         "extractor and of a prefix of these frames (a DAgger aggregate grows at its end); that "
+                         "prefix is reused (spot-checked against a fresh pass), the rest computed")
     ap.add_argument("--no-progress", action="store_true", help="no tqdm bar (log files)")
     ap.add_argument("--stop-after-batches", type=int, default=None, help=argparse.SUPPRESS)  # tests: simulated kill
     return ap.parse_args(argv)
@@ -92,6 +96,12 @@ def _set_rng_state(s):
     torch.set_rng_state(s["torch"])
     if "cuda" in s and torch.cuda.is_available():
         torch.cuda.set_rng_state_all(s["cuda"])
+
+
+def _lidar_checksum(lidar: np.ndarray) -> float:
+    """The frames' part of a feature cache's key: every 97th frame's normalised ranges summed (a
+    cache of other frames, or frames in another order, sums differently)."""
+    return float(np.asarray(lidar[::97], np.float64).sum())
 
 
 def epoch_order(n: int, seed: int, epoch: int) -> np.ndarray:
@@ -173,7 +183,7 @@ class Trainer:
         when it was written for this extractor and these frames, else computed and written."""
         path, tag = self.out / f"features_{name}.npy", self.out / f"features_{name}.json"
         key = {"extractor_sha256": self._extractor_digest(), "frames": int(prep.lidar.shape[0]),
-               "lidar_sum": float(np.asarray(prep.lidar[::97], np.float64).sum())}
+               "lidar_sum": _lidar_checksum(prep.lidar)}
         if path.exists() and tag.exists() and json.loads(tag.read_text()) == key:
             f = np.load(path)
             print(f"features {name}: {f.shape[0]} frames from {path}", flush=True)
@@ -182,15 +192,51 @@ class Trainer:
         ex = self.model.extractor.eval()
         n = prep.lidar.shape[0]
         out = np.empty((n, 512), np.float32)
-        with torch.no_grad():
-            for i in range(0, n, 2048):
-                out[i:i + 2048] = ex(torch.from_numpy(prep.lidar[i:i + 2048]).to(self.dev),
-                                     torch.from_numpy(prep.goal[i:i + 2048]).to(self.dev)).float().cpu().numpy()
+
+        def compute(a: int, b: int) -> np.ndarray:
+            with torch.no_grad():
+                return ex(torch.from_numpy(prep.lidar[a:b]).to(self.dev),
+                          torch.from_numpy(prep.goal[a:b]).to(self.dev)).float().cpu().numpy()
+
+        start = self._reuse_prefix(name, prep, key, out, compute) if self.a.features_from else 0
+        for i in range(start, n, 2048):
+            out[i:min(i + 2048, n)] = compute(i, min(i + 2048, n))
         np.save(self.out / f"features_{name}.tmp.npy", out)
         os.replace(self.out / f"features_{name}.tmp.npy", path)
         tag.write_text(json.dumps(key))
-        print(f"features {name}: {n} frames computed in {time.time() - t0:.0f}s -> {path}", flush=True)
+        print(f"features {name}: {n - start} frames computed in {time.time() - t0:.0f}s -> {path}", flush=True)
         return torch.from_numpy(out).to(self.dev)
+
+    def _reuse_prefix(self, name: str, prep, key: dict, out: np.ndarray, compute) -> int:
+        """Copy into ``out`` the features --features-from holds for a prefix of these frames; returns
+        how many. Refused (SystemExit, naming the file and the field) unless the cache is of the same
+        extractor, at most as many frames, the same lidar checksum over that prefix, and a fresh pass
+        over its first and last 512 frames agrees within 1e-5."""
+        src = Path(self.a.features_from)
+        path, tag = src / f"features_{name}.npy", src / f"features_{name}.json"
+        if not (path.exists() and tag.exists()):
+            raise SystemExit(f"--features-from {src}: no features_{name}.npy/.json there")
+        old = json.loads(tag.read_text())
+        m = int(old.get("frames", -1))
+        if old.get("extractor_sha256") != key["extractor_sha256"]:
+            raise SystemExit(f"--features-from {tag}: field `extractor_sha256` is another extractor's "
+                             f"({old.get('extractor_sha256')}), expected {key['extractor_sha256']}")
+        if not 0 < m <= key["frames"]:
+            raise SystemExit(f"--features-from {tag}: field `frames` = {m}, expected 1..{key['frames']} (a prefix of these frames)")
+        prefix_sum = _lidar_checksum(prep.lidar[:m])
+        if old.get("lidar_sum") != prefix_sum:
+            raise SystemExit(f"--features-from {tag}: field `lidar_sum` = {old.get('lidar_sum')}, but the first {m} "
+                             f"frames here sum to {prefix_sum}: not a prefix of these frames")
+        f = np.load(path, mmap_mode="r")
+        if f.shape != (m, 512):
+            raise SystemExit(f"--features-from {path}: shape {f.shape}, expected ({m}, 512) as its .json says")
+        out[:m] = f
+        for a in sorted({0, max(0, m - 512)}):
+            d = float(np.abs(compute(a, min(a + 512, m)) - out[a:min(a + 512, m)]).max())
+            if d > 1e-5:
+                raise SystemExit(f"--features-from {path}: frames {a}..{min(a + 512, m)} differ from a fresh pass by {d:.2e} (bound 1e-5)")
+        print(f"features {name}: {m} of {key['frames']} frames reused from {path}", flush=True)
+        return m
 
     def _step_frozen(self, order: np.ndarray, b: int):
         """One head-only step: random target frames (like the CNN's batches), each with its window."""

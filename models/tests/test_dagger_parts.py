@@ -78,3 +78,31 @@ def test_freeze_extractor_trains_the_head_only_on_cached_features(tmp_path, synt
     # only with an import to keep, and only for the CNN-LSTM
     with pytest.raises(SystemExit, match="needs --init-from"):
         train.main([x for x in base if x not in ("--init-from", str(exported / "cnn_lstm.json"))] + ["--out", str(tmp_path / "x")])
+
+
+def test_features_from_reuses_a_prefix_and_refuses_other_frames(tmp_path, synth_root, exported):
+    """A grown aggregate (frames appended at its end, as DAgger's) reuses the earlier run's cached
+    features for its prefix and computes only the rest; a cache of other frames is refused."""
+    base = ["--model", "cnn_lstm", "--data", str(synth_root), "--epochs", "1", "--batch", "16", "--no-progress",
+            "--init-from", str(exported / "cnn_lstm.json"), "--loss-steps", "last", "--freeze-extractor"]
+    small = train.main(base + ["--out", str(tmp_path / "a")])
+    n0 = small.train.n
+    grown = train.main(base + ["--extra-train", str(synth_root / "train"), "--features-from", str(tmp_path / "a"),
+                               "--out", str(tmp_path / "b")])
+    fa, fb = np.load(tmp_path / "a" / "features_train.npy"), np.load(tmp_path / "b" / "features_train.npy")
+    assert fb.shape[0] == 2 * n0
+    np.testing.assert_array_equal(fb[:n0], fa)  # the prefix is the earlier cache, bit for bit
+    m0, _, _ = onnx_import.import_model(exported / "cnn_lstm.json")
+    with torch.no_grad():
+        ref = m0.extractor.eval()(torch.from_numpy(grown.ptrain.lidar), torch.from_numpy(grown.ptrain.goal)).numpy()
+    assert np.abs(fb - ref).max() < 1e-5  # and the appended frames a fresh pass
+    # the grown cache is not a prefix of the smaller set
+    with pytest.raises(SystemExit, match="frames"):
+        train.main(base + ["--features-from", str(tmp_path / "b"), "--out", str(tmp_path / "c")])
+    # nor is a cache of frames that differ
+    tag = json.loads((tmp_path / "a" / "features_train.json").read_text())
+    (tmp_path / "d").mkdir()
+    np.save(tmp_path / "d" / "features_train.npy", fa)
+    (tmp_path / "d" / "features_train.json").write_text(json.dumps(dict(tag, lidar_sum=tag["lidar_sum"] + 1.0)))
+    with pytest.raises(SystemExit, match="lidar_sum"):
+        train.main(base + ["--features-from", str(tmp_path / "d"), "--out", str(tmp_path / "e")])
