@@ -63,6 +63,10 @@ struct Overrides {
     /// Turn the route layer on (route.enabled): local subgoals along a planned path.
     #[arg(long)]
     route: bool,
+    /// Turn the route layer off (route.enabled = false, no prior map): the policy gets the
+    /// real goal, as it was trained and as in the thesis.
+    #[arg(long, conflicts_with_all = ["route", "route_map"])]
+    no_route: bool,
     /// The route layer's prior map (route.map; a map_server YAML, its frame = the odom
     /// frame); turns the route layer on.
     #[arg(long, value_name = "YAML")]
@@ -122,6 +126,10 @@ impl Overrides {
             c.progress.enabled = false;
         }
         c.route.enabled |= self.route;
+        if self.no_route {
+            c.route.enabled = false;
+            c.route_map = None;
+        }
         if let Some(p) = &self.route_map {
             c.route_map = Some(e2enav::ports::config::RouteMap::load(p).context("--route-map")?);
             c.route.enabled = true;
@@ -195,9 +203,14 @@ struct EvalArgs {
     /// 0 = one per CPU).
     #[arg(long, default_value_t = 0)]
     parallel: u64,
-    /// Learned policies drive with the route layer (local subgoals along a planned path).
+    /// Learned policies drive with the route layer (local subgoals along a planned path;
+    /// default: the config's route.enabled).
     #[arg(long)]
     route: bool,
+    /// Learned policies drive without the route layer (the real goal, as trained), whatever
+    /// the config says.
+    #[arg(long, conflicts_with_all = ["route", "route_map"])]
+    no_route: bool,
     /// … planning on a prior map too (implies --route): a map_server YAML, or `world` for
     /// each evaluated world's static geometry rasterised (`sim_bridge export-map`, written to
     /// `<out>/maps/`). The expert plans on ground truth either way.
@@ -298,6 +311,12 @@ struct SoakArgs {
     /// Runtime: warm-up run of the policy this many ms before each scan is due (default: the config's).
     #[arg(long)]
     prewarm_lead_ms: Option<f64>,
+    /// Runtime: the route layer on (default: the config's route.enabled) …
+    #[arg(long)]
+    route: bool,
+    /// … or off.
+    #[arg(long, conflicts_with = "route")]
+    no_route: bool,
     /// Pin sim_bridge to this CPU.
     #[arg(long)]
     sim_cpu: Option<usize>,
@@ -353,7 +372,9 @@ fn eval(a: EvalArgs) -> Result<()> {
     // Every runtime of this evaluation reads one copy of the config taken now (paths made
     // absolute), so an edit to the original while the evaluation runs reaches none of them.
     let given = config_path(&a.config)?;
-    let snapshot = e2enav::ports::config::snapshot(&given).with_context(|| format!("--config {}", given.display()))?;
+    let (snapshot, snapshot_cfg) = e2enav::ports::config::snapshot(&given).with_context(|| format!("--config {}", given.display()))?;
+    // Learned policies drive with the route layer as the config says, unless a flag decides.
+    let route = !a.no_route && (a.route || snapshot_cfg.route.enabled);
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating --out {}", a.out.display()))?;
     let config = a.out.join("runtime.toml");
     std::fs::write(&config, snapshot).with_context(|| format!("writing the config snapshot {}", config.display()))?;
@@ -371,7 +392,7 @@ fn eval(a: EvalArgs) -> Result<()> {
         for &p in &a.policies {
             let settings: Vec<bool> = if p == EvalPolicy::Expert { vec![true] } else { a.guards.iter().map(|g| *g == GuardSetting::On).collect() };
             for guards in settings {
-                jobs.push(EvalJob { policy: p, guards, world: world.clone(), worlds_dir: a.worlds_dir.clone(), episodes: a.episodes, seed: a.seed, config: config.clone(), startup: a.startup, head: a.head, model: a.model.clone(), out_dir: a.out.clone(), parallel, route: a.route, route_map: route_map.clone(), task: e2enav::tools::eval::TaskOptions { goal_radius: a.goal_radius, min_goal_distance: a.min_goal_distance, time_limit: a.time_limit, progress_window: a.progress_window, random_episodes: a.random_episodes, dagger: a.dagger_beta.zip(a.dagger_out.clone()).map(|(beta, dir)| e2enav::tools::eval::DaggerOptions { beta, dir }) } });
+                jobs.push(EvalJob { policy: p, guards, world: world.clone(), worlds_dir: a.worlds_dir.clone(), episodes: a.episodes, seed: a.seed, config: config.clone(), startup: a.startup, head: a.head, model: a.model.clone(), out_dir: a.out.clone(), parallel, route, route_map: route_map.clone(), task: e2enav::tools::eval::TaskOptions { goal_radius: a.goal_radius, min_goal_distance: a.min_goal_distance, time_limit: a.time_limit, progress_window: a.progress_window, random_episodes: a.random_episodes, dagger: a.dagger_beta.zip(a.dagger_out.clone()).map(|(beta, dir)| e2enav::tools::eval::DaggerOptions { beta, dir }) } });
             }
         }
     }
@@ -504,6 +525,12 @@ fn soak(a: SoakArgs) -> Result<()> {
     runtime_args.extend(a.model.runtime_args().iter().map(|x| x.to_string_lossy().into_owned()));
     if let Some(ms) = a.prewarm_lead_ms {
         runtime_args.extend(["--prewarm-lead-ms".to_string(), ms.to_string()]);
+    }
+    if a.route {
+        runtime_args.push("--route".into());
+    }
+    if a.no_route {
+        runtime_args.push("--no-route".into());
     }
     let layout = e2enav::tools::soak::SoakLayout { runtime_args, sim_cpu: a.sim_cpu, stress_cpu: a.stress_cpu, stress_mib: a.stress_mib };
     let r = e2enav::tools::soak::soak(&sim_bin, &config_path(&a.config)?, &a.world, a.duration, &a.out, policy, limits, layout, &|n| bar.inc(n))?;

@@ -66,7 +66,7 @@ pub fn with_route(controller: Controller, cfg: &Config) -> std::io::Result<Contr
     let prior = cfg.route_map.as_ref().map(|m| std::sync::Arc::new(crate::core::route::PriorMap::new(&m.grid, &cfg.route)));
     let planner: Box<dyn crate::core::route::PlannerPort> = match cfg.clock {
         ClockKind::Realtime => Box::new(crate::ports::planner::ThreadPlanner::start(cfg.route, prior.clone())?),
-        ClockKind::Lockstep => Box::new(crate::core::route::InlinePlanner::new(cfg.route, prior.clone())),
+        ClockKind::Lockstep => Box::new(crate::ports::planner::LockstepPlanner::new(cfg.route, prior.clone())),
     };
     Ok(controller.with_route(crate::core::route::RouteLayer::new(cfg.route, prior.as_deref()), planner))
 }

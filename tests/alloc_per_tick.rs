@@ -2,7 +2,10 @@
 //! sample loan: `runtime::run` with its real iceoryx2 ports (scan, odom, goal in; cmd_vel out;
 //! the scan_ready / cmd_ready events) runs on a thread of this process, this test is its
 //! lockstep peer, and a counting global allocator counts the control thread's allocations
-//! over 150 ticks after a 30-tick warm-up.
+//! over 150 ticks after a 30-tick warm-up. With the route layer on (the shipped config), the
+//! plans themselves run on the control thread in lockstep and are counted apart: in real time
+//! they run on the planner thread; everything else the route layer does per tick (marking the
+//! rolling grid, taking a new path, choosing the subgoal) must allocate nothing.
 
 mod common;
 use common::*;
@@ -22,6 +25,7 @@ struct Counting;
 static OUTSIDE: AtomicU64 = AtomicU64::new(0);
 static INSIDE_TRACT: AtomicU64 = AtomicU64::new(0);
 static INSIDE_IPC: AtomicU64 = AtomicU64::new(0);
+static INSIDE_PLANNER: AtomicU64 = AtomicU64::new(0);
 
 thread_local! {
     /// Set on the control thread only: the telemetry writer and this test's own peer code
@@ -35,6 +39,7 @@ unsafe impl GlobalAlloc for Counting {
             match e2enav::ports::alloc_probe::current() {
                 Some(Owner::Tract) => INSIDE_TRACT.fetch_add(1, Ordering::Relaxed),
                 Some(Owner::Ipc) => INSIDE_IPC.fetch_add(1, Ordering::Relaxed),
+                Some(Owner::Planner) => INSIDE_PLANNER.fetch_add(1, Ordering::Relaxed),
                 None => OUTSIDE.fetch_add(1, Ordering::Relaxed),
             };
         }
@@ -58,13 +63,22 @@ fn scan_at(seq: u64, t: u64) -> LaserScan {
     s
 }
 
-fn counters() -> (u64, u64, u64) {
-    (OUTSIDE.load(Ordering::SeqCst), INSIDE_TRACT.load(Ordering::SeqCst), INSIDE_IPC.load(Ordering::SeqCst))
+/// Allocations on the control thread: the runtime's own, tract's, iceoryx2's, the inline planner's.
+#[derive(Debug, Clone, Copy)]
+struct Counts {
+    outside: u64,
+    tract: u64,
+    ipc: u64,
+    planner: u64,
 }
 
-/// Allocations on the control thread over `ticks` ticks after `warmup`: (runtime's own,
-/// tract's, iceoryx2's).
-fn measure(policy: PolicyKind, head: HeadMode, warmup: u64, ticks: u64) -> (u64, u64, u64) {
+fn counters() -> Counts {
+    Counts { outside: OUTSIDE.load(Ordering::SeqCst), tract: INSIDE_TRACT.load(Ordering::SeqCst), ipc: INSIDE_IPC.load(Ordering::SeqCst), planner: INSIDE_PLANNER.load(Ordering::SeqCst) }
+}
+
+/// Allocations on the control thread over `ticks` ticks after `warmup`, with the shipped
+/// config's route layer on or off.
+fn measure(policy: PolicyKind, head: HeadMode, route: bool, warmup: u64, ticks: u64) -> Counts {
     let ns = unique_namespace("alloc");
     let mut cfg = Config::load(&repo().join("config/runtime.toml")).unwrap();
     cfg.namespace = ns.clone();
@@ -73,6 +87,7 @@ fn measure(policy: PolicyKind, head: HeadMode, warmup: u64, ticks: u64) -> (u64,
     cfg.clock = ClockKind::Lockstep;
     cfg.trigger = Trigger::Scan;
     cfg.print_summary = false;
+    cfg.route.enabled = route;
     let stop = Arc::new(AtomicBool::new(false));
     let flag = stop.clone();
     let control = std::thread::Builder::new()
@@ -134,21 +149,31 @@ fn measure(policy: PolicyKind, head: HeadMode, warmup: u64, ticks: u64) -> (u64,
     scan_ready.notify().unwrap();
     let summary = control.join().expect("control thread").expect("runtime ran");
     assert!(summary.scan_ticks >= warmup + ticks, "{} scan ticks", summary.scan_ticks);
-    (after.0 - before.0, after.1 - before.1, after.2 - before.2)
+    Counts { outside: after.outside - before.outside, tract: after.tract - before.tract, ipc: after.ipc - before.ipc, planner: after.planner - before.planner }
 }
 
 #[test]
 fn the_real_loop_allocates_nothing_per_tick_outside_tract_and_iceoryx2() {
     const TICKS: u64 = 150;
     // The CNN-LSTM's head as shipped, and with the recurrence in Rust (outside tract: it
-    // must allocate nothing itself).
-    for (policy, head) in [(PolicyKind::CnnLstm, HeadMode::Full), (PolicyKind::CnnLstm, HeadMode::SplitNative), (PolicyKind::Cnn, HeadMode::Full)] {
-        let (outside, tract, ipc) = measure(policy, head, 30, TICKS);
-        let policy = format!("{policy:?}, head {}", head.name());
-        println!("{policy}: {TICKS} ticks of runtime::run: runtime {outside}, tract {tract} ({:.1}/tick), iceoryx2 {ipc} ({:.1}/tick)", tract as f64 / TICKS as f64, ipc as f64 / TICKS as f64);
-        assert_eq!(outside, 0, "{policy}: the loop allocated {outside} times in {TICKS} ticks outside tract and iceoryx2");
-        assert!(tract >= TICKS, "{policy}: the probe sees tract's allocations (sanity check of the counter): {tract}");
+    // must allocate nothing itself); the shipped config (route layer on) and without it.
+    for (policy, head, route) in [(PolicyKind::CnnLstm, HeadMode::Full, true), (PolicyKind::CnnLstm, HeadMode::SplitNative, true), (PolicyKind::Cnn, HeadMode::Full, true), (PolicyKind::CnnLstm, HeadMode::Full, false)] {
+        let n = measure(policy, head, route, 30, TICKS);
+        let policy = format!("{policy:?}, head {}, route {}", head.name(), if route { "on" } else { "off" });
+        println!(
+            "{policy}: {TICKS} ticks of runtime::run: runtime {}, tract {} ({:.1}/tick), iceoryx2 {} ({:.1}/tick), inline planner {}",
+            n.outside,
+            n.tract,
+            n.tract as f64 / TICKS as f64,
+            n.ipc,
+            n.ipc as f64 / TICKS as f64,
+            n.planner
+        );
+        assert_eq!(n.outside, 0, "{policy}: the loop allocated {} times in {TICKS} ticks outside tract, iceoryx2 and the planner", n.outside);
+        assert!(n.tract >= TICKS, "{policy}: the probe sees tract's allocations (sanity check of the counter): {}", n.tract);
         // iceoryx2 0.10's loan_uninit allocates one shared-state cell per sample: one command per tick.
-        assert!(ipc <= 2 * TICKS, "{policy}: iceoryx2 allocated {ipc} times for {TICKS} publishes");
+        assert!(n.ipc <= 2 * TICKS, "{policy}: iceoryx2 allocated {} times for {TICKS} publishes", n.ipc);
+        // The plans ran (a replan every second) and the probe saw them, or none ran.
+        assert_eq!(n.planner > 0, route, "{policy}: inline planner allocations {}", n.planner);
     }
 }

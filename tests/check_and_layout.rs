@@ -21,6 +21,12 @@ fn check_accepts_the_shipped_config_and_says_what_would_run() {
     }
     let (ok, stdout, _) = run(&workspace_bin("e2enav"), &["check", "--policy", "cnn", "--no-guards"]);
     assert!(ok && stdout.contains("policy cnn (backend: tract, precision: f32)\n") && stdout.contains("guards off: only non_finite → velocity_limiter"), "{stdout}");
+    // The route layer ships on; `--no-route` turns it off, and asking for both is refused by name.
+    assert!(stdout.contains("route layer: 24 m rolling window"), "{stdout}");
+    let (ok, stdout, _) = run(&workspace_bin("e2enav"), &["check", "--no-route"]);
+    assert!(ok && stdout.contains("route layer off") && !stdout.contains("route layer:"), "{stdout}");
+    let (ok, _, stderr) = run(&workspace_bin("e2enav"), &["check", "--route", "--no-route"]);
+    assert!(!ok && stderr.contains("--no-route") && stderr.contains("--route"), "{stderr}");
 }
 
 /// `--cnn-lstm-model` swaps the CNN-LSTM file: the shipped one (DAgger iteration 2) has no int8

@@ -45,9 +45,7 @@ fn run_episode(tag: &str, route: bool) -> (String, Vec<serde_json::Value>) {
     let ns = unique_namespace(tag);
     let mut rt = Command::new(workspace_bin("e2enav"));
     rt.args(["run", "--config"]).arg(&cfg_path).args(["--namespace", &ns, "--clock", "lockstep", "--policy", "cnn"]);
-    if route {
-        rt.arg("--route");
-    }
+    rt.arg(if route { "--route" } else { "--no-route" });
     rt.stdout(Stdio::null()).stderr(Stdio::null());
     let mut rt = Reaped::new(rt.spawn().unwrap());
     let mut sim = Command::new(workspace_bin("sim_bridge"));

@@ -142,6 +142,9 @@ def main(argv=None):
     ap.add_argument("--features-from", default=None, metavar="DIR",
                     help="with --freeze-extractor: train.py --features-from (an earlier iteration's train folder, "
                          "whose cached features cover a prefix of this aggregate)")
+    ap.add_argument("--route", action="store_true",
+                    help="roll out and evaluate with the route layer (the shipped config's default); without it "
+                         "`--no-route`: the policy gets the real goal, as in iterations 1-6")
     ap.add_argument("--max-batches", type=int, default=None, help="smoke runs: cap batches per epoch")
     ap.add_argument("--max-frames", type=int, default=None, help="smoke runs: cap demonstration frames")
     ap.add_argument("--fresh", action="store_true", help="redo this iteration's rollouts")
@@ -166,6 +169,7 @@ def main(argv=None):
     if not prev.exists():
         raise SystemExit(f"{prev} not found: run iteration {k - 1} first")
     e2enav = binary("e2enav")
+    route_flag = "--route" if a.route else "--no-route"
     timings = {}
 
     # 1. roll out the previous model
@@ -185,7 +189,7 @@ def main(argv=None):
                 worlds = ",".join(sorted(p.stem for p in d.glob("*.toml")))
             cmd = [e2enav, "eval", "--config", cfg_prev, "--worlds-dir", d, "--policies", a.model, "--guards", "off",
                    "--worlds", worlds, "--episodes", n, "--seed", 100 + k, "--parallel", 2,
-                   "--dagger-beta", beta, "--dagger-out", rollouts, "--out", it / f"rollout_eval_{j}"]
+                   "--dagger-beta", beta, "--dagger-out", rollouts, "--out", it / f"rollout_eval_{j}", route_flag]
             if a.random_episodes:
                 cmd.append("--random-episodes")
             t += run(cmd, log)
@@ -251,7 +255,7 @@ def main(argv=None):
         out = it / "eval_tune"
         timings["eval_s"] = run([e2enav, "eval", "--config", cfg_new, "--worlds-dir", REPO / "config" / "worlds", "--policies", a.model, "--guards", "off,on",
                                  "--worlds", "tune", "--episodes", a.tune_episodes, "--seed", 1, "--parallel", 2,
-                                 "--out", out, "--json", out / "eval.json"], log)
+                                 "--out", out, "--json", out / "eval.json", route_flag], log)
         cells = eval_cells(out / "eval.json")
         # the printed tables, for the record
         text = log.read_text()

@@ -55,6 +55,14 @@ def frames(split, ix, norm):
     return lid, goal
 
 
+def calibration_feeds(train, norm, seed: int, n: int = CALIBRATION_FRAMES) -> list:
+    """``n`` frames drawn without replacement from the *train* split (seeded, in file order),
+    as single-frame onnxruntime feeds (batch 1, as the runtime feeds them)."""
+    ix = np.sort(np.random.default_rng(seed).choice(train.n, n, replace=False))
+    cl, cg = frames(train, ix, norm)
+    return [{"lidar": cl[i:i + 1], "goal": cg[i:i + 1]} for i in range(len(cl))]
+
+
 class _Frames:
     """onnxruntime's calibration reader over (lidar, goal) frames, one at a time (batch 1, as
     the runtime feeds them)."""
@@ -137,10 +145,7 @@ def quantize_model(meta_path: Path, data_root: Path, seed: int = 0) -> dict:
     stem = meta_path.stem
     session = _ort()
     train = load_split(data_root, "train")
-    rng = np.random.default_rng(seed)
-    cal_ix = np.sort(rng.choice(train.n, CALIBRATION_FRAMES, replace=False))
-    cl, cg = frames(train, cal_ix, norm)
-    feeds = [{"lidar": cl[i:i + 1], "goal": cg[i:i + 1]} for i in range(len(cl))]
+    feeds = calibration_feeds(train, norm, seed)
     val = load_split(data_root, "eval1")
     a = min(2000, max(0, val.n - CHECK_FRAMES))
     vl, vg = frames(val, np.arange(a, a + min(CHECK_FRAMES, val.n)), norm)

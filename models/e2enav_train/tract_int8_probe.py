@@ -28,8 +28,9 @@ from pathlib import Path
 import numpy as np
 
 from .data import load_split
-from .quantize import _Frames, frames
+from .quantize import _Frames, calibration_feeds
 
+# Fewer than quantize.py's 1024: these graphs are timed, not shipped.
 CALIBRATION_FRAMES = 256
 
 
@@ -90,9 +91,7 @@ def main(argv=None):
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     train = load_split(Path(a.data), "train")
-    ix = np.sort(np.random.default_rng(a.seed).choice(train.n, CALIBRATION_FRAMES, replace=False))
-    cl, cg = frames(train, ix, meta["normalization"])
-    feeds = [{"lidar": cl[i:i + 1], "goal": cg[i:i + 1]} for i in range(len(cl))]
+    feeds = calibration_feeds(train, meta["normalization"], a.seed, CALIBRATION_FRAMES)
 
     class Reader(_Frames, CalibrationDataReader):
         pass

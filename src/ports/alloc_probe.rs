@@ -1,5 +1,6 @@
 //! Marks code that runs inside a library, so a counting global allocator (the allocation
-//! test and bench) can tell tract's and iceoryx2's own allocations from the runtime's.
+//! test and bench) can tell tract's, iceoryx2's and the inline planner's allocations from the
+//! rest of the runtime's.
 //! Costs one thread-local write on entry and exit.
 
 use std::cell::Cell;
@@ -11,11 +12,15 @@ pub enum Owner {
     Tract,
     /// iceoryx2: `loan_uninit` allocates one small shared-state cell per sample (0.10).
     Ipc,
+    /// The route planner when it runs on the control thread (lockstep only: A*'s open list
+    /// and the path). In real time it runs on its own thread.
+    Planner,
 }
 
 thread_local! {
     static TRACT: Cell<u32> = const { Cell::new(0) };
     static IPC: Cell<u32> = const { Cell::new(0) };
+    static PLANNER: Cell<u32> = const { Cell::new(0) };
 }
 
 /// Guard: while alive, allocations on this thread are attributed to `owner`.
@@ -32,6 +37,7 @@ fn cell<R>(owner: Owner, f: impl FnOnce(&Cell<u32>) -> R) -> Option<R> {
     match owner {
         Owner::Tract => TRACT.try_with(f).ok(),
         Owner::Ipc => IPC.try_with(f).ok(),
+        Owner::Planner => PLANNER.try_with(f).ok(),
     }
 }
 
@@ -47,6 +53,8 @@ pub fn current() -> Option<Owner> {
         Some(Owner::Tract)
     } else if cell(Owner::Ipc, |c| c.get() > 0).unwrap_or(false) {
         Some(Owner::Ipc)
+    } else if cell(Owner::Planner, |c| c.get() > 0).unwrap_or(false) {
+        Some(Owner::Planner)
     } else {
         None
     }

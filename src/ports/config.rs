@@ -458,10 +458,11 @@ impl RawConfig {
 /// map read), then its values with every path made absolute, so the copy names the same files
 /// from any folder. Why: an evaluation starts its runtimes one after another over many minutes,
 /// and an edit to the original meanwhile reached the later ones (a stop's experiment was spoilt
-/// that way); each runtime reads the copy taken once at the start instead.
-pub fn snapshot(path: &Path) -> Result<String, ConfigError> {
+/// that way); each runtime reads the copy taken once at the start instead. Returned with the
+/// validated config it holds.
+pub fn snapshot(path: &Path) -> Result<(String, Config), ConfigError> {
     let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: path.to_path_buf(), source })?;
-    Config::parse(&text, path)?;
+    let config = Config::parse(&text, path)?;
     let mut table: toml::Table = toml::from_str(&text).map_err(|e| ConfigError::Parse { path: path.to_path_buf(), message: e.to_string() })?;
     let base = std::path::absolute(path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."))).map_err(|source| ConfigError::Read { path: path.to_path_buf(), source })?;
     let mut raw: RawConfig = toml::from_str(&text).map_err(|e| ConfigError::Parse { path: path.to_path_buf(), message: e.to_string() })?;
@@ -472,7 +473,7 @@ pub fn snapshot(path: &Path) -> Result<String, ConfigError> {
         }
     }
     let body = toml::to_string(&table).map_err(|e| ConfigError::Parse { path: path.to_path_buf(), message: format!("cannot write the snapshot: {e}") })?;
-    Ok(format!("# Snapshot of {} (paths made absolute), taken when the evaluation started.\n{body}", path.display()))
+    Ok((format!("# Snapshot of {} (paths made absolute), taken when the evaluation started.\n{body}", path.display()), config))
 }
 
 /// The bundled default config: `config/runtime.toml` beside the binary (see
@@ -501,7 +502,7 @@ mod tests {
         let text = std::fs::read_to_string(repo.join("config/runtime.toml")).unwrap().replace("map = \"\"", "map = \"maps/test_apartment.yaml\"").replace("summary = \"\"", "summary = \"../runs/s.json\"");
         let original = dir.join("orig/runtime.toml");
         std::fs::write(&original, &text).unwrap();
-        let snap = snapshot(&original).unwrap();
+        let (snap, parsed) = snapshot(&original).unwrap();
         let copy = dir.join("deep/er/runtime.toml");
         std::fs::write(&copy, &snap).unwrap();
         let (a, b) = (Config::load(&original).unwrap(), Config::load(&copy).unwrap());
@@ -511,6 +512,7 @@ mod tests {
         assert_eq!(b.telemetry_summary, Some(dir.join("orig/../runs/s.json")));
         let same = |c: &Config| serde_json::to_value((&c.guards, &c.route, &c.progress, c.period_ns, &c.telemetry_records)).unwrap();
         assert_eq!(same(&a), same(&b));
+        assert_eq!(same(&a), same(&parsed));
         // Refused before any copy is written: the error names the file and the key.
         std::fs::write(dir.join("bad.toml"), text.replace("rate_hz = 5.0", "rate_hz = -5.0")).unwrap();
         let e = snapshot(&dir.join("bad.toml")).unwrap_err().to_string();

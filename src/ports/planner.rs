@@ -9,7 +9,7 @@ use std::time::Instant;
 
 use crossbeam_channel::{bounded, Receiver, Sender, TryRecvError};
 
-use crate::core::route::{plan, PlanRequest, PlanResult, PlannerPort, PriorMap, RouteConfig};
+use crate::core::route::{plan, InlinePlanner, PlanRequest, PlanResult, PlannerPort, PriorMap, RouteConfig};
 
 pub struct ThreadPlanner {
     to_thread: Option<Sender<PlanRequest>>,
@@ -58,6 +58,26 @@ impl PlannerPort for ThreadPlanner {
             }
             Err(TryRecvError::Empty) | Err(TryRecvError::Disconnected) => None,
         }
+    }
+}
+
+/// The lockstep planner: [`InlinePlanner`] with its plans marked for the allocation probe
+/// (they run on the control thread here; in real time [`ThreadPlanner`] runs them on its own).
+pub struct LockstepPlanner(InlinePlanner);
+
+impl LockstepPlanner {
+    pub fn new(cfg: RouteConfig, prior: Option<Arc<PriorMap>>) -> Self {
+        Self(InlinePlanner::new(cfg, prior))
+    }
+}
+
+impl PlannerPort for LockstepPlanner {
+    fn request(&mut self, fill: &mut dyn FnMut(&mut PlanRequest)) -> bool {
+        let _planner = crate::ports::alloc_probe::Section::enter(crate::ports::alloc_probe::Owner::Planner);
+        self.0.request(fill)
+    }
+    fn poll(&mut self) -> Option<PlanResult> {
+        self.0.poll()
     }
 }
 

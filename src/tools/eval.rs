@@ -445,7 +445,7 @@ pub struct EvalJob {
     pub out_dir: PathBuf,
     /// Sim + runtime pairs run side by side (episode shards).
     pub parallel: u64,
-    /// Learned policies drive with the route layer on.
+    /// Learned policies drive with the route layer on (else off, whatever the config says).
     pub route: bool,
     /// … planning on this prior map too (`--route-map`; implies `route`).
     pub route_map: Option<PathBuf>,
@@ -633,6 +633,9 @@ fn run_shard(job: &EvalJob, sim_bin: &Path, name: &str, first: u64, count: u64, 
                     let (telemetry, plans) = route_files(&job.out_dir, &tag_of(job)?);
                     c.arg("--telemetry").arg(telemetry).arg("--plans").arg(plans);
                 }
+            } else {
+                // Whatever the config's route.enabled: the job decided (see `EvalJob::route`).
+                c.arg("--no-route");
             }
             if let Some(s) = job.startup {
                 c.args(["--startup", s.name()]);
