@@ -136,6 +136,7 @@ struct RawRoute {
     replan_period_s: f64,
     min_switch_saving: f64,
     stall_mark_radius_m: f64,
+    keep_obstacles: bool,
     /// Prior map (map_server YAML, relative to this file); "" = none.
     map: String,
 }
@@ -361,6 +362,7 @@ impl Config {
             replan_period_ns: (check("route.replan_period_s", ro.replan_period_s, 0.1, 60.0, "s")? * 1e9).round() as u64,
             min_switch_saving: check("route.min_switch_saving", ro.min_switch_saving, 0.0, 0.9, "(a fraction of the current path's cost)")?,
             stall_mark_radius_m: check("route.stall_mark_radius_m", ro.stall_mark_radius_m, 0.0, 2.0, "m (0 = off)")?,
+            keep_obstacles: ro.keep_obstacles,
         };
         let route_map = match ro.map.as_str() {
             "" => None,

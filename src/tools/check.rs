@@ -62,7 +62,8 @@ pub fn check(cfg: &Config) -> Result<String, CheckError> {
             None => "no prior map (unknown space is free)".into(),
         };
         let marks = if ro.stall_mark_radius_m > 0.0 { format!("stall marks {} m", ro.stall_mark_radius_m) } else { "stall marks off".into() };
-        let _ = writeln!(r, "route layer: {} m rolling window at {} m, subgoals {} m ahead, {marks}, {map}", ro.window_m, ro.resolution_m, ro.lookahead_m);
+        let memory = if ro.keep_obstacles { "obstacles kept across goals" } else { "each goal starts with an empty grid" };
+        let _ = writeln!(r, "route layer: {} m rolling window at {} m, subgoals {} m ahead, {marks}, {memory}, {map}", ro.window_m, ro.resolution_m, ro.lookahead_m);
         let shim = &cfg.rotation_shim;
         let _ = writeln!(r, "rotation shim: {}", if shim.enabled { format!("turn in place at {} rad/s to a subgoal more than {} rad off the heading", shim.w, shim.engage_rad) } else { "off".into() });
     } else {

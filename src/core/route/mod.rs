@@ -57,6 +57,12 @@ pub struct RouteConfig {
     /// plans prefer another passage over the one the policy could not get through, and still
     /// take it where there is no other.
     pub stall_mark_radius_m: f64,
+    /// Keep the rolling grid's obstacles when a new goal arrives (a robot on a mission of
+    /// goals, on odometry that stays continuous). Off: each goal starts with an empty grid, so
+    /// a goal's run does not depend on what earlier goals saw — an evaluation's episodes (the
+    /// simulator teleports the robot between them) give the same result in any shard, and an
+    /// odometry reset between goals leaves no stale obstacles.
+    pub keep_obstacles: bool,
 }
 
 /// Stall marks kept per goal (the oldest is dropped beyond this).
@@ -64,7 +70,7 @@ pub const STALL_MARKS: usize = 8;
 
 impl Default for RouteConfig {
     fn default() -> Self {
-        Self { enabled: false, resolution_m: 0.05, window_m: 24.0, min_clearance_m: 0.12, inflation_m: 0.35, penalty: 3.0, lookahead_m: 1.0, replan_period_ns: 1_000_000_000, min_switch_saving: 0.0, stall_mark_radius_m: 0.0 }
+        Self { enabled: false, resolution_m: 0.05, window_m: 24.0, min_clearance_m: 0.12, inflation_m: 0.35, penalty: 3.0, lookahead_m: 1.0, replan_period_ns: 1_000_000_000, min_switch_saving: 0.0, stall_mark_radius_m: 0.0, keep_obstacles: false }
     }
 }
 
@@ -310,13 +316,19 @@ impl RouteLayer {
         &self.cfg
     }
 
-    /// A new goal: forget the path (the obstacles stay: they are still there).
+    /// A new goal: forget the path and this goal's stall marks, and (unless `keep_obstacles`)
+    /// the obstacles seen, so the goal starts as in a fresh runtime.
     pub fn reset(&mut self) {
         self.path.clear();
         self.path_goal_id = 0;
         self.to_go_offset = 0.0;
         self.replan_now = true;
+        self.fresh_plan = false;
+        self.last_request_ns = None;
         self.stall_marks.clear();
+        if !self.cfg.keep_obstacles {
+            self.grid.clear();
+        }
     }
 
     /// Ask for a plan on the next tick, and take it even if the current path is still
@@ -428,6 +440,26 @@ mod tests {
         // Within the look-ahead: the real goal pose.
         let g = route.update(400_000_000, (8.5, 0.0, 0.0), (10.0, 0.0, 0.5), 1, &scan, &mut planner);
         assert_eq!(g, (10.0, 0.0, 0.5));
+    }
+
+    /// A new goal forgets the obstacles seen for the last one (`keep_obstacles = false`, the
+    /// shipped setting) or keeps them.
+    #[test]
+    fn a_new_goal_starts_with_an_empty_grid_unless_obstacles_are_kept() {
+        let mut ranges = [f32::INFINITY; BEAMS];
+        ranges[0] = 1.5;
+        ranges[10] = 2.0;
+        let scan = subgoal::ScanView { ranges: &ranges, angle_min: 0.0, angle_increment: std::f32::consts::TAU / BEAMS as f32, range_min: 0.12, range_max: 3.5 };
+        for keep in [false, true] {
+            let cfg = RouteConfig { enabled: true, keep_obstacles: keep, ..RouteConfig::default() };
+            let mut route = RouteLayer::new(cfg, None);
+            let mut planner = InlinePlanner::new(cfg, None);
+            route.update(0, (0.0, 0.0, 0.0), (5.0, 1.0, 0.0), 1, &scan, &mut planner);
+            assert_eq!(route.obstacles().count_occupied(), 2);
+            route.reset();
+            assert_eq!(route.obstacles().count_occupied(), if keep { 2 } else { 0 }, "keep_obstacles = {keep}");
+            assert!(route.path().is_empty());
+        }
     }
 
     #[test]

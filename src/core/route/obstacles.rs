@@ -14,6 +14,8 @@ pub struct ObstacleGrid {
     cells: usize,
     /// Odom-frame corner of cell (0, 0).
     origin: [f64; 2],
+    /// `origin` as built, before the first recentring ([`ObstacleGrid::clear`] returns to it).
+    home: [f64; 2],
     occupied: Vec<bool>,
     scratch: Vec<bool>,
     centred: bool,
@@ -27,7 +29,7 @@ impl ObstacleGrid {
     pub fn new(cfg: &RouteConfig) -> Self {
         let cells = Self::cells_for(cfg);
         let half = cells as f64 * cfg.resolution_m / 2.0;
-        Self { resolution: cfg.resolution_m, cells, origin: [-half, -half], occupied: vec![false; cells * cells], scratch: vec![false; cells * cells], centred: false }
+        Self { resolution: cfg.resolution_m, cells, origin: [-half, -half], home: [-half, -half], occupied: vec![false; cells * cells], scratch: vec![false; cells * cells], centred: false }
     }
 
     /// A window whose cell corners lie on the lattice through `anchor` (a prior map's
@@ -36,7 +38,16 @@ impl ObstacleGrid {
         let mut g = Self::new(cfg);
         let snap = |o: f64, a: f64| a + ((o - a) / cfg.resolution_m).round() * cfg.resolution_m;
         g.origin = [snap(g.origin[0], anchor[0]), snap(g.origin[1], anchor[1])];
+        g.home = g.origin;
         g
+    }
+
+    /// Forget everything seen and put the window back where it was built, so the grid is as
+    /// a fresh one (no allocation).
+    pub fn clear(&mut self) {
+        self.occupied.fill(false);
+        self.origin = self.home;
+        self.centred = false;
     }
 
     fn index(&self, x: f64, y: f64) -> Option<usize> {
@@ -196,6 +207,32 @@ mod tests {
         assert!(g.is_occupied(0.0, 3.4), "still known after the roll");
         g.recentre(9.0, 0.0);
         assert!(!g.is_occupied(0.0, 3.4), "outside the window now: forgotten");
+    }
+
+    /// After `clear` the grid is a fresh one: it lays its window, marks and plans exactly as
+    /// a newly built grid does, wherever the robot had driven it to.
+    #[test]
+    fn a_cleared_grid_is_a_fresh_one() {
+        let cfg = RouteConfig { enabled: true, resolution_m: 0.05, window_m: 8.0, ..RouteConfig::default() };
+        let mut r = [f32::INFINITY; BEAMS];
+        r[0] = 1.0;
+        r[45] = 2.0;
+        let mut used = ObstacleGrid::anchored(&cfg, [0.013, -0.021]);
+        used.recentre(0.0, 0.0);
+        used.observe((0.0, 0.0, 0.0), &scan(&r));
+        used.recentre(5.0, 2.0);
+        used.recentre(11.0, -3.0);
+        used.observe((11.0, -3.0, 0.4), &scan(&r));
+        assert!(used.count_occupied() > 0);
+        used.clear();
+        assert_eq!(used.count_occupied(), 0);
+        let mut fresh = ObstacleGrid::anchored(&cfg, [0.013, -0.021]);
+        for g in [&mut used, &mut fresh] {
+            g.recentre(7.3, 1.1);
+            g.observe((7.3, 1.1, -0.2), &scan(&r));
+        }
+        assert_eq!((used.origin, used.centred), (fresh.origin, fresh.centred));
+        assert!(used.occupied == fresh.occupied && used.count_occupied() == 2);
     }
 
     #[test]
