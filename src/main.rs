@@ -582,7 +582,7 @@ fn run(cli: Cli) -> Result<()> {
             let (policy, geometry) = e2enav::runtime::load_policy(&cfg)?;
             // The route layer (if on) plans inline here, as in a lockstep run.
             let inline = Config { clock: ClockKind::Lockstep, ..cfg.clone() };
-            let mut c = e2enav::runtime::with_route(e2enav::core::control::Controller::new(policy, cfg.guards.clone(), cfg.stale_timeout_ns, cfg.max_goal_distance_m, geometry).with_progress(cfg.progress).with_recovery(cfg.recovery).with_rotation_shim(cfg.rotation_shim), &inline)?;
+            let mut c = e2enav::runtime::controller(&inline, policy, geometry)?;
             let r = e2enav::ports::record::replay(&samples, &mut c);
             println!("replayed {} ticks from {}: {} commands differ", r.ticks, recording.display(), r.mismatches);
             if let Some((tick, got, want)) = r.first_mismatch {

@@ -71,11 +71,18 @@ pub fn with_route(controller: Controller, cfg: &Config) -> std::io::Result<Contr
     Ok(controller.with_route(crate::core::route::RouteLayer::new(cfg.route, prior.as_deref()), planner))
 }
 
+/// The controller `cfg` describes, its stages wired in the runtime's order (guards, progress
+/// checker, recovery, rotation shim, and the route layer when on), around `policy`. One place,
+/// so `run`, `replay` and the tests drive the same stages.
+pub fn controller(cfg: &Config, policy: Box<dyn crate::core::policy::Policy>, geometry: crate::core::control::ScanGeometry) -> std::io::Result<Controller> {
+    with_route(Controller::new(policy, cfg.guards.clone(), cfg.stale_timeout_ns, cfg.max_goal_distance_m, geometry).with_progress(cfg.progress).with_recovery(cfg.recovery).with_rotation_shim(cfg.rotation_shim), cfg)
+}
+
 /// Run until `stop` is set. On exit a zero command is published (`Shutdown`, or `Fault`
 /// when an error ended the loop) and telemetry flushed.
 pub fn run(cfg: &Config, stop: &AtomicBool) -> Result<Summary, RuntimeError> {
     let (policy, geometry) = load_policy(cfg)?;
-    let mut controller = with_route(Controller::new(policy, cfg.guards.clone(), cfg.stale_timeout_ns, cfg.max_goal_distance_m, geometry).with_progress(cfg.progress).with_recovery(cfg.recovery).with_rotation_shim(cfg.rotation_shim), cfg)?;
+    let mut controller = controller(cfg, policy, geometry)?;
     let node = wire::create_node(&format!("e2enav_{}", std::process::id()))?;
     let ns = cfg.namespace.as_str();
     let _owner = wire::claim_namespace(&node, ns)?;

@@ -7,8 +7,7 @@ use common::*;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
-use e2enav::ports::config::Config;
-use e2enav::core::control::Controller;
+use e2enav::ports::config::{ClockKind, Config};
 
 fn run_pair(ns: &str, dir: &std::path::Path, episodes: u32) -> (Reaped, Reaped) {
     let mut rt = Command::new(workspace_bin("e2enav"));
@@ -31,19 +30,30 @@ fn replay_reproduces_recorded_commands_bit_for_bit() {
     let samples = e2enav::ports::record::read(&dir.join("run.mcap")).unwrap();
     assert!(samples.len() >= 60, "2 episodes of 8 s = 80 ticks, got {}", samples.len());
     assert!(samples.iter().any(|s| s.inputs.scan.is_some_and(|sc| sc.ranges.iter().any(|r| r.is_infinite()))), "inf ranges survive the recording");
-    let cfg = Config::load(&repo().join("config/runtime.toml")).unwrap();
+    // The shipped config as the recorded run had it: lockstep (the route layer plans inline).
+    let mut cfg = Config::load(&repo().join("config/runtime.toml")).unwrap();
+    cfg.clock = ClockKind::Lockstep;
+    assert!(cfg.route.enabled, "the recorded run drove with the shipped route layer");
     let (policy, geometry) = e2enav::runtime::load_policy(&cfg).unwrap();
-    let mut c = Controller::new(policy, cfg.guards.clone(), cfg.stale_timeout_ns, cfg.max_goal_distance_m, geometry).with_progress(cfg.progress).with_recovery(cfg.recovery);
+    let mut c = e2enav::runtime::controller(&cfg, policy, geometry).unwrap();
     let r = e2enav::ports::record::replay(&samples, &mut c);
     assert_eq!(r.mismatches, 0, "{r:?}");
     // The comparison can fail: another policy (the CNN instead of the CNN-LSTM) on the same
-    // inputs does not reproduce the recorded commands.
+    // inputs does not reproduce the recorded commands, nor does the same policy without the
+    // route layer.
     let mut other = cfg.clone();
     other.policy = e2enav::ports::config::PolicyKind::Cnn;
     let (policy, geometry) = e2enav::runtime::load_policy(&other).unwrap();
-    let mut c = Controller::new(policy, cfg.guards.clone(), cfg.stale_timeout_ns, cfg.max_goal_distance_m, geometry).with_progress(cfg.progress).with_recovery(cfg.recovery);
+    let mut c = e2enav::runtime::controller(&other, policy, geometry).unwrap();
     let r = e2enav::ports::record::replay(&samples, &mut c);
     assert!(r.mismatches > samples.len() / 4, "a different policy must give other commands: {r:?}");
+    let mut no_route = cfg.clone();
+    no_route.route.enabled = false;
+    let (policy, geometry) = e2enav::runtime::load_policy(&no_route).unwrap();
+    let mut c = e2enav::runtime::controller(&no_route, policy, geometry).unwrap();
+    let r = e2enav::ports::record::replay(&samples, &mut c);
+    println!("without the route layer: {r:?}");
+    assert!(r.mismatches > 0, "without the route layer the commands differ: {r:?}");
 }
 
 #[test]
