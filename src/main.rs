@@ -9,7 +9,7 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 
 use e2enav::core::policy::{HeadMode, StartupStrategy};
-use e2enav::ports::config::{ClockKind, Config, ModelChoice, PolicyKind, Trigger};
+use e2enav::ports::config::{ClockKind, Config, ModelChoice, PolicyKind, RouteChoice, Trigger};
 #[cfg(feature = "tools")]
 use e2enav::tools::eval::{EvalJob, EvalPolicy};
 #[cfg(feature = "tools")]
@@ -60,16 +60,11 @@ struct Overrides {
     /// progress checker with them.
     #[arg(long)]
     no_guards: bool,
-    /// Turn the route layer on (route.enabled): local subgoals along a planned path.
-    #[arg(long)]
-    route: bool,
-    /// Turn the route layer off (route.enabled = false, no prior map): the policy gets the
-    /// real goal, as it was trained and as in the thesis.
-    #[arg(long, conflicts_with_all = ["route", "route_map"])]
-    no_route: bool,
+    #[command(flatten)]
+    route: RouteChoice,
     /// The route layer's prior map (route.map; a map_server YAML, its frame = the odom
     /// frame); turns the route layer on.
-    #[arg(long, value_name = "YAML")]
+    #[arg(long, value_name = "YAML", conflicts_with = "no_route")]
     route_map: Option<PathBuf>,
     /// JSON-lines telemetry, one record per tick.
     #[arg(long)]
@@ -125,11 +120,7 @@ impl Overrides {
             c.guards.enabled = false;
             c.progress.enabled = false;
         }
-        c.route.enabled |= self.route;
-        if self.no_route {
-            c.route.enabled = false;
-            c.route_map = None;
-        }
+        self.route.apply(&mut c);
         if let Some(p) = &self.route_map {
             c.route_map = Some(e2enav::ports::config::RouteMap::load(p).context("--route-map")?);
             c.route.enabled = true;
@@ -203,18 +194,14 @@ struct EvalArgs {
     /// 0 = one per CPU).
     #[arg(long, default_value_t = 0)]
     parallel: u64,
-    /// Learned policies drive with the route layer (local subgoals along a planned path;
-    /// default: the config's route.enabled).
-    #[arg(long)]
-    route: bool,
-    /// Learned policies drive without the route layer (the real goal, as trained), whatever
-    /// the config says.
-    #[arg(long, conflicts_with_all = ["route", "route_map"])]
-    no_route: bool,
+    /// Learned policies drive with the route layer or without it (default: the config's
+    /// route.enabled).
+    #[command(flatten)]
+    route: RouteChoice,
     /// … planning on a prior map too (implies --route): a map_server YAML, or `world` for
     /// each evaluated world's static geometry rasterised (`sim_bridge export-map`, written to
     /// `<out>/maps/`). The expert plans on ground truth either way.
-    #[arg(long, value_name = "YAML|world")]
+    #[arg(long, value_name = "YAML|world", conflicts_with = "no_route")]
     route_map: Option<String>,
     /// Task options passed to the simulator: goals drawn within this radius (m, ≤ 20) …
     #[arg(long)]
@@ -311,12 +298,9 @@ struct SoakArgs {
     /// Runtime: warm-up run of the policy this many ms before each scan is due (default: the config's).
     #[arg(long)]
     prewarm_lead_ms: Option<f64>,
-    /// Runtime: the route layer on (default: the config's route.enabled) …
-    #[arg(long)]
-    route: bool,
-    /// … or off.
-    #[arg(long, conflicts_with = "route")]
-    no_route: bool,
+    /// Runtime: the route layer on or off (default: the config's route.enabled).
+    #[command(flatten)]
+    route: RouteChoice,
     /// Pin sim_bridge to this CPU.
     #[arg(long)]
     sim_cpu: Option<usize>,
@@ -374,7 +358,7 @@ fn eval(a: EvalArgs) -> Result<()> {
     let given = config_path(&a.config)?;
     let (snapshot, snapshot_cfg) = e2enav::ports::config::snapshot(&given).with_context(|| format!("--config {}", given.display()))?;
     // Learned policies drive with the route layer as the config says, unless a flag decides.
-    let route = !a.no_route && (a.route || snapshot_cfg.route.enabled);
+    let route = a.route.enabled(snapshot_cfg.route.enabled);
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating --out {}", a.out.display()))?;
     let config = a.out.join("runtime.toml");
     std::fs::write(&config, snapshot).with_context(|| format!("writing the config snapshot {}", config.display()))?;
@@ -526,12 +510,7 @@ fn soak(a: SoakArgs) -> Result<()> {
     if let Some(ms) = a.prewarm_lead_ms {
         runtime_args.extend(["--prewarm-lead-ms".to_string(), ms.to_string()]);
     }
-    if a.route {
-        runtime_args.push("--route".into());
-    }
-    if a.no_route {
-        runtime_args.push("--no-route".into());
-    }
+    runtime_args.extend(a.route.runtime_args().iter().map(|x| x.to_string_lossy().into_owned()));
     let layout = e2enav::tools::soak::SoakLayout { runtime_args, sim_cpu: a.sim_cpu, stress_cpu: a.stress_cpu, stress_mib: a.stress_mib };
     let r = e2enav::tools::soak::soak(&sim_bin, &config_path(&a.config)?, &a.world, a.duration, &a.out, policy, limits, layout, &|n| bar.inc(n))?;
     bar.finish_and_clear();

@@ -211,6 +211,43 @@ impl ModelChoice {
     }
 }
 
+/// The route layer on or off, chosen on the command line over the config's `route.enabled`:
+/// one pair of flags for `run`, `check`, `eval` (passed to each runtime) and `soak`.
+#[derive(clap::Args, Debug, Clone, Copy, Default, PartialEq)]
+pub struct RouteChoice {
+    /// The route layer on (route.enabled): local subgoals along a planned path.
+    #[arg(long)]
+    pub route: bool,
+    /// The route layer off (and no prior map): the policy gets the real goal, as it was
+    /// trained and as in the thesis.
+    #[arg(long, conflicts_with = "route")]
+    pub no_route: bool,
+}
+
+impl RouteChoice {
+    /// Whether the layer is on, given the config's `route.enabled`.
+    pub fn enabled(&self, config_enabled: bool) -> bool {
+        !self.no_route && (self.route || config_enabled)
+    }
+
+    /// The config with this choice over its own.
+    pub fn apply(&self, c: &mut Config) {
+        c.route.enabled = self.enabled(c.route.enabled);
+        if self.no_route {
+            c.route_map = None;
+        }
+    }
+
+    /// The same choice as `e2enav run` arguments, for a runtime another process starts.
+    pub fn runtime_args(&self) -> Vec<std::ffi::OsString> {
+        match (self.route, self.no_route) {
+            (true, _) => vec!["--route".into()],
+            (_, true) => vec!["--no-route".into()],
+            _ => Vec::new(),
+        }
+    }
+}
+
 /// Validated runtime configuration.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct Config {
@@ -545,6 +582,31 @@ mod tests {
         assert_eq!((c.backend, c.precision, &c.cnn_lstm_model), (before.backend, before.precision, &before.cnn_lstm_model));
         ModelChoice { cnn_lstm_model: Some(PathBuf::from("other.json")), ..ModelChoice::default() }.apply(&mut c);
         assert_eq!((c.backend, c.cnn_lstm_model.as_path()), (before.backend, Path::new("other.json")));
+    }
+
+    /// The route flags round-trip too, refuse each other, and `--no-route` drops a prior map.
+    #[test]
+    fn a_route_choice_survives_the_trip_through_runtime_arguments() {
+        #[derive(clap::Parser)]
+        struct Cli {
+            #[command(flatten)]
+            route: RouteChoice,
+        }
+        use clap::Parser;
+        for choice in [RouteChoice { route: true, no_route: false }, RouteChoice { route: false, no_route: true }, RouteChoice::default()] {
+            let args = std::iter::once(std::ffi::OsString::from("e2enav")).chain(choice.runtime_args());
+            assert_eq!(Cli::try_parse_from(args).unwrap().route, choice);
+        }
+        assert!(Cli::try_parse_from(["e2enav", "--route", "--no-route"]).is_err());
+        let mut c = Config::load(&shipped_path()).unwrap();
+        assert!(c.route.enabled);
+        RouteChoice::default().apply(&mut c);
+        assert!(c.route.enabled);
+        c.route_map = Some(RouteMap::load(&shipped_path().parent().unwrap().join("worlds/maps/test_apartment.yaml")).unwrap());
+        RouteChoice { route: false, no_route: true }.apply(&mut c);
+        assert!(!c.route.enabled && c.route_map.is_none());
+        RouteChoice { route: true, no_route: false }.apply(&mut c);
+        assert!(c.route.enabled);
     }
 
     /// The checkout's config (tests know where the source is; the binary does not).
