@@ -6,7 +6,8 @@
 //! plans are built with the runtime's knobs (`ports::model::build_plan`: lazy im2col from kernel
 //! volume 3), and `FILE@KNOB=value,…` overrides them (e.g.
 //! `models/cnn_lstm_extractor.onnx@TRACT_LAZY_IM2COL_MIN_KERNEL=6`, tract's default; knobs:
-//! tract-data's `knobs`).
+//! tract-data's `knobs`); `threads=N` runs the plan's matrix products on an N-thread pool,
+//! `panels=P` and `macs=M` set tract's gates for threading a product (defaults 64 tiles, 2^21).
 //! Files of one run must take the same inputs: the interleaved table compares them to the first.
 use std::collections::BTreeMap;
 use std::time::Instant;
@@ -15,8 +16,28 @@ use tract_onnx::prelude::*;
 use tract_onnx::tract_core;
 use tract_core::plan::SimpleState;
 use tract_core::tract_data::knobs::KnobScope;
+use tract_onnx::prelude::tract_linalg::multithread::{self, Executor};
 
 type Plan = Arc<TypedRunnableModel>;
+
+/// tract's matrix-product executor for the current thread while alive (`FILE@threads=N`: an
+/// N-thread rayon pool; tract's own scope takes a closure, this keeps the loops flat).
+struct ExecutorScope;
+
+impl ExecutorScope {
+    fn enter((executor, t): (Executor, Threading)) -> Self {
+        multithread::set_default_executor(executor);
+        multithread::set_threading_panel_threshold(t.panels);
+        multithread::set_threading_mac_threshold(t.macs);
+        Self
+    }
+}
+
+impl Drop for ExecutorScope {
+    fn drop(&mut self) {
+        multithread::set_default_executor(Executor::SingleThread);
+    }
+}
 
 const PROFILE_RUNS: usize = 500;
 const ROUNDS: usize = 60;
@@ -24,11 +45,31 @@ const PER_ROUND: usize = 20;
 
 /// `spec` = `file` or `file@KNOB=value,KNOB=value`: the optimised plan (built inside the knob
 /// scope) and deterministic inputs of the runtime's shapes.
-fn load(spec: &str) -> TractResult<(Plan, TVec<TValue>)> {
+/// The threading settings of one spec: pool size and tract's two gates (a product is threaded
+/// if it has at least `panels` tiles or `macs` multiply-accumulates).
+#[derive(Clone, Copy)]
+struct Threading {
+    threads: usize,
+    panels: usize,
+    macs: usize,
+}
+
+fn load(spec: &str) -> TractResult<(Plan, TVec<TValue>, Threading)> {
     let (file, knobs) = spec.split_once('@').unwrap_or((spec, ""));
     let mut pairs: Vec<(&str, &str)> = e2enav::ports::model::PLAN_KNOBS.to_vec();
+    let mut threading = Threading { threads: 1, panels: multithread::current_threading_panel_threshold(), macs: multithread::current_threading_mac_threshold() };
     for kv in knobs.split(',').filter(|s| !s.is_empty()) {
         let (k, v) = kv.split_once('=').ok_or_else(|| anyhow::anyhow!("{spec}: knob {kv:?} is not KNOB=value"))?;
+        let count = || v.parse::<usize>().map_err(|_| anyhow::anyhow!("{spec}: {k}={v:?} is not a count"));
+        match k {
+            "threads" => threading.threads = count()?,
+            "panels" => threading.panels = count()?,
+            "macs" => threading.macs = count()?,
+            _ => {}
+        }
+        if matches!(k, "threads" | "panels" | "macs") {
+            continue;
+        }
         pairs.retain(|(name, _)| *name != k);
         pairs.push((k, v));
     }
@@ -44,7 +85,7 @@ fn load(spec: &str) -> TractResult<(Plan, TVec<TValue>)> {
             let n: usize = s.iter().product();
             Ok(Tensor::from_shape(s, &(0..n).map(|i| ((i * 7919) % 13) as f32 / 6.0 - 1.0).collect::<Vec<f32>>())?.into_tvalue())
         }).collect::<TractResult<_>>()?;
-        Ok((plan, inputs))
+        Ok((plan, inputs, threading))
     })
 }
 
@@ -60,10 +101,14 @@ fn main() -> TractResult<()> {
     } else {
         (specs, true)
     };
-    let cases: Vec<(Plan, TVec<TValue>)> = specs.iter().map(|s| load(s)).collect::<TractResult<_>>()?;
-    for (spec, (plan, inputs)) in specs.iter().zip(&cases) {
+    let cases: Vec<(Plan, TVec<TValue>, (Executor, Threading))> = specs
+        .iter()
+        .map(|s| load(s).map(|(p, i, t)| (p, i, (if t.threads > 1 { Executor::multithread(t.threads) } else { Executor::SingleThread }, t))))
+        .collect::<TractResult<_>>()?;
+    for (spec, (plan, inputs, executor)) in specs.iter().zip(&cases) {
         let mut state = SimpleState::new(plan)?;
         let mut times: Vec<Vec<f64>> = vec![Vec::new(); plan.model().nodes().len()];
+        let _scope = ExecutorScope::enter(executor.clone());
         for _ in 0..PROFILE_RUNS {
             state.run_plan_with_eval(inputs.clone(), |session, op_state, node, input| {
                 let t = Instant::now();
@@ -98,7 +143,8 @@ fn main() -> TractResult<()> {
     for round in 0..ROUNDS {
         for k in 0..cases.len() {
             let k = (k + round) % cases.len();
-            let (plan, inputs) = &cases[k];
+            let (plan, inputs, executor) = &cases[k];
+            let _scope = ExecutorScope::enter(executor.clone());
             for _ in 0..PER_ROUND {
                 let t0 = Instant::now();
                 let o = plan.run(inputs.clone())?;

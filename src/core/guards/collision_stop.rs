@@ -3,7 +3,13 @@
 //! side margin to each side), or touching the footprint plus margin on that side, → no
 //! translation (`CollisionStop`), and translation counts as blocked for `escape`. Turning in
 //! place stays allowed (the footprint is round). Braking is always allowed, so it runs after
-//! the velocity limiter. Uses the cached beam table: no trigonometry per tick. No state.
+//! the velocity limiter. No state.
+//!
+//! The corridor is straight ahead (`Corridor::Straight`, whatever the turn rate: the cached beam
+//! table, no trigonometry per tick) or bent along the commanded arc (v, ω) (`Corridor::Arc`:
+//! the same width and length measured along the arc, one `atan2` per return near it). A robot
+//! that stands beside a cylinder and curves away from it is held by the straight corridor (the
+//! cylinder is ahead) but not by the arc one, which still stops any arc that would graze it.
 
 use super::{GuardStage, Scan, Tick};
 use e2enav_msgs::wire::CommandStatus;
@@ -14,14 +20,32 @@ pub struct Config {
     pub stop_distance: f64,
     /// Extra width (m) each side of the footprint that the corridor covers.
     pub side_margin: f64,
+    /// The corridor's shape.
+    pub corridor: Corridor,
 }
+
+/// The corridor's shape (`guards.collision_stop.corridor`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Corridor {
+    /// Straight ahead in the direction of travel, whatever the commanded turn rate.
+    Straight,
+    /// Along the commanded arc (v, ω): the same half-width and length, measured along the arc.
+    Arc,
+}
+
+crate::core::named_enum!(Corridor { Straight => "straight", Arc => "arc" });
 
 /// The status this stage sets when it acts.
 pub const STATUS: CommandStatus = CommandStatus::CollisionStop;
 
 /// `footprint_radius` in m (shared with `ttc`).
 pub(crate) fn apply(cfg: &Config, footprint_radius: f64, t: &mut Tick, scan: &Scan) {
-    if t.v.abs() > 1e-6 && obstacle_ahead(cfg, footprint_radius, scan, t.v > 0.0) {
+    let blocked = match cfg.corridor {
+        Corridor::Straight => obstacle_ahead(cfg, footprint_radius, scan, t.v > 0.0),
+        Corridor::Arc => obstacle_on_arc(cfg, footprint_radius, scan, t.v, t.w),
+    };
+    if t.v.abs() > 1e-6 && blocked {
         t.set(GuardStage::CollisionStop, 0.0, t.w, STATUS);
         t.blocked = true;
     }
@@ -34,6 +58,45 @@ pub(crate) fn obstacle_ahead(cfg: &Config, footprint_radius: f64, scan: &Scan, f
     scan.returns().any(|(r, c, s)| {
         let x = if forward { r * c } else { -r * c };
         x > 0.0 && ((x <= cfg.stop_distance && (r * s).abs() <= half_width) || r <= half_width)
+    })
+}
+
+/// Any valid return in the corridor swept along the arc (v, ω) (behind the robot when v < 0):
+/// within the half-width of the arc and at most the stop distance along it, or within the
+/// footprint plus margin. For ω = 0 this is exactly [`obstacle_ahead`]'s corridor. A corridor
+/// longer than the arc's whole circle covers the circle (the robot nearly turns in place).
+pub(crate) fn obstacle_on_arc(cfg: &Config, footprint_radius: f64, scan: &Scan, v: f64, w: f64) -> bool {
+    if v == 0.0 || !v.is_finite() || !w.is_finite() {
+        return obstacle_ahead(cfg, footprint_radius, scan, v > 0.0);
+    }
+    let half_width = footprint_radius + cfg.side_margin;
+    // Reversing along (v, ω) is driving forward along the same curvature ω / v in the frame
+    // mirrored front to back. Mirrored again left to right so that the arc curves left: its
+    // circle has centre (0, 1/k), radius 1/k.
+    let kappa = w / v;
+    let (k, flip) = if kappa < 0.0 { (-kappa, -1.0) } else { (kappa, 1.0) };
+    let x_sign = if v > 0.0 { 1.0 } else { -1.0 };
+    let reach = k * cfg.stop_distance; // the corridor's length as an angle round the centre
+    scan.returns().any(|(r, c, s)| {
+        if r <= half_width {
+            return true;
+        }
+        let (x, y) = (x_sign * r * c, flip * r * s);
+        // Signed distance from the arc's circle (exact as k → 0, where it becomes −y).
+        let dev = (k * r * r - 2.0 * y) / ((k * x).hypot(k * y - 1.0) + 1.0);
+        if dev.abs() > half_width {
+            return false;
+        }
+        if reach < 1e-9 {
+            return x > 0.0 && x <= cfg.stop_distance;
+        }
+        // The angle round the centre from the robot to the point's foot on the circle, in
+        // (0, 2π]; the arc length to it is that over k.
+        let mut phi = (k * x).atan2(1.0 - k * y);
+        if phi <= 0.0 {
+            phi += std::f64::consts::TAU;
+        }
+        phi <= reach
     })
 }
 
@@ -112,6 +175,66 @@ mod tests {
         assert!(run(&r));
         r[30] = 0.22; // 0.190 ahead, 0.110 to the side: passes beside it
         assert!(!run(&r));
+    }
+
+    fn arc(cfg: &Config, v: f64, w: f64, ranges: &[f32; BEAMS]) -> bool {
+        let inp = input([2.0, 0.0, 0.0], ranges);
+        let mut d = dirs(&inp);
+        let scan = Scan { input: &inp, dirs: d.update(inp.angle_min, inp.angle_increment), extra: &[] };
+        let mut t = Tick::new(v, w);
+        apply(cfg, 0.105, &mut t, &scan);
+        t.blocked
+    }
+
+    fn arc_cfg() -> Config {
+        Config { stop_distance: 0.20, side_margin: 0.0, corridor: Corridor::Arc }
+    }
+
+    /// Driving straight, the arc corridor is the straight one, return for return.
+    #[test]
+    fn the_arc_corridor_without_a_turn_is_the_straight_one() {
+        let straight = Config { corridor: Corridor::Straight, ..arc_cfg() };
+        for beam in 0..BEAMS {
+            for range in [0.11f32, 0.13, 0.15, 0.18, 0.2, 0.21, 0.23, 0.25, 0.3, 0.5] {
+                let mut r = free();
+                r[beam] = range;
+                for v in [0.2, -0.1] {
+                    assert_eq!(arc(&arc_cfg(), v, 0.0, &r), arc(&straight, v, 0.0, &r), "beam {beam}, range {range}, v {v}");
+                }
+            }
+        }
+    }
+
+    /// A cylinder ahead and to the left: the straight corridor holds a robot that curves right,
+    /// away from it; the arc corridor lets it go, and still stops the arc that curves into it.
+    #[test]
+    fn the_arc_corridor_follows_the_turn() {
+        let mut r = free();
+        r[20] = 0.2; // 0.188 ahead, 0.068 left: in the straight corridor
+        let straight = Config { corridor: Corridor::Straight, ..arc_cfg() };
+        assert!(arc(&straight, 0.1, -1.0, &r));
+        assert!(!arc(&arc_cfg(), 0.1, -1.0, &r), "curving right, away from it");
+        assert!(arc(&arc_cfg(), 0.1, 1.0, &r), "curving left, into it");
+        assert!(arc(&arc_cfg(), 0.1, 0.0, &r), "straight on");
+        // A return that only the bent corridor covers: 60° left at 0.2 m (0.1 ahead, 0.173 left)
+        // is outside the straight corridor, but on a sharp left arc.
+        let mut r = free();
+        r[60] = 0.2;
+        assert!(!arc(&straight, 0.1, 1.5, &r));
+        assert!(arc(&arc_cfg(), 0.1, 1.5, &r));
+        // Reversing and turning: the mirror image behind the robot.
+        let mut r = free();
+        r[200] = 0.2; // behind and to the right
+        assert!(arc(&arc_cfg(), -0.1, 0.0, &r));
+        assert!(arc(&arc_cfg(), -0.1, 1.0, &r), "backing up with ω > 0 swings the robot back and to the right");
+        assert!(!arc(&arc_cfg(), -0.1, -1.0, &r));
+        // A nearly-in-place turn: the tiny circle is covered whole, and what is farther than the
+        // footprint plus that circle is not in it.
+        let mut r = free();
+        r[90] = 0.12;
+        assert!(arc(&arc_cfg(), 0.01, 1.0, &r));
+        r[90] = 0.14;
+        assert!(!arc(&arc_cfg(), 0.01, 1.0, &r));
     }
 
     #[test]

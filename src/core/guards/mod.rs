@@ -76,7 +76,7 @@ impl Default for GuardsConfig {
             footprint_radius: e2enav_msgs::robot::BURGER_RADIUS,
             goal_checker: goal_checker::Config { xy_tolerance: 0.15, yaw_tolerance: 0.15, align_gain: 1.5, align_w_max: 1.2 },
             velocity_limiter: velocity_limiter::Config { limits: Limits::BURGER_FORWARD, dt: 0.2 },
-            collision_stop: collision_stop::Config { stop_distance: 0.20, side_margin: 0.0 },
+            collision_stop: collision_stop::Config { stop_distance: 0.20, side_margin: 0.0, corridor: collision_stop::Corridor::Straight },
             ttc: ttc::Config { ttc: 1.0, margin: 0.0, step: 0.05 },
             escape: escape::Config { w: 0.6, side: escape::Side::Freer, contact_m: 0.0, clear_v: 0.05 },
             blind_zone_memory: 0.3,
@@ -340,6 +340,7 @@ pub struct RawGoalChecker {
 pub struct RawCollisionStop {
     pub stop_distance_m: f64,
     pub side_margin_m: f64,
+    pub corridor: collision_stop::Corridor,
 }
 
 /// `[guards.ttc]`
@@ -406,6 +407,7 @@ impl RawGuards {
             collision_stop: collision_stop::Config {
                 stop_distance: in_range("guards.collision_stop.stop_distance_m", c.stop_distance_m, 0.0, 1.0, "m")?,
                 side_margin: in_range("guards.collision_stop.side_margin_m", c.side_margin_m, 0.0, 0.5, "m")?,
+                corridor: c.corridor,
             },
             ttc: ttc::Config {
                 ttc: in_range("guards.ttc.ttc_s", t.ttc_s, 0.0, 10.0, "s (0 = off)")?,
@@ -479,7 +481,7 @@ pub(crate) mod test_util {
     /// for (0.25 m ahead, footprint + 0.04 m to the side: the default until the BARN-like tune
     /// worlds narrowed it; the shipped corridor has its own test in `collision_stop`).
     pub fn wide() -> GuardsConfig {
-        GuardsConfig { collision_stop: collision_stop::Config { stop_distance: 0.25, side_margin: 0.04 }, ..GuardsConfig::default() }
+        GuardsConfig { collision_stop: collision_stop::Config { stop_distance: 0.25, side_margin: 0.04, corridor: collision_stop::Corridor::Straight }, ..GuardsConfig::default() }
     }
 
     pub fn pipeline() -> GuardPipeline {
@@ -660,6 +662,7 @@ align_w_max = 1.2
 [guards.collision_stop]
 stop_distance_m = 0.20
 side_margin_m = 0.0
+corridor = "straight"
 [guards.ttc]
 ttc_s = 1.0
 margin_m = 0.0
@@ -763,6 +766,9 @@ clear_v = 0.05
         assert!(e.contains("horizon_s"), "{e}");
         let e = parse(&SNIPPET.replace("\nmargin_m = 0.0\n", "\n")).unwrap_err();
         assert!(e.contains("margin_m"), "{e}");
+        let e = parse(&SNIPPET.replace("corridor = \"straight\"", "corridor = \"curved\"")).unwrap_err();
+        assert!(e.contains("corridor") && e.contains("straight") && e.contains("arc"), "{e}");
+        assert_eq!(parse(&SNIPPET.replace("corridor = \"straight\"", "corridor = \"arc\"")).unwrap().collision_stop.corridor, collision_stop::Corridor::Arc);
         let e = parse(&SNIPPET.replace("side = \"freer\"", "side = \"sideways\"")).unwrap_err();
         assert!(e.contains("side") && e.contains("freer") && e.contains("toward_goal"), "{e}");
         let e = parse(&SNIPPET.replace("[guards.escape]\nw = 0.6\nside = \"freer\"\ncontact_m = 0.0\nclear_v = 0.05\n", "")).unwrap_err();
