@@ -338,7 +338,7 @@ impl Config {
                 return Err(ConfigError::Invalid { path: path.to_path_buf(), key: key.into(), value: "\"\"".into(), expected: "the path of a model's metadata JSON, relative to the config file".into() });
             }
         }
-        raw.resolve_paths(path.parent().unwrap_or(Path::new(".")));
+        raw.resolve_paths(path.parent().unwrap_or(Path::new(".")), path)?;
         let invalid = |key: &str, value: f64, expected: &str| ConfigError::Invalid { path: path.to_path_buf(), key: key.into(), value: value.to_string(), expected: expected.into() };
         let check = |key: &str, v: f64, lo: f64, hi: f64, unit: &str| -> Result<f64, ConfigError> {
             if v.is_finite() && v >= lo && v <= hi {
@@ -484,12 +484,21 @@ impl RawConfig {
     }
 
     /// Resolve every non-empty path against `base` (a config's paths are relative to its file).
-    fn resolve_paths(&mut self, base: &Path) {
-        for (_, _, v) in self.paths_mut() {
+    /// The keys hold UTF-8 strings (TOML's), so a config in a folder whose name is not UTF-8 is
+    /// refused, naming the key, rather than pointed at a mangled path.
+    fn resolve_paths(&mut self, base: &Path, config: &Path) -> Result<(), ConfigError> {
+        for (table, key, v) in self.paths_mut() {
             if !v.is_empty() {
-                *v = base.join(&*v).to_string_lossy().into_owned();
+                let joined = base.join(&*v);
+                *v = joined.to_str().map(str::to_owned).ok_or_else(|| ConfigError::Invalid {
+                    path: config.to_path_buf(),
+                    key: format!("{table}.{key}"),
+                    value: format!("{:?}", joined),
+                    expected: "a path that is valid UTF-8 once joined to the config's folder (move the config to such a folder)".into(),
+                })?;
             }
         }
+        Ok(())
     }
 }
 
@@ -505,7 +514,7 @@ pub fn snapshot(path: &Path) -> Result<(String, Config), ConfigError> {
     let mut table: toml::Table = toml::from_str(&text).map_err(|e| ConfigError::Parse { path: path.to_path_buf(), message: e.to_string() })?;
     let base = std::path::absolute(path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."))).map_err(|source| ConfigError::Read { path: path.to_path_buf(), source })?;
     let mut raw: RawConfig = toml::from_str(&text).map_err(|e| ConfigError::Parse { path: path.to_path_buf(), message: e.to_string() })?;
-    raw.resolve_paths(&base);
+    raw.resolve_paths(&base, path)?;
     for (t, k, v) in raw.paths_mut() {
         if let Some(slot) = table.get_mut(t).and_then(|t| t.as_table_mut()).and_then(|t| t.get_mut(k)) {
             *slot = toml::Value::String(std::mem::take(v));
@@ -525,6 +534,23 @@ pub fn default_config_path() -> Option<PathBuf> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A config in a folder whose name is not UTF-8: refused, naming the first path key, not
+    /// resolved to a mangled path (the keys are UTF-8 strings).
+    #[test]
+    fn a_config_in_a_non_utf8_folder_is_refused_naming_the_key() {
+        use std::os::unix::ffi::OsStrExt;
+        let repo = Path::new(env!("CARGO_MANIFEST_DIR"));
+        let dir = std::env::temp_dir().join(format!("e2enav_nonutf8_{}", std::process::id())).join(std::ffi::OsStr::from_bytes(b"cfg\xff"));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("runtime.toml");
+        std::fs::copy(repo.join("config/runtime.toml"), &file).unwrap();
+        let e = Config::load(&file).unwrap_err().to_string();
+        assert!(e.contains("`policy.cnn_model`") && e.contains("UTF-8"), "{e}");
+        let e = snapshot(&file).unwrap_err().to_string();
+        assert!(e.contains("`policy.cnn_model`") && e.contains("UTF-8"), "{e}");
+        std::fs::remove_dir_all(dir.parent().unwrap()).unwrap();
+    }
 
     /// A snapshot loads from another folder to the same validated config (models and the
     /// route map found by their absolute paths), and a bad config is refused, naming it.
