@@ -180,13 +180,14 @@ fn engines(repo: &std::path::Path, n: usize) -> Vec<(String, f64, Vec<f64>, Vec<
         ("tract, f32", Engine::f32(Backend::Tract)),
         ("onnxruntime, f32", Engine::f32(Backend::Onnxruntime)),
         ("onnxruntime, int8", Engine { backend: Backend::Onnxruntime, precision: Precision::Int8 }),
+        ("tract, f16 weights", Engine { backend: Backend::Tract, precision: Precision::F16 }),
     ];
     // The int8 variants are refused on a CPU without VNNI (their outputs there are outside the bound).
     let vnni = e2enav::ports::model::cpu_has_int8_dot_product();
     if !vnni {
         println!("(this CPU has no VNNI: the int8 variant is refused, so its row is left out)");
     }
-    let engines: Vec<_> = engines.into_iter().filter(|(_, e)| vnni || e.precision == Precision::F32).collect();
+    let engines: Vec<_> = engines.into_iter().filter(|(_, e)| vnni || e.precision != Precision::Int8).collect();
     let mut ps: Vec<CnnLstmPolicy> = engines.iter().map(|(_, e)| e2enav::ports::model::load_cnn_lstm_on(&meta, StartupStrategy::RepeatFirst, None, HeadMode::Full, *e).unwrap()).collect();
     let bytes: Vec<f64> = engines.iter().map(|(_, e)| {
         let m = e2enav::ports::model::ModelMeta::load_as(&meta, *e).unwrap();

@@ -7,7 +7,9 @@
 //! volume 3), and `FILE@KNOB=value,…` overrides them (e.g.
 //! `models/cnn_lstm_extractor.onnx@TRACT_LAZY_IM2COL_MIN_KERNEL=6`, tract's default; knobs:
 //! tract-data's `knobs`); `threads=N` runs the plan's matrix products on an N-thread pool,
-//! `panels=P` and `macs=M` set tract's gates for threading a product (defaults 64 tiles, 2^21).
+//! `panels=P` and `macs=M` set tract's gates for threading a product (defaults 64 tiles, 2^21);
+//! `f16=B` stores every matrix product's constant operand of at least B bytes as f16
+//! (`ports::model::store_weights_f16`).
 //! Files of one run must take the same inputs: the interleaved table compares them to the first.
 use std::collections::BTreeMap;
 use std::time::Instant;
@@ -43,8 +45,6 @@ const PROFILE_RUNS: usize = 500;
 const ROUNDS: usize = 60;
 const PER_ROUND: usize = 20;
 
-/// `spec` = `file` or `file@KNOB=value,KNOB=value`: the optimised plan (built inside the knob
-/// scope) and deterministic inputs of the runtime's shapes.
 /// The threading settings of one spec: pool size and tract's two gates (a product is threaded
 /// if it has at least `panels` tiles or `macs` multiply-accumulates).
 #[derive(Clone, Copy)]
@@ -54,9 +54,12 @@ struct Threading {
     macs: usize,
 }
 
+/// `spec` = `file` or `file@KNOB=value,KNOB=value`: the optimised plan (built inside the knob
+/// scope) and deterministic inputs of the runtime's shapes.
 fn load(spec: &str) -> TractResult<(Plan, TVec<TValue>, Threading)> {
     let (file, knobs) = spec.split_once('@').unwrap_or((spec, ""));
     let mut pairs: Vec<(&str, &str)> = e2enav::ports::model::PLAN_KNOBS.to_vec();
+    let mut f16_min_bytes: Option<usize> = None;
     let mut threading = Threading { threads: 1, panels: multithread::current_threading_panel_threshold(), macs: multithread::current_threading_mac_threshold() };
     for kv in knobs.split(',').filter(|s| !s.is_empty()) {
         let (k, v) = kv.split_once('=').ok_or_else(|| anyhow::anyhow!("{spec}: knob {kv:?} is not KNOB=value"))?;
@@ -65,9 +68,10 @@ fn load(spec: &str) -> TractResult<(Plan, TVec<TValue>, Threading)> {
             "threads" => threading.threads = count()?,
             "panels" => threading.panels = count()?,
             "macs" => threading.macs = count()?,
+            "f16" => f16_min_bytes = Some(count()?),
             _ => {}
         }
-        if matches!(k, "threads" | "panels" | "macs") {
+        if matches!(k, "threads" | "panels" | "macs" | "f16") {
             continue;
         }
         pairs.retain(|(name, _)| *name != k);
@@ -80,7 +84,12 @@ fn load(spec: &str) -> TractResult<(Plan, TVec<TValue>, Threading)> {
         for (i, s) in shapes.iter().enumerate() {
             model = model.with_input_fact(i, f32::fact(s).into())?;
         }
-        let plan = model.into_optimized()?.into_runnable()?;
+        let mut typed = model.into_typed()?.into_decluttered()?;
+        if let Some(min_bytes) = f16_min_bytes {
+            let names = e2enav::ports::model::store_weights_f16(&mut typed, min_bytes)?;
+            eprintln!("{spec}: weights stored as f16: {}", names.iter().map(|(n, b)| format!("{n} ({b} B)")).collect::<Vec<_>>().join(", "));
+        }
+        let plan = typed.into_optimized()?.into_runnable()?;
         let inputs = shapes.iter().map(|s| {
             let n: usize = s.iter().product();
             Ok(Tensor::from_shape(s, &(0..n).map(|i| ((i * 7919) % 13) as f32 / 6.0 - 1.0).collect::<Vec<f32>>())?.into_tvalue())

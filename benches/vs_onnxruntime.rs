@@ -305,7 +305,7 @@ fn precision_table(root: &Path, flops: &serde_json::Value, peak: f64, frame: &dy
         ("CNN-LSTM extractor", "cnn_lstm_dagger4.json", "extractor", frame(3), ("features", vec![1, FEATURES])),
         ("CNN-LSTM head", "cnn_lstm_dagger4.json", "head", vec![("features", vec![1, SEQ_LEN, FEATURES], pseudo(SEQ_LEN * FEATURES, 5))], ("cmd", vec![1, 2])),
     ];
-    println!("\nf32 vs int8 (models' `variants.int8`, policy.precision = \"int8\"; CNN-LSTM: models/cnn_lstm_dagger4.json), one thread, {} interleaved runs each", ROUNDS * PER_ROUND);
+    println!("\nf32 vs int8 (models' `variants.int8`, policy.precision = \"int8\"; CNN-LSTM: models/cnn_lstm_dagger4.json) and tract with f16 weights (policy.precision = \"f16\"), one thread, {} interleaved runs each", ROUNDS * PER_ROUND);
     if !e2enav::ports::model::cpu_has_int8_dot_product() {
         println!("(this CPU has no VNNI: the runtime refuses the int8 variants here, and the last column shows why — measured for speed only)");
     }
@@ -323,6 +323,10 @@ fn precision_table(root: &Path, flops: &serde_json::Value, peak: f64, frame: &dy
             Variant { label: "onnxruntime, f32".into(), net: load(&f32_meta, Backend::Onnxruntime).expect("ort f32"), bytes: initializer_bytes(&f32_meta.onnx_path(role)).unwrap() },
             Variant { label: "onnxruntime, int8".into(), net: load(&q_meta, Backend::Onnxruntime).expect("ort int8"), bytes: initializer_bytes(&q_meta.onnx_path(role)).unwrap() },
         ];
+        // tract with the f32 file's matrix-vector weights stored as f16 (`policy.precision = "f16"`).
+        let f16_meta = ModelMeta::load_as(&root.join("models").join(meta_file), Engine { backend: Backend::Tract, precision: Precision::F16 }).expect("f16");
+        let saved = e2enav::ports::model::f16_stored_bytes(&f16_meta.onnx_path(role), &in_specs.iter().map(|(_, s)| *s).collect::<Vec<_>>()).expect("f16 bytes");
+        vs.push(Variant { label: "tract, f16 weights".into(), net: load(&f16_meta, Backend::Tract).expect("tract f16"), bytes: initializer_bytes(&f16_meta.onnx_path(role)).unwrap() - saved / 2 });
         // tract on the int8 file (outside the variant's declared backends: measured, not shipped).
         match OnnxModel::load(&q_meta, role, &in_specs, out_spec) {
             Ok(m) => vs.push(Variant { label: "tract, int8 (not a shipped combination)".into(), net: Box::new(m), bytes: initializer_bytes(&q_meta.onnx_path(role)).unwrap() }),
@@ -361,7 +365,7 @@ fn precision_table(root: &Path, flops: &serde_json::Value, peak: f64, frame: &dy
             if k == 0 {
                 base = med;
             }
-            if gi > 0 && k < 3 {
+            if gi > 0 && k < 4 {
                 tick[k] += med;
             }
             let gmacs = macs / (med * 1e-3) / 1e9;
@@ -369,5 +373,5 @@ fn precision_table(root: &Path, flops: &serde_json::Value, peak: f64, frame: &dy
             println!("| {name} | {} | {:.1} | {:.2} | {med:.3} / {p99:.3} | {:.2} | {gmacs:.1} ({:.1} %) | {d:.1e} |", v.label, macs / 1e6, v.bytes as f64 / (1u64 << 20) as f64, med / base, 100.0 * 2.0 * gmacs / peak);
         }
     }
-    println!("| CNN-LSTM per tick (extractor + head, medians) | tract f32 {:.3} · onnxruntime f32 {:.3} · onnxruntime int8 {:.3} ms | | | | int8 ÷ tract f32 {:.2} | | |", tick[0], tick[1], tick[2], tick[2] / tick[0]);
+    println!("| CNN-LSTM per tick (extractor + head, medians) | tract f32 {:.3} · onnxruntime f32 {:.3} · onnxruntime int8 {:.3} · tract f16 weights {:.3} ms | | | | int8 ÷ tract f32 {:.2}, tract f16 ÷ f32 {:.2} | | |", tick[0], tick[1], tick[2], tick[3], tick[2] / tick[0], tick[3] / tick[0]);
 }

@@ -172,7 +172,8 @@ pub struct ModelChoice {
     /// ONNX engine: "tract" or "onnxruntime" (default: the config's policy.backend).
     #[arg(long)]
     pub backend: Option<crate::ports::model::Backend>,
-    /// Weights: "f32" or "int8" (the model's int8 variant; default: the config's policy.precision).
+    /// Weights: "f32", "f16" (tract: the large matrix-vector weights stored as f16) or "int8" (the
+    /// model's int8 variant, onnxruntime; default: the config's policy.precision).
     #[arg(long)]
     pub precision: Option<crate::ports::model::Precision>,
     /// CNN-LSTM metadata file instead of the config's policy.cnn_lstm_model (e.g.
@@ -265,7 +266,8 @@ pub struct Config {
     pub head: HeadMode,
     /// The engine that runs the ONNX graphs (`policy.backend`).
     pub backend: crate::ports::model::Backend,
-    /// The weights that run (`policy.precision`): f32, or the models' int8 variant.
+    /// The weights that run (`policy.precision`): f32, f16 weight storage (tract), or the models'
+    /// int8 variant (onnxruntime).
     pub precision: crate::ports::model::Precision,
     pub guards: GuardsConfig,
     pub progress: ProgressConfig,

@@ -70,8 +70,9 @@ pub enum Backend {
 
 crate::core::named_enum!(Backend { Tract => "tract", Onnxruntime => "onnxruntime" });
 
-/// Which weights run (`policy.precision`): the f32 export, or its int8 variant (`variants.int8`
-/// in the same metadata file, made by `python -m e2enav_train.quantize`).
+/// Which weights run (`policy.precision`): the f32 export, its matrix-vector weights stored as
+/// f16 (tract), or its int8 variant (`variants.int8` in the same metadata file, made by
+/// `python -m e2enav_train.quantize`; onnxruntime).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Precision {
@@ -80,9 +81,29 @@ pub enum Precision {
     F32,
     /// The int8 graphs of `variants.int8` (fewer weight bytes; onnxruntime only).
     Int8,
+    /// The f32 graphs with the weights of their large matrix-vector products (the dense layers
+    /// after the convolutions, the head's per-frame projection) stored as f16 when the plan is
+    /// built ([`store_weights_f16`]; tract only, no files of its own): half the bytes of the
+    /// memory-bound products, f32 arithmetic.
+    F16,
 }
 
-crate::core::named_enum!(Precision { F32 => "f32", Int8 => "int8" });
+crate::core::named_enum!(Precision { F32 => "f32", Int8 => "int8", F16 => "f16" });
+
+/// The weight bytes the f16 plan of `path` (an ONNX file, inputs fixed to `inputs`) stores as
+/// f16, counted as f32: for the benches' bytes-per-tick columns.
+pub fn f16_stored_bytes(path: &Path, inputs: &[&[usize]]) -> TractResult<usize> {
+    let mut model = tract_onnx::onnx().model_for_path(path)?;
+    for (i, shape) in inputs.iter().enumerate() {
+        model = model.with_input_fact(i, f32::fact(*shape).into())?;
+    }
+    let mut typed = model.into_typed()?.into_decluttered()?;
+    Ok(store_weights_f16(&mut typed, F16_MIN_WEIGHT_BYTES)?.iter().map(|(_, b)| b).sum())
+}
+
+/// The smallest weight (bytes, f32) that [`Precision::F16`] stores as f16: the dense layers of
+/// 1–12 MiB; the goal's and the output's small layers stay f32 (they are cache-resident).
+pub const F16_MIN_WEIGHT_BYTES: usize = 256 << 10;
 
 /// How a model's graphs run: the engine and the weights' precision.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -176,6 +197,19 @@ impl ModelMeta {
     pub fn load_as(path: &Path, engine: Engine) -> Result<Self, ModelError> {
         let mut m = Self::load(path)?;
         if engine.precision == Precision::F32 {
+            return Ok(m);
+        }
+        if engine.precision == Precision::F16 {
+            // Made from the f32 graphs when the plan is built: nothing to look up.
+            if engine.backend != Backend::Tract {
+                return Err(ModelError::VariantBackend {
+                    path: m.path.clone(),
+                    precision: "f16",
+                    backend: engine.backend.name(),
+                    message: "f16 weight storage is made by tract's plan builder: set policy.backend = \"tract\", or policy.precision = \"f32\"".into(),
+                });
+            }
+            m.precision = Precision::F16;
             return Ok(m);
         }
         let name = engine.precision.name();
@@ -294,9 +328,58 @@ fn panic_text(panic: &(dyn std::any::Any + Send)) -> String {
 /// runtime's plans: every convolution as lazy im2col, from kernel volume 3 (tract's default 6).
 pub const PLAN_KNOBS: [(&str, &str); 1] = [("TRACT_LAZY_IM2COL_MIN_KERNEL", "3")];
 
+/// Store the constant operand of every matrix-vector product (tract's `EinSum`) that holds at
+/// least `min_bytes` of f32 weights as f16 instead, in a decluttered model, before it is optimised:
+/// tract then picks its mixed-precision kernels (f16 weights packed once, converted to f32 in
+/// the kernel with F16C, f32 activations and sums), so a memory-bound product reads half the
+/// bytes. Only the weights are rounded (to f16's 11 significant bits); everything else stays
+/// f32. Returns the constants changed: name, and bytes as f32 (half that as f16).
+pub fn store_weights_f16(model: &mut TypedModel, min_bytes: usize) -> TractResult<Vec<(String, usize)>> {
+    use tract_onnx::tract_core::ops::einsum::EinSum;
+    use tract_onnx::tract_core::ops::konst::Const;
+    let mut changed = Vec::new();
+    for id in 0..model.nodes().len() {
+        if !model.node(id).op_is::<EinSum>() {
+            continue;
+        }
+        for input in model.node(id).inputs.clone() {
+            let Some(konst) = model.node(input.node).op_as::<Const>() else { continue };
+            let t = konst.val();
+            if t.datum_type() != f32::datum_type() || t.len() * 4 < min_bytes {
+                continue;
+            }
+            // Only a constant that feeds matrix products alone (nothing else may see f16).
+            let users = &model.node(input.node).outputs[0].successors;
+            if !users.iter().all(|u| model.node(u.node).op_is::<EinSum>()) {
+                continue;
+            }
+            // Only matrix-vector products (batch 1: the other operand's and the output's sizes
+            // multiply to the weight's): tract's f16 kernels for matrix-matrix products are
+            // narrower than its f32 ones, and such products are not memory-bound (the LSTM's
+            // input projection over the window measured 7 % slower with f16 weights).
+            let volume = |o: OutletId| model.outlet_fact(o).ok().and_then(|f| f.shape.as_concrete().map(|s| s.iter().product::<usize>()));
+            let others: Vec<OutletId> = model.node(id).inputs.iter().copied().filter(|o| *o != input).collect();
+            let (Some(out), [other]) = (volume(OutletId::new(id, 0)), others.as_slice()) else { continue };
+            if volume(*other).map(|v| v * out) != Some(t.len()) {
+                continue;
+            }
+            let half = Arc::new(t.cast_to::<f16>()?.into_owned());
+            // A weight beyond f16's range (65504) would become infinite: keep such a layer f32.
+            if half.try_as_plain_ram()?.as_slice::<f16>()?.iter().any(|h| !h.is_finite()) {
+                continue;
+            }
+            let node = model.node_mut(input.node);
+            node.op = Box::new(Const::new(half.clone())?);
+            node.outputs[0].fact = TypedFact::try_from(half.clone())?;
+            changed.push((node.name.clone(), half.len() * 4));
+        }
+    }
+    Ok(changed)
+}
+
 /// Parse `bytes` with tract, check the graph's own input/output names, fix the input shapes and
 /// build the optimised plan.
-fn build_plan(path: &Path, bytes: &[u8], expected_inputs: &[(&str, &[usize])], expected_output: (&str, &[usize])) -> Result<Arc<TypedRunnableModel>, ModelError> {
+fn build_plan(path: &Path, bytes: &[u8], expected_inputs: &[(&str, &[usize])], expected_output: (&str, &[usize]), precision: Precision) -> Result<Arc<TypedRunnableModel>, ModelError> {
     let sig = |what: String, expected: String, found: String| ModelError::Signature { path: path.to_path_buf(), what, expected, found };
     let onnx_err = |e: TractError| ModelError::Onnx { path: path.to_path_buf(), message: format!("{e:#}") };
     let mut model = tract_onnx::onnx().model_for_read(&mut &bytes[..]).map_err(onnx_err)?;
@@ -319,7 +402,16 @@ fn build_plan(path: &Path, bytes: &[u8], expected_inputs: &[(&str, &[usize])], e
     // tract_nodes -- F F@TRACT_LAZY_IM2COL_MIN_KERNEL=3`, interleaved). tract's default keeps
     // eager im2col below a kernel volume of 6, i.e. for our kernels 5 and 3.
     let knobs = KnobScope::new(PLAN_KNOBS).map_err(onnx_err)?;
-    let typed = knobs.enter(|| model.into_optimized()).map_err(onnx_err)?;
+    let typed = match precision {
+        Precision::F16 => knobs
+            .enter(|| {
+                let mut typed = model.into_typed()?.into_decluttered()?;
+                store_weights_f16(&mut typed, F16_MIN_WEIGHT_BYTES)?;
+                typed.into_optimized()
+            })
+            .map_err(onnx_err)?,
+        _ => knobs.enter(|| model.into_optimized()).map_err(onnx_err)?,
+    };
     let out_fact = typed.output_fact(0).map_err(onnx_err)?.clone();
     let out_shape: Option<Vec<usize>> = out_fact.shape.as_concrete().map(|s| s.to_vec());
     if out_shape.as_deref() != Some(expected_output.1) || out_fact.datum_type != f32::datum_type() {
@@ -384,7 +476,7 @@ impl OnnxModel {
         let (path, bytes) = checked_onnx(meta, role, expected_inputs, expected_output)?;
         // tract's ONNX front end can panic on malformed graphs (fuzzing found a corrupted
         // Unsqueeze `axes` that indexes past a shape); a bad file must be an error, not a crash.
-        let plan = std::panic::catch_unwind(|| build_plan(&path, &bytes, expected_inputs, expected_output)).unwrap_or_else(|panic| {
+        let plan = std::panic::catch_unwind(|| build_plan(&path, &bytes, expected_inputs, expected_output, meta.precision)).unwrap_or_else(|panic| {
             Err(ModelError::Onnx { path: path.clone(), message: format!("malformed graph: tract panicked while building the plan: {}", panic_text(&*panic)) })
         })?;
         Ok(Self {
@@ -558,7 +650,7 @@ fn load_native_split_head(meta: &ModelMeta, backend: Backend) -> Result<SplitHea
 fn load_cnn_lstm_with_meta(meta_path: &Path, startup: StartupStrategy, cnn_meta: Option<&Path>, head_mode: HeadMode, engine: Engine) -> Result<(CnnLstmPolicy, ModelMeta), ModelError> {
     let backend = engine.backend;
     let meta = ModelMeta::load_as(meta_path, engine)?;
-    if meta.precision != Precision::F32 && head_mode != HeadMode::Full {
+    if meta.precision == Precision::Int8 && head_mode != HeadMode::Full {
         return Err(ModelError::Meta {
             path: meta.path.clone(),
             message: format!("policy.head = {:?} needs the split head's graphs, which the {} variant does not have: set policy.head = \"full\"", head_mode.name(), meta.precision.name()),
