@@ -1,7 +1,7 @@
 //! Why a tick is slower in the real loop than in the back-to-back bench: the CNN-LSTM step
 //! measured after 200 ms of idle (the 5 Hz gap) with and without the remedies the runtime
-//! offers (prewarm run, CPU pinning + SCHED_FIFO), and per engine and precision (tract f32,
-//! onnxruntime f32 and int8: does the penalty follow the work or the weight bytes?). Prints
+//! offers (prewarm run, CPU pinning + SCHED_FIFO), and per engine and precision (tract f32 and f16
+//! weights, onnxruntime f32 and int8: does the penalty follow the work or the weight bytes?). Prints
 //! tables of medians and tails.
 //! Run: `cargo bench --bench idle_gap` (about 90 s; FIFO rows need root or CAP_SYS_NICE).
 
@@ -191,7 +191,13 @@ fn engines(repo: &std::path::Path, n: usize) -> Vec<(String, f64, Vec<f64>, Vec<
     let mut ps: Vec<CnnLstmPolicy> = engines.iter().map(|(_, e)| e2enav::ports::model::load_cnn_lstm_on(&meta, StartupStrategy::RepeatFirst, None, HeadMode::Full, *e).unwrap()).collect();
     let bytes: Vec<f64> = engines.iter().map(|(_, e)| {
         let m = e2enav::ports::model::ModelMeta::load_as(&meta, *e).unwrap();
-        ["extractor", "head"].iter().map(|r| e2enav::ports::model::initializer_bytes(&m.onnx_path(r)).unwrap() as f64).sum::<f64>() / (1u64 << 20) as f64
+        // f16 weights: the f32 file's bytes less half of what the f16 plan stores as f16.
+        let f16_inputs = |r: &str| -> Vec<&[usize]> { if *r == *"extractor" { vec![&[1, BEAMS], &[1, 3]] } else { vec![&[1, 8, 512]] } };
+        ["extractor", "head"].iter().map(|r| {
+            let file = m.onnx_path(r);
+            let saved = if e.precision == Precision::F16 { e2enav::ports::model::f16_stored_bytes(&file, &f16_inputs(r)).unwrap() / 2 } else { 0 };
+            (e2enav::ports::model::initializer_bytes(&file).unwrap() - saved) as f64
+        }).sum::<f64>() / (1u64 << 20) as f64
     }).collect();
     for p in ps.iter_mut() {
         for _ in 0..20 {
