@@ -102,7 +102,7 @@ pub fn f16_stored_bytes(path: &Path, inputs: &[&[usize]]) -> TractResult<usize> 
 }
 
 /// The smallest weight (bytes, f32) that [`Precision::F16`] stores as f16: the dense layers of
-/// 1–12 MiB; the goal's and the output's small layers stay f32 (they are cache-resident).
+/// 0.25–11 MiB; smaller ones (the first goal layers, the 2-output layer) stay f32 (cache-resident).
 pub const F16_MIN_WEIGHT_BYTES: usize = 256 << 10;
 
 /// How a model's graphs run: the engine and the weights' precision.
@@ -348,9 +348,8 @@ pub fn store_weights_f16(model: &mut TypedModel, min_bytes: usize) -> TractResul
             if t.datum_type() != f32::datum_type() || t.len() * 4 < min_bytes {
                 continue;
             }
-            // Only a constant that feeds matrix products alone (nothing else may see f16).
-            let users = &model.node(input.node).outputs[0].successors;
-            if !users.iter().all(|u| model.node(u.node).op_is::<EinSum>()) {
+            // Only a constant that feeds this product alone (nothing else may see f16).
+            if model.node(input.node).outputs[0].successors.len() != 1 {
                 continue;
             }
             // Only matrix-vector products (batch 1: the other operand's and the output's sizes
