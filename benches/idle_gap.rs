@@ -8,7 +8,7 @@
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use e2enav::core::policy::{CnnLstmPolicy, HeadMode, Policy, StartupStrategy};
+use e2enav::core::policy::{CnnLstmPolicy, HeadMode, Policy, StartupStrategy, FEATURES, SEQ_LEN};
 use e2enav::ports::realtime::{self, RealtimeSettings};
 use e2enav_msgs::wire::BEAMS;
 
@@ -192,7 +192,7 @@ fn engines(repo: &std::path::Path, n: usize) -> Vec<(String, f64, Vec<f64>, Vec<
     let bytes: Vec<f64> = engines.iter().map(|(_, e)| {
         let m = e2enav::ports::model::ModelMeta::load_as(&meta, *e).unwrap();
         // f16 weights: the f32 file's bytes less half of what the f16 plan stores as f16.
-        let f16_inputs = |r: &str| -> Vec<&[usize]> { if *r == *"extractor" { vec![&[1, BEAMS], &[1, 3]] } else { vec![&[1, 8, 512]] } };
+        let f16_inputs = |r: &str| -> Vec<&[usize]> { if r == "extractor" { vec![&[1, BEAMS], &[1, 3]] } else { vec![&[1, SEQ_LEN, FEATURES]] } };
         ["extractor", "head"].iter().map(|r| {
             let file = m.onnx_path(r);
             let saved = if e.precision == Precision::F16 { e2enav::ports::model::f16_stored_bytes(&file, &f16_inputs(r)).unwrap() / 2 } else { 0 };

@@ -18,33 +18,10 @@ const BOUND: (f32, f32) = (1e-4, 1e-3);
 const F16: Engine = Engine { backend: Backend::Tract, precision: Precision::F16 };
 const F32: Engine = Engine { backend: Backend::Tract, precision: Precision::F32 };
 
-/// Both policies on the parity frames from a reset: the largest |Δv| and |Δω|, and whether any
-/// command differed at all (the weights did change).
-fn distance(mut a: Box<dyn Policy>, mut b: Box<dyn Policy>, fixture: &str) -> (f32, f32, bool) {
-    let fx = load_json(fixture);
-    let (raw, goals) = (rows(&fx["raw_lidar"]), rows(&fx["goal_robot"]));
-    assert!(raw.len() >= 100, "{} frames", raw.len());
-    a.reset();
-    b.reset();
-    let (mut dv, mut dw, mut differs) = (0f32, 0f32, false);
-    for i in 0..raw.len() {
-        let scan: [f32; BEAMS] = raw[i].as_slice().try_into().expect("360 ranges");
-        let g = [goals[i][0] as f64, goals[i][1] as f64, goals[i][2] as f64];
-        a.prepare(&scan, g);
-        b.prepare(&scan, g);
-        let (x, y) = (a.infer().unwrap(), b.infer().unwrap());
-        assert!(y.v.is_finite() && y.w.is_finite(), "frame {i}: f16 command ({}, {})", y.v, y.w);
-        dv = dv.max((x.v - y.v).abs() as f32);
-        dw = dw.max((x.w - y.w).abs() as f32);
-        differs |= x.v != y.v || x.w != y.w;
-    }
-    (dv, dw, differs)
-}
-
 #[test]
 fn f16_weights_stay_within_their_bound_of_f32_over_120_frames() {
     let cnn = |e| -> Box<dyn Policy> { Box::new(e2enav::ports::model::load_cnn_on(&repo().join("models/cnn.json"), e).unwrap()) };
-    let (dv, dw, differs) = distance(cnn(F32), cnn(F16), "models/fixtures/cnn_parity.json");
+    let CommandDistance { max_v: dv, max_w: dw, differs, .. } = command_distance(cnn(F32), cnn(F16), "models/fixtures/cnn_parity.json");
     eprintln!("cnn f16 vs f32 over the parity frames: max |Δv| {dv:.2e} m/s, max |Δω| {dw:.2e} rad/s");
     assert!(differs, "cnn: f16 weights changed no command (were any weights stored as f16?)");
     assert!(dv <= BOUND.0 && dw <= BOUND.1, "cnn f16: |Δv| {dv}, |Δω| {dw} beyond {BOUND:?}");
@@ -52,7 +29,7 @@ fn f16_weights_stay_within_their_bound_of_f32_over_120_frames() {
         let lstm = |e| -> Box<dyn Policy> {
             Box::new(e2enav::ports::model::load_cnn_lstm_on(&repo().join("models/cnn_lstm.json"), StartupStrategy::RepeatFirst, None, head, e).unwrap())
         };
-        let (dv, dw, differs) = distance(lstm(F32), lstm(F16), "models/fixtures/cnn_lstm_parity.json");
+        let CommandDistance { max_v: dv, max_w: dw, differs, .. } = command_distance(lstm(F32), lstm(F16), "models/fixtures/cnn_lstm_parity.json");
         eprintln!("cnn_lstm ({head:?} head) f16 vs f32 over the parity frames: max |Δv| {dv:.2e} m/s, max |Δω| {dw:.2e} rad/s");
         assert!(differs, "cnn_lstm {head:?}: f16 weights changed no command");
         assert!(dv <= BOUND.0 && dw <= BOUND.1, "cnn_lstm {head:?} f16: |Δv| {dv}, |Δω| {dw} beyond {BOUND:?}");

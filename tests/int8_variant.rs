@@ -9,7 +9,6 @@ use common::*;
 
 use e2enav::core::policy::{Policy, StartupStrategy, HeadMode};
 use e2enav::ports::model::{Backend, Engine, Precision};
-use e2enav_msgs::wire::BEAMS;
 
 /// The bounds this variant is shipped with (README "int8 variants"), in robot units: the CNN-LSTM
 /// int8 path moved v by at most 0.0015 m/s and ω by 0.026 rad/s on 600 eval1 frames (the CNN: 0.008
@@ -22,35 +21,6 @@ const INT8_CNN_LSTM: &str = "models/cnn_lstm_dagger4.json";
 
 const INT8: Engine = Engine { backend: Backend::Onnxruntime, precision: Precision::Int8 };
 const F32: Engine = Engine { backend: Backend::Onnxruntime, precision: Precision::F32 };
-
-fn frame(raw: &[f32]) -> [f32; BEAMS] {
-    raw.try_into().expect("360 ranges")
-}
-
-fn goal(g: &[f32]) -> [f64; 3] {
-    [g[0] as f64, g[1] as f64, g[2] as f64]
-}
-
-/// Both policies on the parity frames from a reset; the largest |Δv|, |Δω| and the mean |Δω|.
-fn distance(mut a: Box<dyn Policy>, mut b: Box<dyn Policy>, fixture: &str) -> (f32, f32, f32) {
-    let fx = load_json(fixture);
-    let (raw, goals) = (rows(&fx["raw_lidar"]), rows(&fx["goal_robot"]));
-    assert!(raw.len() >= 100, "{} frames", raw.len());
-    a.reset();
-    b.reset();
-    let (mut dv, mut dw, mut sum_w) = (0f32, 0f32, 0f32);
-    for i in 0..raw.len() {
-        a.prepare(&frame(&raw[i]), goal(&goals[i]));
-        b.prepare(&frame(&raw[i]), goal(&goals[i]));
-        let (x, y) = (a.infer().unwrap(), b.infer().unwrap());
-        assert!(y.v.is_finite() && y.w.is_finite(), "frame {i}: int8 command ({}, {})", y.v, y.w);
-        let (ev, ew) = ((x.v - y.v).abs() as f32, (x.w - y.w).abs() as f32);
-        dv = dv.max(ev);
-        dw = dw.max(ew);
-        sum_w += ew;
-    }
-    (dv, dw, sum_w / raw.len() as f32)
-}
 
 /// On a CPU without VNNI the int8 variants are refused, naming the file, the missing
 /// instructions and what to set (their outputs there were measured outside the bound).
@@ -75,14 +45,14 @@ fn int8_variants_stay_within_their_bound_of_f32_over_120_frames() {
     }
     // The CNN-LSTM with an int8 variant is DAgger iteration 4's (the shipped one, iteration 2, has none yet).
     let lstm = |e| -> Box<dyn Policy> { Box::new(e2enav::ports::model::load_cnn_lstm_on(&repo().join(INT8_CNN_LSTM), StartupStrategy::RepeatFirst, None, HeadMode::Full, e).unwrap()) };
-    let (dv, dw, mean_w) = distance(lstm(F32), lstm(INT8), "models/fixtures/cnn_lstm_parity.json");
+    let CommandDistance { max_v: dv, max_w: dw, mean_w, .. } = command_distance(lstm(F32), lstm(INT8), "models/fixtures/cnn_lstm_parity.json");
     eprintln!("cnn_lstm int8 vs f32 over 120 frames: max |Δv| {dv:.2e} m/s, max |Δω| {dw:.2e} rad/s, mean |Δω| {mean_w:.2e}");
     assert!(dv <= LSTM_BOUND.0 && dw <= LSTM_BOUND.1, "cnn_lstm int8: |Δv| {dv}, |Δω| {dw} beyond {LSTM_BOUND:?}");
     // Not equal to f32 either: the int8 graphs really ran.
     assert!(mean_w > 1e-5, "int8 commands equal f32's (mean |Δω| {mean_w}): was the variant loaded?");
 
     let cnn = |e| -> Box<dyn Policy> { Box::new(e2enav::ports::model::load_cnn_on(&repo().join("models/cnn.json"), e).unwrap()) };
-    let (dv, dw, mean_w) = distance(cnn(F32), cnn(INT8), "models/fixtures/cnn_parity.json");
+    let CommandDistance { max_v: dv, max_w: dw, mean_w, .. } = command_distance(cnn(F32), cnn(INT8), "models/fixtures/cnn_parity.json");
     eprintln!("cnn int8 vs f32 over 120 frames: max |Δv| {dv:.2e} m/s, max |Δω| {dw:.2e} rad/s, mean |Δω| {mean_w:.2e}");
     assert!(dv <= CNN_BOUND.0 && dw <= CNN_BOUND.1, "cnn int8: |Δv| {dv}, |Δω| {dw} beyond {CNN_BOUND:?}");
     assert!(mean_w > 1e-5, "int8 commands equal f32's (mean |Δω| {mean_w})");

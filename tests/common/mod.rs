@@ -100,3 +100,39 @@ pub fn eval2_lockstep_episodes(tag: &str, runtime_args: &[&str]) -> Vec<serde_js
 pub fn successes(eps: &[serde_json::Value]) -> usize {
     eps.iter().filter(|e| e["outcome"] == "success").count()
 }
+
+/// How far two policies' commands lie apart over a parity fixture's frames, both from a reset.
+pub struct CommandDistance {
+    /// Largest |Δv| (m/s) and |Δω| (rad/s).
+    pub max_v: f32,
+    pub max_w: f32,
+    /// Mean |Δω| (rad/s).
+    pub mean_w: f32,
+    /// Whether any command differed at all.
+    pub differs: bool,
+}
+
+/// Run `a` and `b` over the frames of `fixture` (raw lidar and robot-frame goals, ≥ 100 frames)
+/// and compare their commands; every command of `b` must be finite.
+pub fn command_distance(mut a: Box<dyn e2enav::core::policy::Policy>, mut b: Box<dyn e2enav::core::policy::Policy>, fixture: &str) -> CommandDistance {
+    let fx = load_json(fixture);
+    let (raw, goals) = (rows(&fx["raw_lidar"]), rows(&fx["goal_robot"]));
+    assert!(raw.len() >= 100, "{fixture}: {} frames", raw.len());
+    a.reset();
+    b.reset();
+    let mut d = CommandDistance { max_v: 0.0, max_w: 0.0, mean_w: 0.0, differs: false };
+    for i in 0..raw.len() {
+        let scan: [f32; e2enav_msgs::wire::BEAMS] = raw[i].as_slice().try_into().expect("360 ranges");
+        let g = [goals[i][0] as f64, goals[i][1] as f64, goals[i][2] as f64];
+        a.prepare(&scan, g);
+        b.prepare(&scan, g);
+        let (x, y) = (a.infer().unwrap(), b.infer().unwrap());
+        assert!(y.v.is_finite() && y.w.is_finite(), "{fixture} frame {i}: command ({}, {})", y.v, y.w);
+        let (ev, ew) = ((x.v - y.v).abs() as f32, (x.w - y.w).abs() as f32);
+        d.max_v = d.max_v.max(ev);
+        d.max_w = d.max_w.max(ew);
+        d.mean_w += ew / raw.len() as f32;
+        d.differs |= x.v != y.v || x.w != y.w;
+    }
+    d
+}

@@ -41,11 +41,14 @@ pub const STATUS: CommandStatus = CommandStatus::CollisionStop;
 
 /// `footprint_radius` in m (shared with `ttc`).
 pub(crate) fn apply(cfg: &Config, footprint_radius: f64, t: &mut Tick, scan: &Scan) {
+    if t.v.abs() <= 1e-6 {
+        return; // standing still: nothing to stop, no scan to search
+    }
     let blocked = match cfg.corridor {
         Corridor::Straight => obstacle_ahead(cfg, footprint_radius, scan, t.v > 0.0),
         Corridor::Arc => obstacle_on_arc(cfg, footprint_radius, scan, t.v, t.w),
     };
-    if t.v.abs() > 1e-6 && blocked {
+    if blocked {
         t.set(GuardStage::CollisionStop, 0.0, t.w, STATUS);
         t.blocked = true;
     }
