@@ -1,7 +1,8 @@
 //! The route layer's costs, side by side in one process (medians and tails, this machine):
 //! planning time on the largest shipped map (warehouse, map_server PGM, as the route layer's
 //! prior map under its rolling window) for 5–20 m goals, and
-//! the CNN-LSTM tick with the route layer off and on (planner on its thread), interleaved.
+//! the CNN-LSTM tick with the route layer off and on (planner on its thread), interleaved, and
+//! the layer's own share of a tick (the scan into the rolling grid, the subgoal).
 //! Run: `cargo bench --bench route` (about 1 min).
 
 use std::path::PathBuf;
@@ -11,6 +12,8 @@ use e2enav::core::clock::ManualClock;
 use e2enav::core::control::{Controller, Inputs, ScanGeometry};
 use e2enav::core::guards::GuardsConfig;
 use e2enav::core::policy::StartupStrategy;
+use e2enav::core::route::obstacles::ObstacleGrid;
+use e2enav::core::route::subgoal::ScanView;
 use e2enav::core::route::{plan, PlanOutcome, PlanRequest, PriorMap, RouteConfig, RouteLayer};
 use e2enav::ports::planner::ThreadPlanner;
 use e2enav_msgs::wire::{Goal, LaserScan, Odometry, BEAMS};
@@ -108,4 +111,38 @@ fn main() {
     for (name, v) in [("off", &mut t_off), ("on", &mut t_on)] {
         println!("| {name} | {:.3} ms | {:.3} ms | {:.3} ms |", pct(v, 0.5), pct(v, 0.99), pct(v, 1.0));
     }
+
+    // 3. The layer's own work per tick, without the policy: the scan into the rolling grid
+    //    (rays cleared, returns marked), as shipped and as the plain ray walk it must equal
+    //    (interleaved, same scans), and the whole update (grid, plan hand-off, subgoal).
+    let mut grid = ObstacleGrid::new(&cfg);
+    let mut plain = ObstacleGrid::new(&cfg);
+    let mut layer = RouteLayer::new(cfg, None);
+    let mut planner = ThreadPlanner::start(cfg, None).expect("planner thread");
+    let (mut t_obs, mut t_plain, mut t_upd) = (Vec::new(), Vec::new(), Vec::new());
+    for k in 1..=2000u64 {
+        let t = k * 200_000_000;
+        let s = scan_at(k, t);
+        let view = ScanView { ranges: &s.ranges, angle_min: 0.0, angle_increment: std::f32::consts::TAU / BEAMS as f32, range_min: 0.12, range_max: 3.5 };
+        let pose = (0.02 * k as f64, 0.0, 0.001 * k as f64);
+        grid.recentre(pose.0, pose.1);
+        plain.recentre(pose.0, pose.1);
+        let t0 = Instant::now();
+        grid.observe(pose, &view);
+        t_obs.push(t0.elapsed().as_secs_f64() * 1e6);
+        let t0 = Instant::now();
+        plain.observe_plain(pose, &view);
+        t_plain.push(t0.elapsed().as_secs_f64() * 1e6);
+        let t0 = Instant::now();
+        std::hint::black_box(layer.update(t, pose, (15.0, 2.0, 0.0), 1, &view, &mut planner));
+        t_upd.push(t0.elapsed().as_secs_f64() * 1e6);
+    }
+    assert_eq!(grid.count_occupied(), plain.count_occupied(), "observe and the plain ray walk disagree");
+    let ratio = pct(&mut t_obs.clone(), 0.5) / pct(&mut t_plain.clone(), 0.5);
+    println!("\nthe route layer's own work per tick, 2000 ticks interleaved (the bench scan: 360 beams, 0.6–3.4 m, every 7th no return):");
+    println!("| work | p50 | p99 | max |\n|---|---|---|---|");
+    for (name, v) in [("scan into the rolling grid (`ObstacleGrid::observe`, shipped)", &mut t_obs), ("the same, plain ray walk (`observe_plain`: `floor` per point, the reference)", &mut t_plain), ("whole update (grid, plan hand-off, subgoal; `RouteLayer::update`)", &mut t_upd)] {
+        println!("| {name} | {:.0} µs | {:.0} µs | {:.0} µs |", pct(v, 0.5), pct(v, 0.99), pct(v, 1.0));
+    }
+    println!("observe ÷ plain, medians: {ratio:.2}");
 }

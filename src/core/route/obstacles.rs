@@ -51,10 +51,7 @@ impl ObstacleGrid {
     }
 
     fn index(&self, x: f64, y: f64) -> Option<usize> {
-        let c = ((x - self.origin[0]) / self.resolution).floor();
-        let r = ((y - self.origin[1]) / self.resolution).floor();
-        let n = self.cells as f64;
-        (c >= 0.0 && r >= 0.0 && c < n && r < n).then(|| r as usize * self.cells + c as usize)
+        cell_index(x, y, self.origin, self.resolution, 1.0 / self.resolution, self.cells)
     }
 
     pub fn is_occupied(&self, x: f64, y: f64) -> bool {
@@ -104,10 +101,14 @@ impl ObstacleGrid {
     }
 
     /// Clear along the rays of a scan taken at `pose`, then mark its returns (in that order, so
-    /// a neighbouring ray never erases a return of the same scan).
+    /// a neighbouring ray never erases a return of the same scan). Every tick: the grid's
+    /// geometry is read into locals once, so the ray walk is arithmetic and stores only.
     pub fn observe(&mut self, pose: (f64, f64, f64), scan: &ScanView) {
         let (x, y, th) = pose;
-        let step = self.resolution * 0.5;
+        let (origin, res, cells) = (self.origin, self.resolution, self.cells);
+        let inv = 1.0 / res;
+        let occupied = &mut self.occupied[..];
+        let step = res * 0.5;
         let dir = |i: usize| wrap_angle(th + scan.angle_min as f64 + i as f64 * scan.angle_increment as f64).sin_cos();
         for (i, &r) in scan.ranges.iter().enumerate() {
             let (s, c) = dir(i);
@@ -115,10 +116,44 @@ impl ObstacleGrid {
             let reach = if hit { r as f64 } else { scan.range_max as f64 };
             // Clear up to 1.5 cells short of the return, so a grazing ray does not erase a thin
             // obstacle that another beam marked.
+            let clear_to = if hit { reach - 1.5 * res } else { reach };
+            let mut d = step;
+            while d < clear_to {
+                if let Some(k) = cell_index(x + d * c, y + d * s, origin, res, inv, cells) {
+                    // Most cells a ray passes are free already: a read, not a write, keeps
+                    // their cache lines clean.
+                    if occupied[k] {
+                        occupied[k] = false;
+                    }
+                }
+                d += step;
+            }
+        }
+        for (i, &r) in scan.ranges.iter().enumerate() {
+            if scan.valid(r) {
+                let (s, c) = dir(i);
+                if let Some(k) = cell_index(x + r as f64 * c, y + r as f64 * s, origin, res, inv, cells) {
+                    occupied[k] = true;
+                }
+            }
+        }
+    }
+
+    /// The plain ray walk [`ObstacleGrid::observe`] must equal cell for cell: a point every
+    /// half cell, its cell by `floor`. Kept as the reference: the unit test checks the two
+    /// agree, `cargo bench --bench route` times them side by side.
+    pub fn observe_plain(&mut self, pose: (f64, f64, f64), scan: &ScanView) {
+        let (x, y, th) = pose;
+        let step = self.resolution * 0.5;
+        let dir = |i: usize| wrap_angle(th + scan.angle_min as f64 + i as f64 * scan.angle_increment as f64).sin_cos();
+        for (i, &r) in scan.ranges.iter().enumerate() {
+            let (s, c) = dir(i);
+            let hit = scan.valid(r);
+            let reach = if hit { r as f64 } else { scan.range_max as f64 };
             let clear_to = if hit { reach - 1.5 * self.resolution } else { reach };
             let mut d = step;
             while d < clear_to {
-                if let Some(k) = self.index(x + d * c, y + d * s) {
+                if let Some(k) = floor_index(x + d * c, y + d * s, self.origin, self.resolution, self.cells) {
                     self.occupied[k] = false;
                 }
                 d += step;
@@ -127,7 +162,7 @@ impl ObstacleGrid {
         for (i, &r) in scan.ranges.iter().enumerate() {
             if scan.valid(r) {
                 let (s, c) = dir(i);
-                if let Some(k) = self.index(x + r as f64 * c, y + r as f64 * s) {
+                if let Some(k) = floor_index(x + r as f64 * c, y + r as f64 * s, self.origin, self.resolution, self.cells) {
                     self.occupied[k] = true;
                 }
             }
@@ -171,6 +206,51 @@ impl ObstacleGrid {
         req.resolution = self.resolution;
         req.origin = self.origin;
     }
+}
+
+/// The cell of odom point (x, y) in a `cells` × `cells` grid with corner `origin` and cell size
+/// `res` (`inv` = 1 / `res`), row-major; `None` outside: the cell floor((x − origin) / res) per
+/// axis, exactly as that expression gives it, but cheaper, since [`ObstacleGrid::observe`]
+/// asks for about 50,000 points per scan. See [`cell_coord`] for the quotient; then, as
+/// floor(v) ≥ 0 ⇔ v ≥ 0 and floor(v) < n ⇔ v < n for a whole n, the range checks go on v itself
+/// and truncation is the floor (no call to libm's `floor`: x86-64's baseline has no `roundsd`).
+#[inline]
+fn cell_index(x: f64, y: f64, origin: [f64; 2], res: f64, inv: f64, cells: usize) -> Option<usize> {
+    let c = cell_coord(x - origin[0], res, inv);
+    let r = cell_coord(y - origin[1], res, inv);
+    let n = cells as f64;
+    // In [0, n) with n a cell count the i32 cast is the plain truncation (cheaper than to usize).
+    (c >= 0.0 && r >= 0.0 && c < n && r < n).then(|| r as i32 as usize * cells + c as i32 as usize)
+}
+
+/// A stand-in for `a / res` with the same floor and the same order against every whole number:
+/// `a · inv` (a multiply instead of a division), unless that lies within `NEAR` of a whole
+/// number or is large, where the division itself is returned. Why that is exact: `a · inv`
+/// differs from the true quotient by at most 2 ulps and the rounded `a / res` by 1 more, so
+/// below |q| = 1e9 (3 ulps < 4e-7) the two can only sit on different sides of a whole number
+/// when `a · inv` is within `NEAR` = 1e-6 of it.
+#[inline]
+fn cell_coord(a: f64, res: f64, inv: f64) -> f64 {
+    const NEAR: f64 = 1e-6;
+    let q = a * inv;
+    // NaN and infinities fail the first test; below 1e9 the cast is exact truncation.
+    if !(q.abs() < 1e9) {
+        return a / res;
+    }
+    let f = (q - (q as i64) as f64).abs();
+    if f < NEAR || f > 1.0 - NEAR {
+        a / res
+    } else {
+        q
+    }
+}
+
+/// The cell as `floor((x − origin) / res)` gives it: the reference [`cell_index`] stands in for.
+fn floor_index(x: f64, y: f64, o: [f64; 2], res: f64, cells: usize) -> Option<usize> {
+    let c = ((x - o[0]) / res).floor();
+    let r = ((y - o[1]) / res).floor();
+    let n = cells as f64;
+    (c >= 0.0 && r >= 0.0 && c < n && r < n).then(|| r as usize * cells + c as usize)
 }
 
 #[cfg(test)]
@@ -250,5 +330,76 @@ mod tests {
         let long: Vec<[f64; 2]> = (0..=60).map(|k| [-1.5 + k as f64 * 0.1, 0.0]).collect();
         assert!(!g.blocks(&long, (-1.5, 0.0, 0.0), 0.06));
         assert!(g.blocks(&long, (-0.5, 0.0, 0.0), 0.06));
+    }
+
+    fn lcg(mut seed: u64) -> impl FnMut() -> f64 {
+        move || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        }
+    }
+
+    /// `cell_index` gives the cell `floor` gives: on and a few ulps either side of every cell
+    /// border tried, at the grid's edges, for −0.0, NaN, infinities and huge values, over
+    /// random points, for several cell sizes and corners.
+    #[test]
+    fn cell_index_is_the_floor_of_the_cell_coordinate() {
+        let mut rnd = lcg(3);
+        for (o, res, cells) in [([-12.013, -11.987], 0.05, 480usize), ([0.0, 0.0], 0.05, 480), ([-3.1, 7.7], 0.0733, 100), ([1e4, -1e4], 0.025, 2000), ([-0.5, -0.5], 0.1, 10)] {
+            let inv = 1.0 / res;
+            let mut probes: Vec<f64> = vec![-0.0, 0.0, f64::NAN, f64::INFINITY, f64::NEG_INFINITY, f64::MIN_POSITIVE, -f64::MIN_POSITIVE, 1e300, -1e300, o[0] + 1e12];
+            for k in (-3i64..=3).chain((cells as i64 - 3)..=(cells as i64 + 3)).chain((0..200).map(|_| (rnd() * cells as f64) as i64)) {
+                let mut b = o[0] + k as f64 * res;
+                probes.push(b);
+                for _ in 0..4 {
+                    probes.push(b.next_up());
+                    b = b.next_up();
+                }
+                let mut b = o[0] + k as f64 * res;
+                for _ in 0..4 {
+                    b = b.next_down();
+                    probes.push(b);
+                }
+                probes.extend([o[0] + k as f64 * res + 1e-12, o[0] + k as f64 * res - 1e-12, o[0] + (k as f64 + 0.5) * res]);
+            }
+            let span = cells as f64 * res;
+            probes.extend((0..20_000).map(|_| o[0] - 0.1 * span + rnd() * 1.2 * span));
+            for (j, &x) in probes.iter().enumerate() {
+                let y = probes[(j * 7919) % probes.len()] + (o[1] - o[0]);
+                assert_eq!(cell_index(x, y, o, res, inv, cells), floor_index(x, y, o, res, cells), "x {x}, y {y}, res {res}");
+                let y = x + (o[1] - o[0]);
+                assert_eq!(cell_index(x, y, o, res, inv, cells), floor_index(x, y, o, res, cells), "x {x}, y {y}, res {res}");
+            }
+        }
+    }
+
+    /// `observe` marks and clears exactly the cells of the plain ray walk it replaced (a
+    /// point every half cell, `floor` of the cell coordinate), over random scans and poses.
+    #[test]
+    fn observe_leaves_the_grid_the_plain_ray_walk_leaves() {
+        let mut rnd = lcg(11);
+        for (res, window) in [(0.05, 24.0), (0.05, 8.0), (0.0733, 6.0)] {
+            let cfg = RouteConfig { enabled: true, resolution_m: res, window_m: window, ..RouteConfig::default() };
+            let (mut fast, mut slow) = (ObstacleGrid::anchored(&cfg, [0.013, -0.021]), ObstacleGrid::anchored(&cfg, [0.013, -0.021]));
+            for k in 0..60 {
+                // Poses inside and near the window's edge (rays leave it), on cell borders too.
+                let pose = if k % 10 == 0 { (res * (k as f64), -res * 3.0, 0.0) } else { ((rnd() - 0.5) * window * 0.9, (rnd() - 0.5) * window * 0.9, (rnd() - 0.5) * 7.0) };
+                let mut ranges = [0f32; BEAMS];
+                for r in ranges.iter_mut() {
+                    let u = rnd();
+                    *r = if u < 0.1 { f32::INFINITY } else if u < 0.12 { f32::NAN } else if u < 0.14 { 0.05 } else { (0.12 + rnd() * 3.5) as f32 };
+                }
+                let view = scan(&ranges);
+                if k == 0 {
+                    fast.recentre(pose.0, pose.1);
+                    slow.recentre(pose.0, pose.1);
+                }
+                fast.observe(pose, &view);
+                slow.observe_plain(pose, &view);
+                assert_eq!((fast.origin, fast.count_occupied()), (slow.origin, slow.count_occupied()), "scan {k}, res {res}");
+                assert!(fast.occupied == slow.occupied, "scan {k}, res {res}: the grids differ");
+            }
+            assert!(fast.count_occupied() > 100, "the scans marked cells");
+        }
     }
 }
