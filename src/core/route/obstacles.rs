@@ -4,6 +4,7 @@
 //! moved away fade. Unknown counts as free. Allocated once; no allocation per tick.
 
 use e2enav_msgs::frames::wrap_angle;
+use e2enav_msgs::wire::BEAMS;
 
 use super::subgoal::ScanView;
 use super::{PlanRequest, RouteConfig};
@@ -109,9 +110,11 @@ impl ObstacleGrid {
         let inv = 1.0 / res;
         let occupied = &mut self.occupied[..];
         let step = res * 0.5;
-        let dir = |i: usize| wrap_angle(th + scan.angle_min as f64 + i as f64 * scan.angle_increment as f64).sin_cos();
+        // Each beam's direction, once (the marking pass below needs it again).
+        let mut dirs = [(0.0, 0.0); BEAMS];
         for (i, &r) in scan.ranges.iter().enumerate() {
-            let (s, c) = dir(i);
+            let (s, c) = wrap_angle(th + scan.angle_min as f64 + i as f64 * scan.angle_increment as f64).sin_cos();
+            dirs[i] = (s, c);
             let hit = scan.valid(r);
             let reach = if hit { r as f64 } else { scan.range_max as f64 };
             // Clear up to 1.5 cells short of the return, so a grazing ray does not erase a thin
@@ -120,18 +123,13 @@ impl ObstacleGrid {
             let mut d = step;
             while d < clear_to {
                 if let Some(k) = cell_index(x + d * c, y + d * s, origin, res, inv, cells) {
-                    // Most cells a ray passes are free already: a read, not a write, keeps
-                    // their cache lines clean.
-                    if occupied[k] {
-                        occupied[k] = false;
-                    }
+                    occupied[k] = false;
                 }
                 d += step;
             }
         }
-        for (i, &r) in scan.ranges.iter().enumerate() {
+        for (&r, &(s, c)) in scan.ranges.iter().zip(&dirs) {
             if scan.valid(r) {
-                let (s, c) = dir(i);
                 if let Some(k) = cell_index(x + r as f64 * c, y + r as f64 * s, origin, res, inv, cells) {
                     occupied[k] = true;
                 }
