@@ -217,8 +217,8 @@ fn cell_index(x: f64, y: f64, origin: [f64; 2], res: f64, inv: f64, cells: usize
     let c = cell_coord(x - origin[0], res, inv);
     let r = cell_coord(y - origin[1], res, inv);
     let n = cells as f64;
-    // In [0, n) with n a cell count the i32 cast is the plain truncation (cheaper than to usize).
-    (c >= 0.0 && r >= 0.0 && c < n && r < n).then(|| r as i32 as usize * cells + c as i32 as usize)
+    // On [0, n) the signed cast truncates as the unsigned one does, in fewer instructions.
+    (c >= 0.0 && r >= 0.0 && c < n && r < n).then(|| r as i64 as usize * cells + c as i64 as usize)
 }
 
 /// A stand-in for `a / res` with the same floor and the same order against every whole number:
