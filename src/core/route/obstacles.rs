@@ -102,12 +102,26 @@ impl ObstacleGrid {
     }
 
     /// Clear along the rays of a scan taken at `pose`, then mark its returns (in that order, so
-    /// a neighbouring ray never erases a return of the same scan). Every tick: the grid's
-    /// geometry is read into locals once, so the ray walk is arithmetic and stores only.
+    /// a neighbouring ray never erases a return of the same scan). Every tick, ≈ 35,000 points:
+    /// the cells by [`cell_index`].
     pub fn observe(&mut self, pose: (f64, f64, f64), scan: &ScanView) {
+        let inv = 1.0 / self.resolution;
+        self.walk_rays(pose, scan, |x, y, origin, res, cells| cell_index(x, y, origin, res, inv, cells));
+    }
+
+    /// The same walk with the cells by `floor` ([`floor_index`]): the reference `observe` must
+    /// equal cell for cell (the unit test checks it; `cargo bench --bench route` times both).
+    pub fn observe_plain(&mut self, pose: (f64, f64, f64), scan: &ScanView) {
+        self.walk_rays(pose, scan, floor_index);
+    }
+
+    /// The ray walk itself: a point every half cell up to each return (or the range limit),
+    /// cleared, then the returns marked; `cell` maps an odom point to its cell (`None` outside).
+    #[inline]
+    fn walk_rays(&mut self, pose: (f64, f64, f64), scan: &ScanView, cell: impl Fn(f64, f64, [f64; 2], f64, usize) -> Option<usize>) {
         let (x, y, th) = pose;
+        // The grid's geometry in locals, so the walk is arithmetic and stores only.
         let (origin, res, cells) = (self.origin, self.resolution, self.cells);
-        let inv = 1.0 / res;
         let occupied = &mut self.occupied[..];
         let step = res * 0.5;
         // Each beam's direction, once (the marking pass below needs it again).
@@ -122,7 +136,7 @@ impl ObstacleGrid {
             let clear_to = if hit { reach - 1.5 * res } else { reach };
             let mut d = step;
             while d < clear_to {
-                if let Some(k) = cell_index(x + d * c, y + d * s, origin, res, inv, cells) {
+                if let Some(k) = cell(x + d * c, y + d * s, origin, res, cells) {
                     occupied[k] = false;
                 }
                 d += step;
@@ -130,38 +144,8 @@ impl ObstacleGrid {
         }
         for (&r, &(s, c)) in scan.ranges.iter().zip(&dirs) {
             if scan.valid(r) {
-                if let Some(k) = cell_index(x + r as f64 * c, y + r as f64 * s, origin, res, inv, cells) {
+                if let Some(k) = cell(x + r as f64 * c, y + r as f64 * s, origin, res, cells) {
                     occupied[k] = true;
-                }
-            }
-        }
-    }
-
-    /// The plain ray walk [`ObstacleGrid::observe`] must equal cell for cell: a point every
-    /// half cell, its cell by `floor`. Kept as the reference: the unit test checks the two
-    /// agree, `cargo bench --bench route` times them side by side.
-    pub fn observe_plain(&mut self, pose: (f64, f64, f64), scan: &ScanView) {
-        let (x, y, th) = pose;
-        let step = self.resolution * 0.5;
-        let dir = |i: usize| wrap_angle(th + scan.angle_min as f64 + i as f64 * scan.angle_increment as f64).sin_cos();
-        for (i, &r) in scan.ranges.iter().enumerate() {
-            let (s, c) = dir(i);
-            let hit = scan.valid(r);
-            let reach = if hit { r as f64 } else { scan.range_max as f64 };
-            let clear_to = if hit { reach - 1.5 * self.resolution } else { reach };
-            let mut d = step;
-            while d < clear_to {
-                if let Some(k) = floor_index(x + d * c, y + d * s, self.origin, self.resolution, self.cells) {
-                    self.occupied[k] = false;
-                }
-                d += step;
-            }
-        }
-        for (i, &r) in scan.ranges.iter().enumerate() {
-            if scan.valid(r) {
-                let (s, c) = dir(i);
-                if let Some(k) = floor_index(x + r as f64 * c, y + r as f64 * s, self.origin, self.resolution, self.cells) {
-                    self.occupied[k] = true;
                 }
             }
         }
