@@ -137,6 +137,7 @@ def main(argv=None):
                     help="more demonstrations (e.g. `sim_bridge collect --worlds …` on BARN-like train worlds), "
                          "aggregated from this iteration on")
     ap.add_argument("--history-dropout", type=float, default=0.0, help="CNN-LSTM: train.py --history-dropout")
+    ap.add_argument("--near-weight", type=float, default=1.0, help="train.py --near-weight (near-obstacle frames' loss weight)")
     ap.add_argument("--freeze-extractor", action="store_true",
                     help="CNN-LSTM: train.py --freeze-extractor (the previous model's extractor kept, its head trained on cached features)")
     ap.add_argument("--features-from", default=None, metavar="DIR",
@@ -226,7 +227,8 @@ def main(argv=None):
     lr = a.lr if a.lr is not None else DEFAULT_LR[a.model]
     cmd = [sys.executable, "-m", "e2enav_train.train", "--model", a.model, "--data", a.data, "--out", train_dir,
            "--init-from", prev, "--epochs", a.epochs, "--patience", a.patience, "--lr-patience", 1,
-           "--lr", lr, "--batch", a.batch, "--bf16", "--balance", "omega", "--no-progress", "--resume"]
+           "--lr", lr, "--batch", a.batch, "--bf16", "--balance", "omega", "--near-weight", a.near_weight,
+           "--no-progress", "--resume"]
     if a.model == "cnn_lstm":
         cmd += ["--loss-steps", "last", "--history-dropout", a.history_dropout]
         if a.freeze_extractor:
@@ -267,7 +269,7 @@ def main(argv=None):
             shutil.copy(train_dir / f, report_dir / f)
     result = {"model": a.model, "iteration": k, "beta": beta, "previous_model": str(prev.relative_to(REPO) if prev.is_relative_to(REPO) else prev),
               "rollout": rollout, "aggregate_train_frames": summary.get("train_frames"),
-              "training": {k2: summary.get(k2) for k2 in ("epochs", "best_epoch", "best_val_loss", "init_val", "wall_time_s", "lr", "loss_steps")},
+              "training": {k2: summary.get(k2) for k2 in ("epochs", "best_epoch", "best_val_loss", "init_val", "wall_time_s", "lr", "loss_steps", "near_weight")},
               "offline_eval1": offline, "offline_eval1_previous": prev_offline, "closed_loop_tune": cells, "timings_s": timings}
     (report_dir / "metrics.json").write_text(json.dumps(result, indent=1))
     print(json.dumps(result, indent=1), flush=True)

@@ -217,6 +217,22 @@ def chunk_batch(chunks: np.ndarray, seq_len: int = 8):
 
 # ----------------------------------------------------------------------------- class balance
 
+FLAG_NEAR_OBSTACLE = 4  # dataset/src/lib.rs: the closest return is under NEAR_OBSTACLE_M (0.35 m)
+
+
+def near_obstacle_weights(w: np.ndarray, flags: np.ndarray, factor: float) -> np.ndarray:
+    """Loss weights `w` with the frames flagged near an obstacle multiplied by `factor`, renormalised
+    to mean 1: the guards-off losses are collisions, and near-obstacle frames are a small share of
+    the data. factor 1 returns `w` unchanged."""
+    if not np.isfinite(factor) or factor <= 0:
+        raise ValueError(f"--near-weight: expected a positive finite factor, got {factor}")
+    if factor == 1.0:
+        return w
+    near = (np.asarray(flags) & FLAG_NEAR_OBSTACLE) != 0
+    out = np.asarray(w, np.float64) * np.where(near, factor, 1.0)
+    return (out / out.mean()).astype(np.float32)
+
+
 def omega_weights(cmd: np.ndarray, bin_width: float = 0.2, power: float = 0.5, w_max: float = 2.84,
                   cap: float = 10.0) -> np.ndarray:
     """Per-frame loss weights against the straight-driving imbalance: |omega| binned (bin_width

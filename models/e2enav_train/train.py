@@ -26,7 +26,7 @@ import numpy as np
 import torch
 
 from .common import git_revision, machine_description, pick_device, seed_all, set_threads
-from .data import all_windows, chunk_batch, concat_splits, load_split, load_split_dir, make_chunks, omega_weights, prepare, split_stats
+from .data import all_windows, chunk_batch, concat_splits, load_split, load_split_dir, make_chunks, near_obstacle_weights, omega_weights, prepare, split_stats
 from .onnx_import import import_model
 from .common import repo_relative
 from .nets import SEQ_LEN, build_model, default_config
@@ -51,6 +51,9 @@ def parse_args(argv=None):
                     help="omega: per-frame loss weights ~ (count of its |omega| bin)^-power, mean 1")
     ap.add_argument("--balance-power", type=float, default=0.5)
     ap.add_argument("--balance-bin", type=float, default=0.2, help="|omega| bin width, rad/s")
+    ap.add_argument("--near-weight", type=float, default=1.0, metavar="K",
+                    help="loss weight x K on frames flagged near an obstacle (closest return < 0.35 m, flag 4), "
+                         "applied after --balance, weights renormalised to mean 1; 1 = off")
     ap.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto")
     ap.add_argument("--bf16", action="store_true", help="autocast bfloat16 for the training forward pass")
     ap.add_argument("--patience", type=int, default=8, help="early stopping: epochs without eval1 improvement")
@@ -82,7 +85,10 @@ def parse_args(argv=None):
                          "prefix is reused (spot-checked against a fresh pass), the rest computed")
     ap.add_argument("--no-progress", action="store_true", help="no tqdm bar (log files)")
     ap.add_argument("--stop-after-batches", type=int, default=None, help=argparse.SUPPRESS)  # tests: simulated kill
-    return ap.parse_args(argv)
+    a = ap.parse_args(argv)
+    if not (math.isfinite(a.near_weight) and a.near_weight > 0):
+        ap.error(f"--near-weight: expected a positive finite factor, got {a.near_weight}")
+    return a
 
 
 def _rng_state():
@@ -140,6 +146,7 @@ class Trainer:
         self.tgt = torch.from_numpy(self.ptrain.target).to(self.dev)
         w = (omega_weights(self.train.cmd, a.balance_bin, a.balance_power) if a.balance == "omega"
              else np.ones(self.train.n, np.float32))
+        w = near_obstacle_weights(w, self.train.flags, a.near_weight)
         self.w = torch.from_numpy(w).to(self.dev)
         self.config = default_config(a.model)
         if a.model == "cnn_lstm":
@@ -288,7 +295,7 @@ class Trainer:
             return
         ck = torch.load(p, map_location="cpu", weights_only=False)
         old = ck.get("args", {})
-        for k in ("model", "batch", "chunk", "seed", "max_frames", "balance", "lr", "weight_decay", "hidden"):
+        for k in ("model", "batch", "chunk", "seed", "max_frames", "balance", "near_weight", "lr", "weight_decay", "hidden"):
             if k in old and old[k] != getattr(self.a, k):
                 print(f"warning: --resume with {k}={getattr(self.a, k)!r}, the run used {old[k]!r}", flush=True)
         self.config = ck["config"]
@@ -309,6 +316,7 @@ class Trainer:
                 "final_val_loss": h[-1]["val_loss"] if h else None,
                 "best_val_loss": self.state["best_val"] if h else None, "best_epoch": self.state["best_epoch"],
                 "wall_time_s": self.state["wall_time_s"], "machine": machine_description(),
+                "near_weight": self.a.near_weight,
                 "balance": self.a.balance if self.a.balance == "none" else
                 f"omega(bin={self.a.balance_bin},power={self.a.balance_power})",
                 "git_revision": git_revision(), "seed": self.a.seed, "batch": self.a.batch,

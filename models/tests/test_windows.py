@@ -1,6 +1,9 @@
 import numpy as np
 
-from e2enav_train.data import chunk_batch, episode_bounds, make_chunks, omega_weights, window_index
+import pytest
+
+from e2enav_train.data import (chunk_batch, episode_bounds, make_chunks, near_obstacle_weights, omega_weights,
+                              window_index)
 
 
 def test_window_padding_repeats_first_frame():
@@ -39,3 +42,18 @@ def test_all_windows_equals_window_index_per_frame():
     ref = np.stack([window_index(t, s) for s, e in bounds for t in range(s, e)])
     np.testing.assert_array_equal(all_windows(bounds, 8), ref)
     assert all_windows(np.zeros((0, 2), np.int64)).shape == (0, 8)
+
+
+def test_near_obstacle_weights_scale_flagged_frames_and_keep_mean_one():
+    w = np.array([1.0, 2.0, 1.0, 0.5], np.float32)
+    flags = np.array([0, 4, 4 | 1, 2], np.uint8)  # frames 1 and 2 near an obstacle (bit 4)
+    out = near_obstacle_weights(w, flags, 3.0)
+    assert out.dtype == np.float32
+    assert np.isclose(out.mean(), 1.0)
+    # near frames gain 3x relative to the others, whatever else their flags say
+    assert np.isclose(out[1] / out[0], 6.0) and np.isclose(out[2] / out[0], 3.0)
+    assert np.isclose(out[3] / out[0], 0.5)
+    assert near_obstacle_weights(w, flags, 1.0) is w  # off: untouched
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="near-weight"):
+            near_obstacle_weights(w, flags, bad)
