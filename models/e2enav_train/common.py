@@ -59,6 +59,20 @@ def git_revision() -> str:
     return "unknown"
 
 
+def cpu_has_fast_bf16() -> bool:
+    """Whether this CPU computes bf16 matrix products natively (AMX or AVX512-BF16). Without either,
+    torch's CPU autocast to bf16 emulates them: measured 10x slower than fp32 for a CNN training
+    step on a 2-vCPU AVX2 EPYC (49 vs 5 s a batch of 512, one thread)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("flags"):
+                flags = set(line.split(":", 1)[1].split())
+                return bool(flags & {"amx_bf16", "avx512_bf16"})
+    except OSError:
+        pass
+    return False
+
+
 def machine_description() -> str:
     cpu = platform.processor() or platform.machine()
     try:

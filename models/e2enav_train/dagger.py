@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import repo_relative, repo_relative_text
+from .common import cpu_has_fast_bf16, repo_relative, repo_relative_text
 
 HERE = Path(__file__).resolve().parent.parent  # models/
 REPO = HERE.parent
@@ -137,6 +137,9 @@ def main(argv=None):
                     help="more demonstrations (e.g. `sim_bridge collect --worlds …` on BARN-like train worlds), "
                          "aggregated from this iteration on")
     ap.add_argument("--history-dropout", type=float, default=0.0, help="CNN-LSTM: train.py --history-dropout")
+    ap.add_argument("--bf16", choices=["auto", "on", "off"], default="auto",
+                    help="train.py --bf16: auto = where the CPU has AMX or AVX512-BF16 (elsewhere bf16 is emulated, "
+                         "far slower than fp32), or on a CUDA device")
     ap.add_argument("--near-weight", type=float, default=1.0, help="train.py --near-weight (near-obstacle frames' loss weight)")
     ap.add_argument("--freeze-extractor", action="store_true",
                     help="CNN-LSTM: train.py --freeze-extractor (the previous model's extractor kept, its head trained on cached features)")
@@ -227,8 +230,11 @@ def main(argv=None):
     lr = a.lr if a.lr is not None else DEFAULT_LR[a.model]
     cmd = [sys.executable, "-m", "e2enav_train.train", "--model", a.model, "--data", a.data, "--out", train_dir,
            "--init-from", prev, "--epochs", a.epochs, "--patience", a.patience, "--lr-patience", 1,
-           "--lr", lr, "--batch", a.batch, "--bf16", "--balance", "omega", "--near-weight", a.near_weight,
+           "--lr", lr, "--batch", a.batch, "--balance", "omega", "--near-weight", a.near_weight,
            "--no-progress", "--resume"]
+    import torch  # here, as in offline_metrics: the rollouts need no torch
+    if a.bf16 == "on" or (a.bf16 == "auto" and (torch.cuda.is_available() or cpu_has_fast_bf16())):
+        cmd.append("--bf16")
     if a.model == "cnn_lstm":
         cmd += ["--loss-steps", "last", "--history-dropout", a.history_dropout]
         if a.freeze_extractor:
@@ -269,7 +275,7 @@ def main(argv=None):
             shutil.copy(train_dir / f, report_dir / f)
     result = {"model": a.model, "iteration": k, "beta": beta, "previous_model": str(prev.relative_to(REPO) if prev.is_relative_to(REPO) else prev),
               "rollout": rollout, "aggregate_train_frames": summary.get("train_frames"),
-              "training": {k2: summary.get(k2) for k2 in ("epochs", "best_epoch", "best_val_loss", "init_val", "wall_time_s", "lr", "loss_steps", "near_weight")},
+              "training": {k2: summary.get(k2) for k2 in ("epochs", "best_epoch", "best_val_loss", "init_val", "wall_time_s", "lr", "loss_steps", "near_weight", "bf16", "machine")},
               "offline_eval1": offline, "offline_eval1_previous": prev_offline, "closed_loop_tune": cells, "timings_s": timings}
     (report_dir / "metrics.json").write_text(json.dumps(result, indent=1))
     print(json.dumps(result, indent=1), flush=True)
