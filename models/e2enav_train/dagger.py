@@ -274,7 +274,7 @@ def main(argv=None):
         if (train_dir / f).exists():
             shutil.copy(train_dir / f, report_dir / f)
     result = {"model": a.model, "iteration": k, "beta": beta, "previous_model": str(prev.relative_to(REPO) if prev.is_relative_to(REPO) else prev),
-              "rollout": rollout, "aggregate_train_frames": summary.get("train_frames"),
+              "route": a.route, "rollout": rollout, "aggregate_train_frames": summary.get("train_frames"),
               "training": {k2: summary.get(k2) for k2 in ("epochs", "best_epoch", "best_val_loss", "init_val", "wall_time_s", "lr", "loss_steps", "near_weight", "bf16", "machine")},
               "offline_eval1": offline, "offline_eval1_previous": prev_offline, "closed_loop_tune": cells, "timings_s": timings}
     (report_dir / "metrics.json").write_text(json.dumps(result, indent=1))

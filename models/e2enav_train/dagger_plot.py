@@ -75,6 +75,9 @@ def main(argv=None):
         ax_c.plot(ks, [c["success_rate"] for c in cells], "C2" + style + "o", label=f"success, guards {g} (left)")
         ax_r.plot(ks, [c["collision_rate"] for c in cells], "C3" + style + "x", label=f"collision, guards {g} (right)")
     ax_c.set_xticks(ks)
+    # Iterations evaluated with the route layer on (dagger.py --route; iterations before it ran
+    # without) are not comparable with the others point for point: say so on the axis.
+    ax_c.set_xticklabels([f"{k}\nroute on" if it["metrics"].get("route") else str(k) for k, it in zip(ks, its)])
     ax_c.set_xlabel("DAgger iteration")
     ax_c.set_ylabel("success rate (tune family, 500 episodes per cell)")
     ax_r.set_ylabel("collision rate")
