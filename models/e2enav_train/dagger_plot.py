@@ -14,15 +14,19 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent.parent  # models/
 
 
 def load_iterations(model: str, root: Path) -> list[dict]:
-    """[{k, log, metrics}] for every iteration k with both files, in order."""
+    """[{k, log, metrics}] for every iteration k with both files, in order. Only `iter_<k>/`: a
+    variant of an iteration beside it (e.g. `iter_5_near3/`, another training setting on the same
+    rollouts) is a candidate of its own, not a further iteration."""
     its = []
-    for d in sorted((root / model).glob("iter_*"), key=lambda p: int(p.name.split("_")[1])):
+    dirs = [d for d in (root / model).glob("iter_*") if re.fullmatch(r"iter_\d+", d.name)]
+    for d in sorted(dirs, key=lambda p: int(p.name.split("_")[1])):
         log, met = d / "log.json", d / "metrics.json"
         if log.exists() and met.exists():
             its.append({"k": int(d.name.split("_")[1]), "log": json.loads(log.read_text()),
