@@ -209,7 +209,7 @@ def main(argv=None):
     specs = a.rollout_worlds or ["train"]
     # --episodes applies only to the specs without their own @N; None when every spec has one
     rollout = {"beta": beta, "episodes_per_world": a.episodes if any("@" not in w for w in specs) else None, "seed": 100 + k,
-               "worlds": [repo_relative_text(w) for w in a.rollout_worlds or ["train"]], "random_episodes": a.random_episodes,
+               "worlds": [repo_relative_text(w) for w in specs], "random_episodes": a.random_episodes,
                "extra_demos": [repo_relative(d) for d in a.extra_demos], "history_dropout": a.history_dropout,
                "frames": sum(m["frames"] for m in roll_meta), "episodes": sum(m["episodes"] for m in roll_meta),
                "learner_steps": sum(m["dagger"]["learner_steps"] for m in roll_meta),
