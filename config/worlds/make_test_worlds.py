@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Writes the test family `test_*.toml` (and the map `maps/test_apartment.{yaml,pgm}`), and the
-tune look-alikes `tune_doorways.toml` and `tune_deadends{,_b,_c}.toml` (the same generators, other seeds).
+tune look-alikes `tune_doorways.toml`, `tune_posts.toml` and `tune_deadends{,_b,_c}.toml` (the same generators, other seeds).
 
 The test family holds kinds of world the training worlds do not have, and no guard,
 threshold, checkpoint or training choice is made by looking at its results (README,
@@ -94,8 +94,13 @@ def doorways(rng, name="test_doorways"):
     return s
 
 
-def posts(rng):
-    s = header("test_posts", "A dense forest of thin posts (r 0.05-0.15 m) re-drawn per episode, plus fixed columns", (8.0, 7.0))
+def posts(rng, name="test_posts"):
+    s = header(name, "A dense forest of thin posts (r 0.05-0.15 m) re-drawn per episode, plus fixed columns", (8.0, 7.0))
+    if name != "test_posts":
+        # The random posts cover the whole world, as in test_posts, and a world's episodes
+        # depend on (seed, index) only: without a salt every seed would give this world the
+        # test world's posts, starts and goals.
+        s += "episode_salt = 202\n"
     s += pillar_grid(rng, (3, 3), (1.6, 1.4), (2.4, 2.1), 0.3, lambda: 0.1)
     s += rnd("post", 45)
     return s
@@ -202,7 +207,9 @@ def main():
     # tune_deadends_b and _c (seeds 206, 207): alleys deep enough that the gap between an
     # alley's end wall and the outer wall is a 0.3-0.4 m squeeze, where the long-goal tasks of
     # the dead-end kind fail (tune_deadends, seed 204, has none).
-    for name, make, seed in [("tune_doorways", doorways, 201), ("tune_deadends", deadends, 204), ("tune_deadends_b", deadends, 206), ("tune_deadends_c", deadends, 207)]:
+    # tune_posts (seed 202, and an episode salt, see posts()): the kind that holds most of the
+    # guards-off collisions on the test family.
+    for name, make, seed in [("tune_doorways", doorways, 201), ("tune_posts", posts, 202), ("tune_deadends", deadends, 204), ("tune_deadends_b", deadends, 206), ("tune_deadends_c", deadends, 207)]:
         with open(os.path.join(HERE, f"{name}.toml"), "w") as f:
             f.write(make(random.Random(seed), name))
         print(f"wrote {name}.toml")

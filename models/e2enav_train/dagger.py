@@ -9,7 +9,8 @@ Iteration k (β_k from BETAS: 1 → 0.5 → 0.25 → 0.1 → 0; iteration 0 is t
    off, through ``e2enav run`` + ``sim_bridge serve`` in lockstep on the train worlds
    (``e2enav eval --worlds train --dagger-beta β_k --dagger-out …``): each step the simulator
    executes the expert's command with probability β_k, else the policy's, and writes the state
-   labelled with the expert's command in that state.
+   labelled with the expert's command in that state. ``--guarded-rollout-worlds`` adds rollouts
+   with the guards on: they stop the policy short of a collision and the episode goes on.
 2. **Aggregate**: the demonstrations (``--data``/train) plus the rollouts of iterations 1..k.
 3. **Fine-tune** from the previous model (weights and normalisation imported from its ONNX export,
    ``onnx_import.py``), early stopping on eval1 (the tune world ``eval1``'s demonstrations),
@@ -131,6 +132,10 @@ def main(argv=None):
                     help="worlds for the rollouts, WORLDS[@EPISODES]: an `e2enav eval --worlds` value (names, a role) "
                          "or a directory of world files (e.g. generated BARN-like train worlds); default `train` with "
                          "--episodes; repeatable, each its own rollout run")
+    ap.add_argument("--guarded-rollout-worlds", action="append", default=[], metavar="SPEC",
+                    help="more rollouts, same syntax, with the previous model's guards on (SafeDAgger-like: the guards "
+                         "stop it short of a collision and the episode goes on, so the states just before a collision, "
+                         "which a guards-off rollout visits once and ends on, are visited and labelled many times)")
     ap.add_argument("--random-episodes", action="store_true",
                     help="rollouts draw random short-goal episodes even in worlds with fixed tasks (BARN-like)")
     ap.add_argument("--extra-demos", action="append", default=[], metavar="SPLIT_DIR",
@@ -184,14 +189,15 @@ def main(argv=None):
         shutil.rmtree(rollouts)
     if not any(rollouts.glob("*/meta.json")):
         t = 0.0
-        for j, spec in enumerate(a.rollout_worlds or ["train"]):
+        runs = [(spec, "off") for spec in a.rollout_worlds or ["train"]] + [(spec, "on") for spec in a.guarded_rollout_worlds]
+        for j, (spec, guards) in enumerate(runs):
             worlds, _, n = spec.partition("@")
             n = int(n) if n else a.episodes
             d = REPO / "config" / "worlds"
             if Path(worlds).is_dir():
                 d = Path(worlds).resolve()
                 worlds = ",".join(sorted(p.stem for p in d.glob("*.toml")))
-            cmd = [e2enav, "eval", "--config", cfg_prev, "--worlds-dir", d, "--policies", a.model, "--guards", "off",
+            cmd = [e2enav, "eval", "--config", cfg_prev, "--worlds-dir", d, "--policies", a.model, "--guards", guards,
                    "--worlds", worlds, "--episodes", n, "--seed", 100 + k, "--parallel", 2,
                    "--dagger-beta", beta, "--dagger-out", rollouts, "--out", it / f"rollout_eval_{j}", route_flag]
             if a.random_episodes:
@@ -206,10 +212,11 @@ def main(argv=None):
             link.symlink_to(Path(d).resolve(), target_is_directory=True)
     shards = sorted(p.parent for p in rollouts.glob("*/meta.json"))
     roll_meta = [json.loads((d / "meta.json").read_text()) for d in shards]
-    specs = a.rollout_worlds or ["train"]
+    specs = (a.rollout_worlds or ["train"]) + a.guarded_rollout_worlds
     # --episodes applies only to the specs without their own @N; None when every spec has one
     rollout = {"beta": beta, "episodes_per_world": a.episodes if any("@" not in w for w in specs) else None, "seed": 100 + k,
-               "worlds": [repo_relative_text(w) for w in specs], "random_episodes": a.random_episodes,
+               "worlds": [repo_relative_text(w) for w in a.rollout_worlds or ["train"]],
+               "guarded_worlds": [repo_relative_text(w) for w in a.guarded_rollout_worlds], "random_episodes": a.random_episodes,
                "extra_demos": [repo_relative(d) for d in a.extra_demos], "history_dropout": a.history_dropout,
                "frames": sum(m["frames"] for m in roll_meta), "episodes": sum(m["episodes"] for m in roll_meta),
                "learner_steps": sum(m["dagger"]["learner_steps"] for m in roll_meta),

@@ -21,7 +21,7 @@ pub const TRAIN_WORLDS: [&str; 8] = ["rooms_a", "rooms_b", "corridor_a", "corrid
 pub const TRAIN_NARROW_WORLDS: [&str; 7] = ["train_doors_a", "train_doors_b", "train_doors_c", "train_deadends_a", "train_deadends_b", "train_dense_a", "train_dense_b"];
 pub const TUNE_WORLDS: [&str; 2] = ["eval1", "eval2"];
 /// Tune look-alikes of test kinds (role tune; expanded by `tune_lookalikes`, not by `tune`).
-pub const TUNE_LOOKALIKE_WORLDS: [&str; 4] = ["tune_doorways", "tune_deadends", "tune_deadends_b", "tune_deadends_c"];
+pub const TUNE_LOOKALIKE_WORLDS: [&str; 5] = ["tune_doorways", "tune_posts", "tune_deadends", "tune_deadends_b", "tune_deadends_c"];
 pub const TEST_WORLDS: [&str; 6] = ["test_doorways", "test_posts", "test_cylinders", "test_deadends", "test_hall", "test_map"];
 /// The tune world that is the training's validation split.
 pub const VALIDATION_WORLD: &str = "eval1";
@@ -109,7 +109,7 @@ mod tests {
         for w in TUNE_WORLDS.iter().chain(&TUNE_LOOKALIKE_WORLDS) {
             assert!(!TEST_WORLDS.contains(w) && !TRAIN_WORLDS.contains(w) && !TRAIN_NARROW_WORLDS.contains(w), "{w}");
         }
-        assert_eq!(expand(&["tune_lookalikes".into()]), ["tune_doorways", "tune_deadends", "tune_deadends_b", "tune_deadends_c"]);
+        assert_eq!(expand(&["tune_lookalikes".into()]), ["tune_doorways", "tune_posts", "tune_deadends", "tune_deadends_b", "tune_deadends_c"]);
         assert_eq!(role("tune_deadends"), Some("tune"));
         assert_eq!(expand(&["test".into(), "x.toml".into()]).len(), 7);
         assert_eq!(role("test_map"), Some("test"));

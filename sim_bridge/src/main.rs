@@ -168,8 +168,8 @@ enum Cmd {
         /// worlds; the test family `test_*` is never collected).
         #[arg(long, default_value = "data/default")]
         out: PathBuf,
-        /// Worlds for the train split (names, world files): default the train role's 8. A world
-        /// whose role is tune or test is refused (a BARN-like world's role comes from its seed).
+        /// Worlds for the train split (names, world files, the roles `train` and `train_narrow`):
+        /// default the train role's 8. A world whose role is tune or test is refused (a BARN-like world's role comes from its seed).
         #[arg(long, value_delimiter = ',')]
         worlds: Vec<String>,
         /// Training frames in total (split evenly over the 8 training worlds).
@@ -186,7 +186,7 @@ enum Cmd {
         #[command(flatten)]
         sim: SimArgs,
     },
-    /// Evaluate the expert in closed loop (no IPC) on worlds (names or world files).
+    /// Evaluate the expert in closed loop (no IPC) on worlds (names, world files or roles).
     #[command(alias = "eval-expert")]
     ExpertEval {
         #[arg(long, value_delimiter = ',', default_value = "eval1,eval2")]
@@ -421,7 +421,7 @@ fn run(cli: Cli) -> Result<()> {
         Cmd::Collect { out, worlds, frames, eval_frames, no_csv, threads: t, sim } => {
             let cfg = sim.config()?;
             let t = threads(t);
-            let names: Vec<String> = if worlds.is_empty() { TRAIN_WORLDS.iter().map(|w| w.to_string()).collect() } else { worlds };
+            let names: Vec<String> = if worlds.is_empty() { TRAIN_WORLDS.iter().map(|w| w.to_string()).collect() } else { e2enav_msgs::worlds::expand(&worlds) };
             let train: Vec<_> = names.iter().map(|w| load_world(w, &dir)).collect::<Result<_, _>>()?;
             if let Some(w) = train.iter().find(|w| matches!(e2enav_msgs::worlds::role(&w.name), Some("tune" | "test"))) {
                 anyhow::bail!("--worlds: {} is a {} world; demonstrations come from train worlds only", w.name, e2enav_msgs::worlds::role(&w.name).unwrap_or("?"));
@@ -486,6 +486,7 @@ fn run(cli: Cli) -> Result<()> {
             let cfg = sim.config()?;
             let mut all = serde_json::Map::new();
             let mut all_reports = Vec::new();
+            let worlds = e2enav_msgs::worlds::expand(&worlds);
             println!("{:<14} {:>8} {:>8} {:>9} {:>8} {:>8} {:>9} {:>7} {:>8}", "world", "episodes", "success", "collision", "timeout", "no_prog", "time_s", "spl", "steps/s");
             for w in &worlds {
                 let spec = load_world(w, &dir)?;

@@ -145,6 +145,8 @@ pub struct Sim {
     pub start: RobotState,
     pub expert: Option<Expert>,
     rng: ChaCha8Rng,
+    /// `cfg.seed`, or mixed with the world's `episode_salt`: what the episodes are drawn from.
+    stream_seed: u64,
     last_cmd: (f64, f64),
     last_cmd_time: f64,
     progress_anchor: (f64, Vec2),
@@ -175,7 +177,8 @@ impl Sim {
                 cfg.episode.progress_window_s = t;
             }
         }
-        let world = spec.instantiate(mix(cfg.seed, u64::MAX));
+        let stream_seed = spec.stream_seed(cfg.seed);
+        let world = spec.instantiate(mix(stream_seed, u64::MAX));
         let grid = NavGrid::build(&world, 0.05);
         let static_grid = spec.random.is_empty();
         Self {
@@ -197,7 +200,8 @@ impl Sim {
             first_motion: None,
             start: RobotState::default(),
             expert: None,
-            rng: ChaCha8Rng::seed_from_u64(cfg.seed),
+            rng: ChaCha8Rng::seed_from_u64(stream_seed),
+            stream_seed,
             last_cmd: (0.0, 0.0),
             last_cmd_time: f64::NEG_INFINITY,
             progress_anchor: (0.0, Vec2::zeros()),
@@ -213,7 +217,7 @@ impl Sim {
     /// then the world's task `index mod N`, or a collision-free start at rest and a reachable
     /// goal. Depends only on (seed, index). An error when the world has no such episode.
     pub fn reset(&mut self, index: u64) -> Result<(), SimError> {
-        let mut rng = ChaCha8Rng::seed_from_u64(mix(self.cfg.seed, index));
+        let mut rng = ChaCha8Rng::seed_from_u64(mix(self.stream_seed, index));
         if !self.static_grid {
             self.world = self.spec.instantiate(rng.random());
             self.grid = NavGrid::build(&self.world, 0.05);
@@ -240,7 +244,7 @@ impl Sim {
         self.episode_state = EpisodeState::Running;
         self.path_length = 0.0;
         self.first_motion = None;
-        self.rng = ChaCha8Rng::seed_from_u64(mix(self.cfg.seed ^ 0x5CA4, index));
+        self.rng = ChaCha8Rng::seed_from_u64(mix(self.stream_seed ^ 0x5CA4, index));
         self.last_cmd = (0.0, 0.0);
         self.last_cmd_time = f64::NEG_INFINITY;
         self.progress_anchor = (0.0, self.state.pos());
@@ -483,6 +487,27 @@ mod tests {
 
     fn spec() -> WorldSpec {
         WorldSpec::parse("name = \"t\"\nsize = [6, 6]\n[[random]]\nkind = \"chair\"\ncount = 4\n[[random]]\nkind = \"person\"\ncount = 2\n", Path::new("t.toml")).unwrap()
+    }
+
+    #[test]
+    fn episode_salt_gives_another_stream_and_no_salt_keeps_the_old_one() {
+        // A tune look-alike differs from its test world only in the fixed geometry; without
+        // a salt the same seed would draw the same random obstacles, starts and goals.
+        let text = "name = \"t\"\nsize = [6, 6]\n[[random]]\nkind = \"post\"\ncount = 12\n";
+        let plain = WorldSpec::parse(text, Path::new("t.toml")).unwrap();
+        let salted = WorldSpec::parse(&format!("episode_salt = 202\n{text}"), Path::new("t.toml")).unwrap();
+        assert_eq!(salted.episode_salt, Some(202));
+        let episode = |spec: &WorldSpec| {
+            let mut sim = Sim::new(spec.clone(), SimConfig { seed: 1, ..Default::default() });
+            sim.reset(0).unwrap();
+            (sim.world.circles.clone(), sim.start.x, sim.start.y, sim.goal)
+        };
+        assert_eq!(episode(&plain), episode(&plain.clone()));
+        let (a, b) = (episode(&plain), episode(&salted));
+        assert_ne!(a.0, b.0, "the salted world drew the same posts");
+        assert_ne!((a.1, a.2), (b.1, b.2), "the salted world drew the same start");
+        assert_eq!(plain.stream_seed(1), 1, "no salt: the run seed itself, so existing worlds keep their episodes");
+        assert_eq!(episode(&salted), episode(&salted.clone()), "a salted world is still seeded");
     }
 
     #[test]

@@ -13,11 +13,15 @@
 //! [[random]]  kind = "chair", count = 6, region = [[0.5, 0.5], [7.5, 5.5]]  # region optional
 //! time_limit_s = 100.0         # optional (top level): this world's episode time limit
 //! progress_window_s = 0.0      # optional (top level): no-progress ending window; 0 = none (BARN: time limit only)
+//! episode_salt = 202           # optional (top level): mixed into the episode seeds (see below)
 //! [map]       yaml = "maps/office.yaml"   # relative to the world file
 //! [[task]]    start = [0.5, 1.0, 0.0], goal = [7.5, 1.0, 0.0]   # optional fixed episodes
 //! ```
 //! Random obstacles are re-drawn for every layout seed ([`WorldSpec::instantiate`]), so a
-//! seed fixes the layout bit for bit.
+//! seed fixes the layout bit for bit. The episode stream depends on (seed, index) only, not on
+//! the world, so two worlds whose random obstacles cover the same region draw the same
+//! obstacles for the same seed; a tune look-alike of a test world sets `episode_salt` so that
+//! no seed gives it the test world's layouts, starts or goals.
 //!
 //! **Tasks.** A world may list fixed `[[task]]`s, each a start and a goal pose `[x, y, θ]`.
 //! Both are validated when the file is read: finite, inside the bounds and collision-free for
@@ -81,6 +85,7 @@ struct RawWorld {
     task: Vec<RawTask>,
     time_limit_s: Option<f64>,
     progress_window_s: Option<f64>,
+    episode_salt: Option<u64>,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -188,6 +193,9 @@ pub struct WorldSpec {
     /// This world's no-progress window (s), if it sets one; 0 = episodes end only by success,
     /// collision or the time limit (BARN's protocol).
     pub progress_window_s: Option<f64>,
+    /// Mixed into every episode seed when set (`episode_salt`), so this world's episodes differ
+    /// from those of a world with the same random-obstacle region under the same seed.
+    pub episode_salt: Option<u64>,
 }
 
 /// A ROS map_server occupancy grid (the one loader and writer, in the planning crate).
@@ -308,7 +316,7 @@ impl WorldSpec {
                 tasks.push(Task { start: t.start, goal: t.goal });
             }
         }
-        Ok(Self { name: raw.name, description: raw.description, bounds, polygons, circles, random, map, tasks, time_limit_s: raw.time_limit_s, progress_window_s: raw.progress_window_s })
+        Ok(Self { name: raw.name, description: raw.description, bounds, polygons, circles, random, map, tasks, time_limit_s: raw.time_limit_s, progress_window_s: raw.progress_window_s, episode_salt: raw.episode_salt })
     }
 
     /// The world rasterised as a map_server map (the simulation's stand-in for a building's
@@ -319,6 +327,15 @@ impl WorldSpec {
         let world = World::from_parts(self.name.clone(), self.bounds, self.polygons.clone(), self.circles.clone(), self.map.clone());
         let reach = 0.5 * resolution - 1e-9;
         OccupancyGrid::rasterise(self.bounds.0, self.bounds.1, resolution, |p| world.clearance_capped(p, resolution) < reach)
+    }
+
+    /// The seed of this world's episode stream for a run seed: the seed itself, or mixed with
+    /// the world's `episode_salt`.
+    pub fn stream_seed(&self, seed: u64) -> u64 {
+        match self.episode_salt {
+            Some(salt) => crate::sim::mix(seed ^ 0x5A17, salt),
+            None => seed,
+        }
     }
 
     /// Build the concrete world for a layout seed: static geometry plus freshly drawn
