@@ -146,6 +146,7 @@ def main(argv=None):
                     help="train.py --bf16: auto = where the CPU has AMX or AVX512-BF16 (elsewhere bf16 is emulated, "
                          "far slower than fp32), or on a CUDA device")
     ap.add_argument("--near-weight", type=float, default=1.0, help="train.py --near-weight (near-obstacle frames' loss weight)")
+    ap.add_argument("--startup-weight", type=float, default=1.0, help="train.py --startup-weight (an episode's first 8 frames' loss weight)")
     ap.add_argument("--freeze-extractor", action="store_true",
                     help="CNN-LSTM: train.py --freeze-extractor (the previous model's extractor kept, its head trained on cached features)")
     ap.add_argument("--features-from", default=None, metavar="DIR",
@@ -165,7 +166,7 @@ def main(argv=None):
     if k < 1:
         ap.error("--iteration starts at 1 (iteration 0 is the demonstrations)")
     beta = beta_for(k) if a.beta is None else a.beta
-    work = Path(a.work) if a.work else REPO / "data" / "dagger" / a.model
+    work = Path(a.work).resolve() if a.work else REPO / "data" / "dagger" / a.model
     it = work / f"iter_{k}"
     report_dir = Path(a.report) if a.report else HERE / "dagger" / a.model / f"iter_{k}"
     it.mkdir(parents=True, exist_ok=True)
@@ -240,6 +241,7 @@ def main(argv=None):
     cmd = [sys.executable, "-m", "e2enav_train.train", "--model", a.model, "--data", a.data, "--out", train_dir,
            "--init-from", prev, "--epochs", a.epochs, "--patience", a.patience, "--lr-patience", 1,
            "--lr", lr, "--batch", a.batch, "--balance", "omega", "--near-weight", a.near_weight,
+           "--startup-weight", a.startup_weight,
            "--no-progress", "--resume"]
     import torch  # here, as in offline_metrics: the rollouts need no torch
     if a.bf16 == "on" or (a.bf16 == "auto" and (torch.cuda.is_available() or cpu_has_fast_bf16())):
@@ -284,7 +286,7 @@ def main(argv=None):
             shutil.copy(train_dir / f, report_dir / f)
     result = {"model": a.model, "iteration": k, "beta": beta, "previous_model": str(prev.relative_to(REPO) if prev.is_relative_to(REPO) else prev),
               "route": a.route, "rollout": rollout, "aggregate_train_frames": summary.get("train_frames"),
-              "training": {k2: summary.get(k2) for k2 in ("epochs", "best_epoch", "best_val_loss", "init_val", "wall_time_s", "lr", "loss_steps", "near_weight", "bf16", "machine")},
+              "training": {k2: summary.get(k2) for k2 in ("epochs", "best_epoch", "best_val_loss", "init_val", "wall_time_s", "lr", "loss_steps", "near_weight", "startup_weight", "bf16", "machine")},
               "offline_eval1": offline, "offline_eval1_previous": prev_offline, "closed_loop_tune": cells, "timings_s": timings}
     (report_dir / "metrics.json").write_text(json.dumps(result, indent=1))
     print(json.dumps(result, indent=1), flush=True)

@@ -217,20 +217,28 @@ def chunk_batch(chunks: np.ndarray, seq_len: int = 8):
 
 # ----------------------------------------------------------------------------- class balance
 
-FLAG_NEAR_OBSTACLE = 4  # dataset/src/lib.rs: the closest return is under NEAR_OBSTACLE_M (0.35 m)
+def flag_weights(w: np.ndarray, flags: np.ndarray, flag: int, factor: float, option: str) -> np.ndarray:
+    """Loss weights `w` with the frames carrying `flag` (dataset/src/lib.rs) multiplied by `factor`,
+    renormalised to mean 1; factor 1 returns `w` unchanged. `option` names the flag in errors."""
+    if not np.isfinite(factor) or factor <= 0:
+        raise ValueError(f"{option}: expected a positive finite factor, got {factor}")
+    if factor == 1.0:
+        return w
+    hit = (np.asarray(flags) & flag) != 0
+    out = np.asarray(w, np.float64) * np.where(hit, factor, 1.0)
+    return (out / out.mean()).astype(np.float32)
 
 
 def near_obstacle_weights(w: np.ndarray, flags: np.ndarray, factor: float) -> np.ndarray:
-    """Loss weights `w` with the frames flagged near an obstacle multiplied by `factor`, renormalised
-    to mean 1: the guards-off losses are collisions, and near-obstacle frames are a small share of
-    the data. factor 1 returns `w` unchanged."""
-    if not np.isfinite(factor) or factor <= 0:
-        raise ValueError(f"--near-weight: expected a positive finite factor, got {factor}")
-    if factor == 1.0:
-        return w
-    near = (np.asarray(flags) & FLAG_NEAR_OBSTACLE) != 0
-    out = np.asarray(w, np.float64) * np.where(near, factor, 1.0)
-    return (out / out.mean()).astype(np.float32)
+    """`--near-weight`: the frames whose closest return is under 0.35 m (flag 4) × factor; the
+    guards-off losses are collisions, and near-obstacle frames are a small share of the data."""
+    return flag_weights(w, flags, FLAG_NEAR_OBSTACLE, factor, "--near-weight")
+
+
+def startup_weights(w: np.ndarray, flags: np.ndarray, factor: float) -> np.ndarray:
+    """`--startup-weight`: an episode's first 8 frames (flag 2) × factor; the robot starts at rest,
+    where the expert turns in place before it drives and a one-frame policy cannot see its speed."""
+    return flag_weights(w, flags, FLAG_STARTUP, factor, "--startup-weight")
 
 
 def omega_weights(cmd: np.ndarray, bin_width: float = 0.2, power: float = 0.5, w_max: float = 2.84,

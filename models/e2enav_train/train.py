@@ -26,7 +26,7 @@ import numpy as np
 import torch
 
 from .common import git_revision, machine_description, pick_device, seed_all, set_threads
-from .data import all_windows, chunk_batch, concat_splits, load_split, load_split_dir, make_chunks, near_obstacle_weights, omega_weights, prepare, split_stats
+from .data import all_windows, chunk_batch, concat_splits, load_split, load_split_dir, make_chunks, near_obstacle_weights, omega_weights, prepare, split_stats, startup_weights
 from .onnx_import import import_model
 from .common import repo_relative
 from .nets import SEQ_LEN, build_model, default_config
@@ -54,6 +54,9 @@ def parse_args(argv=None):
     ap.add_argument("--near-weight", type=float, default=1.0, metavar="K",
                     help="loss weight x K on frames flagged near an obstacle (closest return < 0.35 m, flag 4), "
                          "applied after --balance, weights renormalised to mean 1; 1 = off")
+    ap.add_argument("--startup-weight", type=float, default=1.0, metavar="K",
+                    help="loss weight x K on an episode's first 8 frames (flag 2: the robot starts at rest), "
+                         "applied after --near-weight, renormalised to mean 1; 1 = off")
     ap.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto")
     ap.add_argument("--bf16", action="store_true", help="autocast bfloat16 for the training forward pass")
     ap.add_argument("--patience", type=int, default=8, help="early stopping: epochs without eval1 improvement")
@@ -88,6 +91,8 @@ def parse_args(argv=None):
     a = ap.parse_args(argv)
     if not (math.isfinite(a.near_weight) and a.near_weight > 0):
         ap.error(f"--near-weight: expected a positive finite factor, got {a.near_weight}")
+    if not (math.isfinite(a.startup_weight) and a.startup_weight > 0):
+        ap.error(f"--startup-weight: expected a positive finite factor, got {a.startup_weight}")
     return a
 
 
@@ -147,6 +152,7 @@ class Trainer:
         w = (omega_weights(self.train.cmd, a.balance_bin, a.balance_power) if a.balance == "omega"
              else np.ones(self.train.n, np.float32))
         w = near_obstacle_weights(w, self.train.flags, a.near_weight)
+        w = startup_weights(w, self.train.flags, a.startup_weight)
         self.w = torch.from_numpy(w).to(self.dev)
         self.config = default_config(a.model)
         if a.model == "cnn_lstm":
@@ -295,7 +301,7 @@ class Trainer:
             return
         ck = torch.load(p, map_location="cpu", weights_only=False)
         old = ck.get("args", {})
-        for k in ("model", "batch", "chunk", "seed", "max_frames", "balance", "near_weight", "lr", "weight_decay", "hidden"):
+        for k in ("model", "batch", "chunk", "seed", "max_frames", "balance", "near_weight", "startup_weight", "lr", "weight_decay", "hidden"):
             if k in old and old[k] != getattr(self.a, k):
                 print(f"warning: --resume with {k}={getattr(self.a, k)!r}, the run used {old[k]!r}", flush=True)
         self.config = ck["config"]
@@ -316,7 +322,7 @@ class Trainer:
                 "final_val_loss": h[-1]["val_loss"] if h else None,
                 "best_val_loss": self.state["best_val"] if h else None, "best_epoch": self.state["best_epoch"],
                 "wall_time_s": self.state["wall_time_s"], "machine": machine_description(),
-                "near_weight": self.a.near_weight,
+                "near_weight": self.a.near_weight, "startup_weight": self.a.startup_weight,
                 "balance": self.a.balance if self.a.balance == "none" else
                 f"omega(bin={self.a.balance_bin},power={self.a.balance_power})",
                 "git_revision": git_revision(), "seed": self.a.seed, "batch": self.a.batch,

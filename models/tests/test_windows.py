@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from e2enav_train.data import (chunk_batch, episode_bounds, make_chunks, near_obstacle_weights, omega_weights,
-                              window_index)
+                              startup_weights, window_index)
 
 
 def test_window_padding_repeats_first_frame():
@@ -57,3 +57,14 @@ def test_near_obstacle_weights_scale_flagged_frames_and_keep_mean_one():
     for bad in (0.0, -1.0, float("nan"), float("inf")):
         with pytest.raises(ValueError, match="near-weight"):
             near_obstacle_weights(w, flags, bad)
+
+
+def test_startup_weights_scale_the_first_frames_and_compose_with_near_weight():
+    w = np.array([1.0, 1.0, 1.0, 1.0], np.float32)
+    flags = np.array([2, 2 | 4, 4, 0], np.uint8)  # frames 0 and 1 in start-up (bit 2), 1 and 2 near
+    out = startup_weights(near_obstacle_weights(w, flags, 3.0), flags, 2.0)
+    assert np.isclose(out.mean(), 1.0)
+    assert np.isclose(out[0] / out[3], 2.0) and np.isclose(out[1] / out[3], 6.0) and np.isclose(out[2] / out[3], 3.0)
+    assert startup_weights(w, flags, 1.0) is w
+    with pytest.raises(ValueError, match="startup-weight"):
+        startup_weights(w, flags, float("nan"))
