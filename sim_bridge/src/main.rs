@@ -169,7 +169,8 @@ enum Cmd {
         #[arg(long, default_value = "data/default")]
         out: PathBuf,
         /// Worlds for the train split (names, world files, the roles `train` and `train_narrow`):
-        /// default the train role's 8. A world whose role is tune or test is refused (a BARN-like world's role comes from its seed).
+        /// default the train role's 8. A world whose role is tune or test is refused (a BARN-like
+        /// world's role comes from its seed).
         #[arg(long, value_delimiter = ',')]
         worlds: Vec<String>,
         /// Training frames in total (split evenly over the 8 training worlds).

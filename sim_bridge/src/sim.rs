@@ -215,7 +215,8 @@ impl Sim {
 
     /// Start episode `index`: a fresh obstacle layout (for worlds with random obstacles),
     /// then the world's task `index mod N`, or a collision-free start at rest and a reachable
-    /// goal. Depends only on (seed, index). An error when the world has no such episode.
+    /// goal. Depends only on (seed, index) and the world's `episode_salt`. An error when the world
+    /// has no such episode.
     pub fn reset(&mut self, index: u64) -> Result<(), SimError> {
         let mut rng = ChaCha8Rng::seed_from_u64(mix(self.stream_seed, index));
         if !self.static_grid {
