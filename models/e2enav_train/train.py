@@ -26,6 +26,7 @@ import numpy as np
 import torch
 
 from .common import git_revision, machine_description, pick_device, seed_all, set_threads
+from .augment import Mirror
 from .data import all_windows, chunk_batch, concat_splits, load_split, load_split_dir, make_chunks, near_obstacle_weights, omega_weights, prepare, split_stats, startup_weights
 from .onnx_import import import_model
 from .common import repo_relative
@@ -57,6 +58,9 @@ def parse_args(argv=None):
     ap.add_argument("--startup-weight", type=float, default=1.0, metavar="K",
                     help="loss weight x K on an episode's first 8 frames (flag 2: the robot starts at rest), "
                          "applied after --near-weight, renormalised to mean 1; 1 = off")
+    ap.add_argument("--mirror", type=float, default=0.0, metavar="P",
+                    help="left-right mirror augmentation: each training frame (CNN) or batch of windows (CNN-LSTM) "
+                         "is reflected in the robot's x axis with probability P (augment.py); 0 = off")
     ap.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto")
     ap.add_argument("--bf16", action="store_true", help="autocast bfloat16 for the training forward pass")
     ap.add_argument("--patience", type=int, default=8, help="early stopping: epochs without eval1 improvement")
@@ -93,6 +97,10 @@ def parse_args(argv=None):
         ap.error(f"--near-weight: expected a positive finite factor, got {a.near_weight}")
     if not (math.isfinite(a.startup_weight) and a.startup_weight > 0):
         ap.error(f"--startup-weight: expected a positive finite factor, got {a.startup_weight}")
+    if not (0.0 <= a.mirror <= 1.0):
+        ap.error(f"--mirror: expected a probability in [0, 1], got {a.mirror}")
+    if a.mirror > 0 and a.freeze_extractor:
+        ap.error("--mirror with --freeze-extractor: the cached features are of the unmirrored scans")
     return a
 
 
@@ -154,6 +162,7 @@ class Trainer:
         w = near_obstacle_weights(w, self.train.flags, a.near_weight)
         w = startup_weights(w, self.train.flags, a.startup_weight)
         self.w = torch.from_numpy(w).to(self.dev)
+        self.mirror = Mirror(self.stats, self.dev) if a.mirror > 0 else None
         self.config = default_config(a.model)
         if a.model == "cnn_lstm":
             self.config["hidden"] = a.hidden
@@ -301,7 +310,7 @@ class Trainer:
             return
         ck = torch.load(p, map_location="cpu", weights_only=False)
         old = ck.get("args", {})
-        for k in ("model", "batch", "chunk", "seed", "max_frames", "balance", "near_weight", "startup_weight", "lr", "weight_decay", "hidden"):
+        for k in ("model", "batch", "chunk", "seed", "max_frames", "balance", "near_weight", "startup_weight", "mirror", "lr", "weight_decay", "hidden"):
             if k in old and old[k] != getattr(self.a, k):
                 print(f"warning: --resume with {k}={getattr(self.a, k)!r}, the run used {old[k]!r}", flush=True)
         self.config = ck["config"]
@@ -322,7 +331,7 @@ class Trainer:
                 "final_val_loss": h[-1]["val_loss"] if h else None,
                 "best_val_loss": self.state["best_val"] if h else None, "best_epoch": self.state["best_epoch"],
                 "wall_time_s": self.state["wall_time_s"], "machine": machine_description(),
-                "near_weight": self.a.near_weight, "startup_weight": self.a.startup_weight,
+                "near_weight": self.a.near_weight, "startup_weight": self.a.startup_weight, "mirror": self.a.mirror,
                 "balance": self.a.balance if self.a.balance == "none" else
                 f"omega(bin={self.a.balance_bin},power={self.a.balance_power})",
                 "git_revision": git_revision(), "seed": self.a.seed, "batch": self.a.batch,
@@ -347,15 +356,25 @@ class Trainer:
     def chunks_per_batch(self) -> int:
         return max(1, round(self.a.batch / self.a.chunk))
 
+    def _mirror_draw(self, b: int, n: int) -> np.ndarray:
+        """Which of a batch's n rows to mirror: drawn from (seed, epoch, batch), so a resumed run
+        mirrors the same frames as an uninterrupted one."""
+        rng = np.random.default_rng([self.a.seed, 11, self.state["epoch"], b])
+        return rng.random(n) < self.a.mirror
+
     def step(self, order: np.ndarray, b: int) -> float:
         self.model.train()
         if self.a.freeze_extractor:
             loss = self._step_frozen(order, b)
         elif self.a.model == "cnn":
             idx = torch.from_numpy(order[b * self.a.batch:(b + 1) * self.a.batch]).to(self.dev)
+            lid, goal, tgt = self.lid[idx], self.goal[idx], self.tgt[idx]
+            if self.mirror is not None:
+                flip = torch.from_numpy(self._mirror_draw(b, len(idx))).to(self.dev)
+                lid, goal, tgt = self.mirror.apply(flip, lid, goal, tgt)
             with self._autocast():
-                pred = self.model(self.lid[idx], self.goal[idx])
-            se = (pred.float() - self.tgt[idx]) ** 2
+                pred = self.model(lid, goal)
+            se = (pred.float() - tgt) ** 2
             loss = (se * self.w[idx, None]).mean()
         else:
             k = self.chunks_per_batch()
@@ -380,10 +399,16 @@ class Trainer:
             fr = torch.from_numpy(frames).to(self.dev)
             wf = torch.from_numpy(win_frames).to(self.dev)
             m = torch.from_numpy(mask).to(self.dev)
+            lid, goal, tgt = self.lid[fr], self.goal[fr], self.tgt[wf]
+            if self.mirror is not None and self._mirror_draw(b, 1)[0]:
+                # the whole batch: a window's frames must be mirrored together, and frames are shared
+                # between the overlapping windows of a chunk
+                lid, goal = self.mirror.lidar(lid), self.mirror.goals(goal)
+                tgt = self.mirror.cmds(tgt)
             with self._autocast():
-                f = self.model.extractor(self.lid[fr], self.goal[fr])
+                f = self.model.extractor(lid, goal)
                 pred = self.model.head(f[torch.from_numpy(win).to(self.dev)])  # [T,8,2]
-            se = (pred.float() - self.tgt[wf]) ** 2
+            se = (pred.float() - tgt) ** 2
             if self.a.loss_steps == "last":  # the deployed output only
                 loss = (se[:, -1] * (self.w[wf[:, -1]] * m)[:, None]).sum() / (m.sum() * 2)
             else:
