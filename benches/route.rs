@@ -111,6 +111,8 @@ fn main() {
     for (name, v) in [("off", &mut t_off), ("on", &mut t_on)] {
         println!("| {name} | {:.3} ms | {:.3} ms | {:.3} ms |", pct(v, 0.5), pct(v, 0.99), pct(v, 1.0));
     }
+    // Join section 2's planner thread before section 3 starts its own, so one planner runs at a time.
+    drop((off, on));
 
     // 3. The layer's own work per tick, without the policy: the scan into the rolling grid
     //    (rays cleared, returns marked), as shipped and as the plain ray walk it must equal

@@ -506,11 +506,11 @@ fn soak(a: SoakArgs) -> Result<()> {
     if a.lock_memory {
         runtime_args.push("--lock-memory".into());
     }
-    runtime_args.extend(a.model.runtime_args().iter().map(|x| x.to_string_lossy().into_owned()));
+    runtime_args.extend(utf8_args(a.model.runtime_args())?);
     if let Some(ms) = a.prewarm_lead_ms {
         runtime_args.extend(["--prewarm-lead-ms".to_string(), ms.to_string()]);
     }
-    runtime_args.extend(a.route.runtime_args().iter().map(|x| x.to_string_lossy().into_owned()));
+    runtime_args.extend(utf8_args(a.route.runtime_args())?);
     let layout = e2enav::tools::soak::SoakLayout { runtime_args, sim_cpu: a.sim_cpu, stress_cpu: a.stress_cpu, stress_mib: a.stress_mib };
     let r = e2enav::tools::soak::soak(&sim_bin, &config_path(&a.config)?, &a.world, a.duration, &a.out, policy, limits, layout, &|n| bar.inc(n))?;
     bar.finish_and_clear();
@@ -533,6 +533,12 @@ fn soak(a: SoakArgs) -> Result<()> {
         println!("verdict: FAIL: {}", r.failures.join("; "));
         anyhow::bail!("soak failed: {}", r.failures.join("; "))
     }
+}
+
+/// The runtime's arguments as text: soak.json records them, so a path that is not UTF-8 is
+/// refused by name rather than replaced by a lossy copy that would name another file.
+fn utf8_args(args: Vec<std::ffi::OsString>) -> Result<Vec<String>> {
+    args.into_iter().map(|x| x.into_string().map_err(|x| anyhow::anyhow!("soak: the runtime argument {x:?} is not UTF-8 (soak.json records the arguments as text); use a UTF-8 path"))).collect()
 }
 
 fn run(cli: Cli) -> Result<()> {
@@ -600,5 +606,18 @@ fn main() -> ExitCode {
             eprintln!("e2enav: error: {e:#}");
             ExitCode::FAILURE
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    /// A model path that is not UTF-8 is refused, named, rather than passed on mangled.
+    #[test]
+    fn a_non_utf8_runtime_argument_is_refused_by_name() {
+        use std::os::unix::ffi::OsStringExt;
+        let bad = std::ffi::OsString::from_vec(b"models/cnn\xff.json".to_vec());
+        let e = super::utf8_args(vec!["--cnn-lstm-model".into(), bad]).unwrap_err().to_string();
+        assert!(e.contains("not UTF-8") && e.to_lowercase().contains("models/cnn\\xff.json"), "{e}");
+        assert_eq!(super::utf8_args(vec!["--route".into(), "m.json".into()]).unwrap(), ["--route", "m.json"]);
     }
 }

@@ -52,7 +52,7 @@ crate::core::named_enum!(PolicyKind { Cnn => "cnn", CnnLstm => "cnn_lstm" });
 crate::core::named_enum!(ClockKind { Realtime => "realtime", Lockstep => "lockstep" });
 crate::core::named_enum!(Trigger { Scan => "scan", Deadline => "deadline" });
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawConfig {
     namespace: String,
@@ -72,7 +72,7 @@ struct RawConfig {
     realtime: RawRealtime,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawRealtime {
     /// CPU to pin the control thread to; -1 = no pinning.
@@ -86,7 +86,7 @@ struct RawRealtime {
     prewarm_lead_ms: f64,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawPolicy {
     kind: PolicyKind,
@@ -98,7 +98,7 @@ struct RawPolicy {
     precision: crate::ports::model::Precision,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawProgress {
     enabled: bool,
@@ -107,14 +107,14 @@ struct RawProgress {
     max_replans: i64,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawRecovery {
     backup_distance_m: f64,
     backup_speed: f64,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawRotationShim {
     enabled: bool,
@@ -123,7 +123,7 @@ struct RawRotationShim {
     w: f64,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawRoute {
     enabled: bool,
@@ -141,7 +141,7 @@ struct RawRoute {
     map: String,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawLimits {
     v_max: f64,
@@ -151,7 +151,7 @@ struct RawLimits {
     acc_w: f64,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawTelemetry {
     /// JSON-lines file, one record per tick ("" = off).
@@ -334,7 +334,11 @@ impl Config {
 
     /// Parse then validate. `path` names the file in errors and anchors relative paths.
     pub fn parse(text: &str, path: &Path) -> Result<Self, ConfigError> {
-        let mut raw: RawConfig = toml::from_str(text).map_err(|e| ConfigError::Parse { path: path.to_path_buf(), message: e.to_string().trim_end().replace('\n', " ") })?;
+        Self::validate(RawConfig::parse(text, path)?, path)
+    }
+
+    /// Validate parsed tables: units and ranges checked, paths resolved against `path`'s folder.
+    fn validate(mut raw: RawConfig, path: &Path) -> Result<Self, ConfigError> {
         for (key, v) in [("policy.cnn_model", &raw.policy.cnn_model), ("policy.cnn_lstm_model", &raw.policy.cnn_lstm_model)] {
             if v.is_empty() {
                 return Err(ConfigError::Invalid { path: path.to_path_buf(), key: key.into(), value: "\"\"".into(), expected: "the path of a model's metadata JSON, relative to the config file".into() });
@@ -488,6 +492,11 @@ impl RawConfig {
     /// Resolve every non-empty path against `base` (a config's paths are relative to its file).
     /// The keys hold UTF-8 strings (TOML's), so a config in a folder whose name is not UTF-8 is
     /// refused, naming the key, rather than pointed at a mangled path.
+    /// The TOML text into the raw tables (syntax, types, unknown keys).
+    fn parse(text: &str, path: &Path) -> Result<Self, ConfigError> {
+        toml::from_str(text).map_err(|e| ConfigError::Parse { path: path.to_path_buf(), message: e.to_string().trim_end().replace('\n', " ") })
+    }
+
     fn resolve_paths(&mut self, base: &Path, config: &Path) -> Result<(), ConfigError> {
         for (table, key, v) in self.paths_mut() {
             if !v.is_empty() {
@@ -512,10 +521,12 @@ impl RawConfig {
 /// validated config it holds.
 pub fn snapshot(path: &Path) -> Result<(String, Config), ConfigError> {
     let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: path.to_path_buf(), source })?;
-    let config = Config::parse(&text, path)?;
+    // The text is parsed twice: into the raw tables (validated) and into a plain table (written
+    // back with the keys the file sets, only the paths replaced).
+    let mut raw = RawConfig::parse(&text, path)?;
+    let config = Config::validate(raw.clone(), path)?;
     let mut table: toml::Table = toml::from_str(&text).map_err(|e| ConfigError::Parse { path: path.to_path_buf(), message: e.to_string() })?;
     let base = std::path::absolute(path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."))).map_err(|source| ConfigError::Read { path: path.to_path_buf(), source })?;
-    let mut raw: RawConfig = toml::from_str(&text).map_err(|e| ConfigError::Parse { path: path.to_path_buf(), message: e.to_string() })?;
     raw.resolve_paths(&base, path)?;
     for (t, k, v) in raw.paths_mut() {
         if let Some(slot) = table.get_mut(t).and_then(|t| t.as_table_mut()).and_then(|t| t.get_mut(k)) {

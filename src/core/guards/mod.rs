@@ -311,7 +311,7 @@ impl GuardPipeline {
 
 /// Raw TOML of the `[guards]` table and its sub-tables (unknown keys refused). The velocity
 /// limiter has no table: it takes the `[limits]` table and the control period.
-#[derive(Debug, serde::Deserialize)]
+#[derive(Debug, Clone, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawGuards {
     pub enabled: bool,
@@ -325,7 +325,7 @@ pub struct RawGuards {
 }
 
 /// `[guards.goal_checker]`
-#[derive(Debug, serde::Deserialize)]
+#[derive(Debug, Clone, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawGoalChecker {
     pub xy_tolerance_m: f64,
@@ -335,7 +335,7 @@ pub struct RawGoalChecker {
 }
 
 /// `[guards.collision_stop]`
-#[derive(Debug, serde::Deserialize)]
+#[derive(Debug, Clone, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawCollisionStop {
     pub stop_distance_m: f64,
@@ -344,7 +344,7 @@ pub struct RawCollisionStop {
 }
 
 /// `[guards.ttc]`
-#[derive(Debug, serde::Deserialize)]
+#[derive(Debug, Clone, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawTtc {
     pub ttc_s: f64,
@@ -353,7 +353,7 @@ pub struct RawTtc {
 }
 
 /// `[guards.escape]`
-#[derive(Debug, serde::Deserialize)]
+#[derive(Debug, Clone, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawEscape {
     pub w: f64,

@@ -12,6 +12,8 @@ use super::{PlanRequest, RouteConfig};
 #[derive(Debug, Clone)]
 pub struct ObstacleGrid {
     resolution: f64,
+    /// `1 / resolution`, computed once: [`cell_coord`] multiplies by it on every lookup.
+    inv_resolution: f64,
     cells: usize,
     /// Odom-frame corner of cell (0, 0).
     origin: [f64; 2],
@@ -30,7 +32,7 @@ impl ObstacleGrid {
     pub fn new(cfg: &RouteConfig) -> Self {
         let cells = Self::cells_for(cfg);
         let half = cells as f64 * cfg.resolution_m / 2.0;
-        Self { resolution: cfg.resolution_m, cells, origin: [-half, -half], home: [-half, -half], occupied: vec![false; cells * cells], scratch: vec![false; cells * cells], centred: false }
+        Self { resolution: cfg.resolution_m, inv_resolution: 1.0 / cfg.resolution_m, cells, origin: [-half, -half], home: [-half, -half], occupied: vec![false; cells * cells], scratch: vec![false; cells * cells], centred: false }
     }
 
     /// A window whose cell corners lie on the lattice through `anchor` (a prior map's
@@ -52,7 +54,7 @@ impl ObstacleGrid {
     }
 
     fn index(&self, x: f64, y: f64) -> Option<usize> {
-        cell_index(x, y, self.origin, self.resolution, 1.0 / self.resolution, self.cells)
+        cell_index(x, y, self.origin, self.resolution, self.inv_resolution, self.cells)
     }
 
     pub fn is_occupied(&self, x: f64, y: f64) -> bool {
@@ -105,7 +107,7 @@ impl ObstacleGrid {
     /// a neighbouring ray never erases a return of the same scan). Every tick, ≈ 35,000 points:
     /// the cells by [`cell_index`].
     pub fn observe(&mut self, pose: (f64, f64, f64), scan: &ScanView) {
-        let inv = 1.0 / self.resolution;
+        let inv = self.inv_resolution;
         self.walk_rays(pose, scan, |x, y, origin, res, cells| cell_index(x, y, origin, res, inv, cells));
     }
 
