@@ -489,14 +489,14 @@ impl RawConfig {
         ]
     }
 
-    /// Resolve every non-empty path against `base` (a config's paths are relative to its file).
-    /// The keys hold UTF-8 strings (TOML's), so a config in a folder whose name is not UTF-8 is
-    /// refused, naming the key, rather than pointed at a mangled path.
     /// The TOML text into the raw tables (syntax, types, unknown keys).
     fn parse(text: &str, path: &Path) -> Result<Self, ConfigError> {
         toml::from_str(text).map_err(|e| ConfigError::Parse { path: path.to_path_buf(), message: e.to_string().trim_end().replace('\n', " ") })
     }
 
+    /// Resolve every non-empty path against `base` (a config's paths are relative to its file).
+    /// The keys hold UTF-8 strings (TOML's), so a config in a folder whose name is not UTF-8 is
+    /// refused, naming the key, rather than pointed at a mangled path.
     fn resolve_paths(&mut self, base: &Path, config: &Path) -> Result<(), ConfigError> {
         for (table, key, v) in self.paths_mut() {
             if !v.is_empty() {
