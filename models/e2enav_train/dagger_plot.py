@@ -3,7 +3,10 @@ committed under ``models/dagger/<model>/iter_k/`` (``log.json``: train / eval1 l
 ``metrics.json``: the tune worlds' closed-loop cells).
 
     cd models
-    python -m e2enav_train.dagger_plot --model cnn --out ../docs/dagger_cnn.png
+    python -m e2enav_train.dagger_plot --model cnn --use iter_5_mirror --out ../docs/dagger_cnn.png
+
+``--use iter_<k>_<tag>`` draws that variant in place of iteration k (e.g. the shipped CNN is
+iteration 5 trained with mirror augmentation, ``iter_5_mirror/``); its tick says the tag.
 
 Left: the train and validation (eval1, the expert's own trajectories) loss of every epoch, the
 iterations one after another (dotted lines between them; the marker before an iteration is the
@@ -20,17 +23,28 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent.parent  # models/
 
 
-def load_iterations(model: str, root: Path) -> list[dict]:
-    """[{k, log, metrics}] for every iteration k with both files, in order. Only `iter_<k>/`: a
+def load_iterations(model: str, root: Path, use: tuple[str, ...] = ()) -> list[dict]:
+    """[{k, tag, log, metrics}] for every iteration k with both files, in order. Only `iter_<k>/`: a
     variant of an iteration beside it (e.g. `iter_5_near3/`, another training setting on the same
-    rollouts) is a candidate of its own, not a further iteration."""
+    rollouts) is a candidate of its own, not a further iteration, unless `use` names it: then it
+    stands in for iteration k (the line of models that was shipped)."""
+    dirs = {int(d.name.split("_")[1]): d for d in (root / model).glob("iter_*") if re.fullmatch(r"iter_\d+", d.name)}
+    for name in use:
+        m = re.fullmatch(r"iter_(\d+)_(\w+)", name)
+        if not m:
+            raise SystemExit(f"--use {name}: expected a variant directory name iter_<k>_<tag>")
+        if not (root / model / name).is_dir():
+            raise SystemExit(f"--use {name}: no directory {root / model / name}")
+        dirs[int(m.group(1))] = root / model / name
     its = []
-    dirs = [d for d in (root / model).glob("iter_*") if re.fullmatch(r"iter_\d+", d.name)]
-    for d in sorted(dirs, key=lambda p: int(p.name.split("_")[1])):
+    for k in sorted(dirs):
+        d = dirs[k]
         log, met = d / "log.json", d / "metrics.json"
         if log.exists() and met.exists():
-            its.append({"k": int(d.name.split("_")[1]), "log": json.loads(log.read_text()),
-                        "metrics": json.loads(met.read_text())})
+            its.append({"k": k, "tag": d.name[len(f"iter_{k}_"):] if d.name != f"iter_{k}" else "",
+                        "log": json.loads(log.read_text()), "metrics": json.loads(met.read_text())})
+        elif d.name in use:
+            raise SystemExit(f"--use {d.name}: {d} lacks log.json or metrics.json")
     if not its:
         raise SystemExit(f"{root / model}: no iter_k/ with log.json and metrics.json")
     return its
@@ -49,12 +63,14 @@ def main(argv=None):
     ap.add_argument("--model", choices=["cnn", "cnn_lstm"], required=True)
     ap.add_argument("--root", default=str(HERE / "dagger"), help="the committed per-iteration records")
     ap.add_argument("--out", required=True, help="PNG to write")
+    ap.add_argument("--use", action="append", default=[], metavar="iter_<k>_<tag>",
+                    help="draw this variant directory in place of iteration k (repeatable)")
     a = ap.parse_args(argv)
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    its = load_iterations(a.model, Path(a.root))
+    its = load_iterations(a.model, Path(a.root), tuple(a.use))
     fig, (ax_l, ax_c) = plt.subplots(1, 2, figsize=(12, 4.5))
     x = 0
     for it in its:
@@ -81,7 +97,8 @@ def main(argv=None):
     ax_c.set_xticks(ks)
     # Iterations evaluated with the route layer on (dagger.py --route; iterations before it ran
     # without) are not comparable with the others point for point: say so on the axis.
-    ax_c.set_xticklabels([f"{k}\nroute on" if it["metrics"].get("route") else str(k) for k, it in zip(ks, its)])
+    ax_c.set_xticklabels(["\n".join([str(k)] + ([it["tag"]] if it["tag"] else []) + (["route on"] if it["metrics"].get("route") else []))
+                          for k, it in zip(ks, its)])
     ax_c.set_xlabel("DAgger iteration")
     ax_c.set_ylabel("success rate (tune family, 500 episodes per cell)")
     ax_r.set_ylabel("collision rate")
