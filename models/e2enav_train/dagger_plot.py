@@ -29,6 +29,7 @@ def load_iterations(model: str, root: Path, use: tuple[str, ...] = ()) -> list[d
     rollouts) is a candidate of its own, not a further iteration, unless `use` names it: then it
     stands in for iteration k (the line of models that was shipped)."""
     dirs = {int(d.name.split("_")[1]): d for d in (root / model).glob("iter_*") if re.fullmatch(r"iter_\d+", d.name)}
+    tags = {}
     for name in use:
         m = re.fullmatch(r"iter_(\d+)_(\w+)", name)
         if not m:
@@ -36,12 +37,13 @@ def load_iterations(model: str, root: Path, use: tuple[str, ...] = ()) -> list[d
         if not (root / model / name).is_dir():
             raise SystemExit(f"--use {name}: no directory {root / model / name}")
         dirs[int(m.group(1))] = root / model / name
+        tags[int(m.group(1))] = m.group(2)
     its = []
     for k in sorted(dirs):
         d = dirs[k]
         log, met = d / "log.json", d / "metrics.json"
         if log.exists() and met.exists():
-            its.append({"k": k, "tag": d.name[len(f"iter_{k}_"):] if d.name != f"iter_{k}" else "",
+            its.append({"k": k, "tag": tags.get(k, ""),
                         "log": json.loads(log.read_text()), "metrics": json.loads(met.read_text())})
         elif d.name in use:
             raise SystemExit(f"--use {d.name}: {d} lacks log.json or metrics.json")
