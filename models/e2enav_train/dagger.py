@@ -147,6 +147,8 @@ def main(argv=None):
                          "far slower than fp32), or on a CUDA device")
     ap.add_argument("--near-weight", type=float, default=1.0, help="train.py --near-weight (near-obstacle frames' loss weight)")
     ap.add_argument("--startup-weight", type=float, default=1.0, help="train.py --startup-weight (an episode's first 8 frames' loss weight)")
+    ap.add_argument("--close-weight", type=float, default=1.0, help="train.py --close-weight (loss weight of frames with a return closer than --close-range)")
+    ap.add_argument("--close-range", type=float, default=0.2, help="train.py --close-range (metres)")
     ap.add_argument("--mirror", type=float, default=0.0, help="train.py --mirror (left-right mirror augmentation probability)")
     ap.add_argument("--freeze-extractor", action="store_true",
                     help="CNN-LSTM: train.py --freeze-extractor (the previous model's extractor kept, its head trained on cached features)")
@@ -242,7 +244,8 @@ def main(argv=None):
     cmd = [sys.executable, "-m", "e2enav_train.train", "--model", a.model, "--data", a.data, "--out", train_dir,
            "--init-from", prev, "--epochs", a.epochs, "--patience", a.patience, "--lr-patience", 1,
            "--lr", lr, "--batch", a.batch, "--balance", "omega", "--near-weight", a.near_weight,
-           "--startup-weight", a.startup_weight, "--mirror", a.mirror,
+           "--startup-weight", a.startup_weight, "--close-weight", a.close_weight, "--close-range", a.close_range,
+           "--mirror", a.mirror,
            "--no-progress", "--resume"]
     import torch  # here, as in offline_metrics: the rollouts need no torch
     if a.bf16 == "on" or (a.bf16 == "auto" and (torch.cuda.is_available() or cpu_has_fast_bf16())):
@@ -287,7 +290,7 @@ def main(argv=None):
             shutil.copy(train_dir / f, report_dir / f)
     result = {"model": a.model, "iteration": k, "beta": beta, "previous_model": str(prev.relative_to(REPO) if prev.is_relative_to(REPO) else prev),
               "route": a.route, "rollout": rollout, "aggregate_train_frames": summary.get("train_frames"),
-              "training": {k2: summary.get(k2) for k2 in ("epochs", "best_epoch", "best_val_loss", "init_val", "wall_time_s", "lr", "loss_steps", "near_weight", "startup_weight", "mirror", "bf16", "machine")},
+              "training": {k2: summary.get(k2) for k2 in ("epochs", "best_epoch", "best_val_loss", "init_val", "wall_time_s", "lr", "loss_steps", "near_weight", "startup_weight", "close_weight", "close_range", "mirror", "bf16", "machine")},
               "offline_eval1": offline, "offline_eval1_previous": prev_offline, "closed_loop_tune": cells, "timings_s": timings}
     (report_dir / "metrics.json").write_text(json.dumps(result, indent=1))
     print(json.dumps(result, indent=1), flush=True)

@@ -241,6 +241,36 @@ def startup_weights(w: np.ndarray, flags: np.ndarray, factor: float) -> np.ndarr
     return flag_weights(w, flags, FLAG_STARTUP, factor, "--startup-weight")
 
 
+def closest_return(lidar_raw: np.ndarray, range_min: float = RANGE_MIN, range_max: float = RANGE_MAX,
+                   rows: int = 65536) -> np.ndarray:
+    """[N] the closest valid return of each frame in metres (inf where no beam returned); the
+    beams the network sees as -1 (non-finite, below range_min or beyond range_max) do not count."""
+    raw = np.asarray(lidar_raw)
+    out = np.empty(raw.shape[0], np.float32)
+    for a in range(0, raw.shape[0], rows):  # row blocks: no [N,360] temporaries for a 400k-frame aggregate
+        r = np.asarray(raw[a:a + rows], np.float32)
+        with np.errstate(invalid="ignore"):
+            valid = np.isfinite(r) & (r >= np.float32(range_min)) & (r <= np.float32(range_max))
+        out[a:a + rows] = np.where(valid, r, np.float32(np.inf)).min(axis=1)
+    return out
+
+
+def close_weights(w: np.ndarray, closest: np.ndarray, factor: float, radius: float) -> np.ndarray:
+    """`--close-weight`: the frames whose closest return is under `radius` metres × factor,
+    renormalised to mean 1. Why: under 0.15 m the expert stops (v < 0.05 m/s) in 63 % of the
+    DAgger rollouts' frames and the shipped CNN-LSTM in none, but such frames are ~0.1 % of the
+    aggregate; the flag-4 band of `--near-weight` (0.35 m) is mostly driving past a wall."""
+    if not np.isfinite(factor) or factor <= 0:
+        raise ValueError(f"--close-weight: expected a positive finite factor, got {factor}")
+    if not np.isfinite(radius) or radius <= 0:
+        raise ValueError(f"--close-range: expected a positive distance in metres, got {radius}")
+    if factor == 1.0:
+        return w
+    hit = np.asarray(closest) < radius
+    out = np.asarray(w, np.float64) * np.where(hit, factor, 1.0)
+    return (out / out.mean()).astype(np.float32)
+
+
 def omega_weights(cmd: np.ndarray, bin_width: float = 0.2, power: float = 0.5, w_max: float = 2.84,
                   cap: float = 10.0) -> np.ndarray:
     """Per-frame loss weights against the straight-driving imbalance: |omega| binned (bin_width

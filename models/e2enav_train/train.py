@@ -27,7 +27,7 @@ import torch
 
 from .common import git_revision, machine_description, pick_device, seed_all, set_threads
 from .augment import Mirror
-from .data import all_windows, chunk_batch, concat_splits, load_split, load_split_dir, make_chunks, near_obstacle_weights, omega_weights, prepare, split_stats, startup_weights
+from .data import all_windows, chunk_batch, close_weights, closest_return, concat_splits, load_split, load_split_dir, make_chunks, near_obstacle_weights, omega_weights, prepare, split_stats, startup_weights
 from .onnx_import import import_model
 from .common import repo_relative
 from .nets import SEQ_LEN, build_model, default_config
@@ -58,6 +58,11 @@ def parse_args(argv=None):
     ap.add_argument("--startup-weight", type=float, default=1.0, metavar="K",
                     help="loss weight x K on an episode's first 8 frames (flag 2: the robot starts at rest), "
                          "applied after --near-weight, renormalised to mean 1; 1 = off")
+    ap.add_argument("--close-weight", type=float, default=1.0, metavar="K",
+                    help="loss weight x K on frames whose closest valid return is under --close-range, applied "
+                         "after --startup-weight, renormalised to mean 1; 1 = off")
+    ap.add_argument("--close-range", type=float, default=0.2, metavar="M",
+                    help="--close-weight's radius in metres (default 0.2)")
     ap.add_argument("--mirror", type=float, default=0.0, metavar="P",
                     help="left-right mirror augmentation: each training frame (CNN) or batch of windows (CNN-LSTM) "
                          "is reflected in the robot's x axis with probability P (augment.py); 0 = off")
@@ -97,6 +102,10 @@ def parse_args(argv=None):
         ap.error(f"--near-weight: expected a positive finite factor, got {a.near_weight}")
     if not (math.isfinite(a.startup_weight) and a.startup_weight > 0):
         ap.error(f"--startup-weight: expected a positive finite factor, got {a.startup_weight}")
+    if not (math.isfinite(a.close_weight) and a.close_weight > 0):
+        ap.error(f"--close-weight: expected a positive finite factor, got {a.close_weight}")
+    if not (math.isfinite(a.close_range) and a.close_range > 0):
+        ap.error(f"--close-range: expected a positive distance in metres, got {a.close_range}")
     if not (0.0 <= a.mirror <= 1.0):
         ap.error(f"--mirror: expected a probability in [0, 1], got {a.mirror}")
     if a.mirror > 0 and a.freeze_extractor:
@@ -161,6 +170,11 @@ class Trainer:
              else np.ones(self.train.n, np.float32))
         w = near_obstacle_weights(w, self.train.flags, a.near_weight)
         w = startup_weights(w, self.train.flags, a.startup_weight)
+        if a.close_weight != 1.0:
+            closest = closest_return(self.train.lidar_raw, self.train.range_min, self.train.range_max)
+            w = close_weights(w, closest, a.close_weight, a.close_range)
+            print(f"--close-weight {a.close_weight}: {int((closest < a.close_range).sum())} frames closer than "
+                  f"{a.close_range} m", flush=True)
         self.w = torch.from_numpy(w).to(self.dev)
         self.mirror = Mirror(self.stats, self.dev) if a.mirror > 0 else None
         self.config = default_config(a.model)
@@ -310,7 +324,7 @@ class Trainer:
             return
         ck = torch.load(p, map_location="cpu", weights_only=False)
         old = ck.get("args", {})
-        for k in ("model", "batch", "chunk", "seed", "max_frames", "balance", "near_weight", "startup_weight", "mirror", "lr", "weight_decay", "hidden"):
+        for k in ("model", "batch", "chunk", "seed", "max_frames", "balance", "near_weight", "startup_weight", "close_weight", "close_range", "mirror", "lr", "weight_decay", "hidden"):
             if k in old and old[k] != getattr(self.a, k):
                 print(f"warning: --resume with {k}={getattr(self.a, k)!r}, the run used {old[k]!r}", flush=True)
         self.config = ck["config"]
@@ -331,7 +345,8 @@ class Trainer:
                 "final_val_loss": h[-1]["val_loss"] if h else None,
                 "best_val_loss": self.state["best_val"] if h else None, "best_epoch": self.state["best_epoch"],
                 "wall_time_s": self.state["wall_time_s"], "machine": machine_description(),
-                "near_weight": self.a.near_weight, "startup_weight": self.a.startup_weight, "mirror": self.a.mirror,
+                "near_weight": self.a.near_weight, "startup_weight": self.a.startup_weight,
+                "close_weight": self.a.close_weight, "close_range": self.a.close_range, "mirror": self.a.mirror,
                 "balance": self.a.balance if self.a.balance == "none" else
                 f"omega(bin={self.a.balance_bin},power={self.a.balance_power})",
                 "git_revision": git_revision(), "seed": self.a.seed, "batch": self.a.batch,

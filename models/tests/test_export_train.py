@@ -72,3 +72,22 @@ def test_train_resume_is_exact(tmp_path, synth_root):
     assert max((wa[k] - wb[k]).abs().max().item() for k in wa) < 1e-5
     ck = torch.load(tmp_path / "a" / "best.pt", weights_only=False)
     assert ck["summary"]["epochs"] == 2 and ck["summary"]["balance"].startswith("omega")
+
+
+def test_train_close_weight_changes_the_loss_and_is_recorded(tmp_path, synth_root):
+    from e2enav_train.data import closest_return, load_split
+    tr = load_split(synth_root, "train", 50)
+    closest = closest_return(tr.lidar_raw, tr.range_min, tr.range_max)
+    radius = float(np.quantile(closest[np.isfinite(closest)], 0.3))  # about a third of the frames inside
+    assert 0 < (closest < radius).sum() < tr.n
+    base = ["--model", "cnn", "--data", str(synth_root), "--epochs", "1", "--batch", "16",
+            "--max-frames", "50", "--no-progress"]
+    train.main(base + ["--out", str(tmp_path / "a")])
+    train.main(base + ["--out", str(tmp_path / "b"), "--close-weight", "4", "--close-range", str(radius)])
+    la = json.loads((tmp_path / "a" / "log.json").read_text())[0]
+    lb = json.loads((tmp_path / "b" / "log.json").read_text())[0]
+    assert lb["train_loss"] != pytest.approx(la["train_loss"], rel=1e-6)
+    s = torch.load(tmp_path / "b" / "best.pt", weights_only=False)["summary"]
+    assert s["close_weight"] == 4.0 and s["close_range"] == pytest.approx(radius)
+    with pytest.raises(SystemExit):
+        train.parse_args(base + ["--out", str(tmp_path / "c"), "--close-weight", "0"])

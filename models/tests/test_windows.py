@@ -68,3 +68,32 @@ def test_startup_weights_scale_the_first_frames_and_compose_with_near_weight():
     assert startup_weights(w, flags, 1.0) is w
     with pytest.raises(ValueError, match="startup-weight"):
         startup_weights(w, flags, float("nan"))
+
+
+def test_closest_return_ignores_the_beams_the_network_sees_as_no_return():
+    from e2enav_train.data import closest_return
+    raw = np.full((3, 360), 2.0, np.float32)
+    raw[0, 10] = 0.14                       # a real close return
+    raw[1, 5] = 0.05                        # below range_min 0.12: a -1 beam, not a return
+    raw[1, 6] = np.inf
+    raw[1, 7] = np.nan
+    raw[1, 8] = 0.3
+    raw[2, :] = np.inf                      # nothing returned at all
+    out = closest_return(raw, 0.12, 3.5, rows=2)  # row blocks of 2: the block edge is crossed
+    np.testing.assert_allclose(out[:2], [0.14, 0.3])
+    assert np.isinf(out[2])
+
+
+def test_close_weights_scale_frames_inside_the_radius_and_compose():
+    from e2enav_train.data import close_weights
+    w = np.array([1.0, 1.0, 2.0, 1.0], np.float32)
+    closest = np.array([0.1, 0.19, 0.19, np.inf], np.float32)
+    out = close_weights(w, closest, 5.0, 0.2)
+    assert np.isclose(out.mean(), 1.0)
+    assert np.isclose(out[0] / out[3], 5.0) and np.isclose(out[2] / out[1], 2.0)
+    assert np.isclose(close_weights(w, closest, 5.0, 0.15)[1] / close_weights(w, closest, 5.0, 0.15)[3], 1.0)
+    assert close_weights(w, closest, 1.0, 0.2) is w
+    with pytest.raises(ValueError, match="close-weight"):
+        close_weights(w, closest, 0.0, 0.2)
+    with pytest.raises(ValueError, match="close-range"):
+        close_weights(w, closest, 2.0, float("nan"))
