@@ -50,6 +50,22 @@ def beta_for(k: int) -> float:
     return BETAS[min(k, len(BETAS) - 1)]
 
 
+def default_rollout_worlds(rollout_worlds: list[str] | None, task_worlds: list[str]) -> list[str]:
+    """The guards-off rollout specs: as given, or `train` when neither kind is given."""
+    if rollout_worlds:
+        return list(rollout_worlds)
+    return [] if task_worlds else ["train"]
+
+
+def rollout_runs(rollout_worlds: list[str] | None, task_worlds: list[str], guarded_worlds: list[str],
+                 random_episodes: bool) -> list[tuple[str, str, bool]]:
+    """Each rollout run as (spec, guards, random episodes): the guards-off ones, the fixed-task ones
+    (guards off, never random), then the guarded ones."""
+    return ([(w, "off", random_episodes) for w in default_rollout_worlds(rollout_worlds, task_worlds)]
+            + [(w, "off", False) for w in task_worlds]
+            + [(w, "on", random_episodes) for w in guarded_worlds])
+
+
 def binary(name: str) -> Path:
     env = os.environ.get(f"E2ENAV_{name.upper()}_BIN")
     p = Path(env) if env else REPO / "target" / "release" / name
@@ -138,6 +154,11 @@ def main(argv=None):
                          "which a guards-off rollout visits once and ends on, are visited and labelled many times)")
     ap.add_argument("--random-episodes", action="store_true",
                     help="rollouts draw random short-goal episodes even in worlds with fixed tasks (BARN-like)")
+    ap.add_argument("--task-rollout-worlds", action="append", default=[], metavar="SPEC",
+                    help="more guards-off rollouts, same syntax, on the worlds' own fixed tasks whatever "
+                         "--random-episodes says (BARN-like: start at rest, the goal 10 m on through the field; the "
+                         "random short-goal episodes there stay in the open ends and never come within 0.35 m of a "
+                         "cylinder)")
     ap.add_argument("--extra-demos", action="append", default=[], metavar="SPLIT_DIR",
                     help="more demonstrations (e.g. `sim_bridge collect --worlds …` on BARN-like train worlds), "
                          "aggregated from this iteration on")
@@ -193,8 +214,8 @@ def main(argv=None):
         shutil.rmtree(rollouts)
     if not any(rollouts.glob("*/meta.json")):
         t = 0.0
-        runs = [(spec, "off") for spec in a.rollout_worlds or ["train"]] + [(spec, "on") for spec in a.guarded_rollout_worlds]
-        for j, (spec, guards) in enumerate(runs):
+        runs = rollout_runs(a.rollout_worlds, a.task_rollout_worlds, a.guarded_rollout_worlds, a.random_episodes)
+        for j, (spec, guards, random_episodes) in enumerate(runs):
             worlds, _, n = spec.partition("@")
             n = int(n) if n else a.episodes
             d = REPO / "config" / "worlds"
@@ -204,7 +225,7 @@ def main(argv=None):
             cmd = [e2enav, "eval", "--config", cfg_prev, "--worlds-dir", d, "--policies", a.model, "--guards", guards,
                    "--worlds", worlds, "--episodes", n, "--seed", 100 + k, "--parallel", 2,
                    "--dagger-beta", beta, "--dagger-out", rollouts, "--out", it / f"rollout_eval_{j}", route_flag]
-            if a.random_episodes:
+            if random_episodes:
                 cmd.append("--random-episodes")
             t += run(cmd, log)
         timings["rollout_s"] = t
@@ -216,10 +237,11 @@ def main(argv=None):
             link.symlink_to(Path(d).resolve(), target_is_directory=True)
     shards = sorted(p.parent for p in rollouts.glob("*/meta.json"))
     roll_meta = [json.loads((d / "meta.json").read_text()) for d in shards]
-    specs = (a.rollout_worlds or ["train"]) + a.guarded_rollout_worlds
+    specs = [spec for spec, _, _ in rollout_runs(a.rollout_worlds, a.task_rollout_worlds, a.guarded_rollout_worlds, a.random_episodes)]
     # --episodes applies only to the specs without their own @N; None when every spec has one
     rollout = {"beta": beta, "episodes_per_world": a.episodes if any("@" not in w for w in specs) else None, "seed": 100 + k,
-               "worlds": [repo_relative_text(w) for w in a.rollout_worlds or ["train"]],
+               "worlds": [repo_relative_text(w) for w in default_rollout_worlds(a.rollout_worlds, a.task_rollout_worlds)],
+               "task_worlds": [repo_relative_text(w) for w in a.task_rollout_worlds],
                "guarded_worlds": [repo_relative_text(w) for w in a.guarded_rollout_worlds], "random_episodes": a.random_episodes,
                "extra_demos": [repo_relative(d) for d in a.extra_demos], "history_dropout": a.history_dropout,
                "frames": sum(m["frames"] for m in roll_meta), "episodes": sum(m["episodes"] for m in roll_meta),

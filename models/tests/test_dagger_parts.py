@@ -106,3 +106,12 @@ def test_features_from_reuses_a_prefix_and_refuses_other_frames(tmp_path, synth_
     (tmp_path / "d" / "features_train.json").write_text(json.dumps(dict(tag, lidar_sum=tag["lidar_sum"] + 1.0)))
     with pytest.raises(SystemExit, match="lidar_sum"):
         train.main(base + ["--features-from", str(tmp_path / "d"), "--out", str(tmp_path / "e")])
+
+
+def test_rollout_runs_keep_fixed_tasks_whatever_random_episodes_says():
+    from e2enav_train.dagger import rollout_runs
+    assert rollout_runs(None, [], [], False) == [("train", "off", False)]
+    # fixed-task rollouts alone replace the default `train`
+    assert rollout_runs(None, ["../runs/barn_like_train@1"], [], True) == [("../runs/barn_like_train@1", "off", False)]
+    assert rollout_runs(["train@100"], ["b@1"], ["g@2"], True) == [
+        ("train@100", "off", True), ("b@1", "off", False), ("g@2", "on", True)]
