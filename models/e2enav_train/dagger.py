@@ -159,6 +159,9 @@ def main(argv=None):
                          "--random-episodes says (BARN-like: start at rest, the goal 10 m on through the field; the "
                          "random short-goal episodes there stay in the open ends and never come within 0.35 m of a "
                          "cylinder)")
+    ap.add_argument("--task-goal-input", choices=["recorded", "subgoal"], default="subgoal",
+                    help="the goal input of the --task-rollout-worlds frames: the route layer's subgoal the policy "
+                         "saw (from the runtime's telemetry, route_goals.py; needs --route) or the recorded real goal")
     ap.add_argument("--extra-demos", action="append", default=[], metavar="SPLIT_DIR",
                     help="more demonstrations (e.g. `sim_bridge collect --worlds …` on BARN-like train worlds), "
                          "aggregated from this iteration on")
@@ -229,6 +232,18 @@ def main(argv=None):
                 cmd.append("--random-episodes")
             t += run(cmd, log)
         timings["rollout_s"] = t
+    if a.task_rollout_worlds and a.task_goal_input == "subgoal":
+        if not a.route:
+            raise SystemExit("--task-goal-input subgoal needs --route (without the route layer the policy sees the real goal)")
+        from .route_goals import RelabelError, relabel_eval
+        runs = rollout_runs(a.rollout_worlds, a.task_rollout_worlds, a.guarded_rollout_worlds, a.random_episodes)
+        for j, (spec, guards, _) in enumerate(runs):
+            if spec in a.task_rollout_worlds:
+                try:
+                    rows = relabel_eval(rollouts, it / f"rollout_eval_{j}")
+                except RelabelError as e:
+                    raise SystemExit(f"--task-goal-input subgoal: {e}")
+                print(f"{spec}: {len(rows)} shards, {sum(r['frames'] for r in rows)} frames with the subgoal as goal input", flush=True)
     demos = it / "demos"
     demos.mkdir(exist_ok=True)
     for d in a.extra_demos:
@@ -242,6 +257,7 @@ def main(argv=None):
     rollout = {"beta": beta, "episodes_per_world": a.episodes if any("@" not in w for w in specs) else None, "seed": 100 + k,
                "worlds": [repo_relative_text(w) for w in default_rollout_worlds(a.rollout_worlds, a.task_rollout_worlds)],
                "task_worlds": [repo_relative_text(w) for w in a.task_rollout_worlds],
+               "task_goal_input": a.task_goal_input if a.task_rollout_worlds else None,
                "guarded_worlds": [repo_relative_text(w) for w in a.guarded_rollout_worlds], "random_episodes": a.random_episodes,
                "extra_demos": [repo_relative(d) for d in a.extra_demos], "history_dropout": a.history_dropout,
                "frames": sum(m["frames"] for m in roll_meta), "episodes": sum(m["episodes"] for m in roll_meta),
