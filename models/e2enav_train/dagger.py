@@ -58,12 +58,13 @@ def default_rollout_worlds(rollout_worlds: list[str] | None, task_worlds: list[s
 
 
 def rollout_runs(rollout_worlds: list[str] | None, task_worlds: list[str], guarded_worlds: list[str],
-                 random_episodes: bool) -> list[tuple[str, str, bool]]:
-    """Each rollout run as (spec, guards, random episodes): the guards-off ones, the fixed-task ones
-    (guards off, never random), then the guarded ones."""
-    return ([(w, "off", random_episodes) for w in default_rollout_worlds(rollout_worlds, task_worlds)]
-            + [(w, "off", False) for w in task_worlds]
-            + [(w, "on", random_episodes) for w in guarded_worlds])
+                 random_episodes: bool) -> list[tuple[str, str, bool, str]]:
+    """Each rollout run as (spec, guards, random episodes, kind): the guards-off ones ("rollout"),
+    the fixed-task ones ("task": guards off, never random), then the guarded ones ("guarded").
+    Run j writes its eval files to rollout_eval_j."""
+    return ([(w, "off", random_episodes, "rollout") for w in default_rollout_worlds(rollout_worlds, task_worlds)]
+            + [(w, "off", False, "task") for w in task_worlds]
+            + [(w, "on", random_episodes, "guarded") for w in guarded_worlds])
 
 
 def binary(name: str) -> Path:
@@ -213,12 +214,12 @@ def main(argv=None):
     cfg_prev = it / "runtime_prev.toml"
     write_runtime_config(cfg_prev, a.model, prev)
     rollouts = it / "rollouts"
+    runs = rollout_runs(a.rollout_worlds, a.task_rollout_worlds, a.guarded_rollout_worlds, a.random_episodes)
     if a.fresh and rollouts.exists():
         shutil.rmtree(rollouts)
     if not any(rollouts.glob("*/meta.json")):
         t = 0.0
-        runs = rollout_runs(a.rollout_worlds, a.task_rollout_worlds, a.guarded_rollout_worlds, a.random_episodes)
-        for j, (spec, guards, random_episodes) in enumerate(runs):
+        for j, (spec, guards, random_episodes, _) in enumerate(runs):
             worlds, _, n = spec.partition("@")
             n = int(n) if n else a.episodes
             d = REPO / "config" / "worlds"
@@ -236,9 +237,8 @@ def main(argv=None):
         if not a.route:
             raise SystemExit("--task-goal-input subgoal needs --route (without the route layer the policy sees the real goal)")
         from .route_goals import RelabelError, relabel_eval
-        runs = rollout_runs(a.rollout_worlds, a.task_rollout_worlds, a.guarded_rollout_worlds, a.random_episodes)
-        for j, (spec, guards, _) in enumerate(runs):
-            if spec in a.task_rollout_worlds:
+        for j, (spec, _, _, kind) in enumerate(runs):
+            if kind == "task":
                 try:
                     rows = relabel_eval(rollouts, it / f"rollout_eval_{j}")
                 except RelabelError as e:
@@ -252,7 +252,7 @@ def main(argv=None):
             link.symlink_to(Path(d).resolve(), target_is_directory=True)
     shards = sorted(p.parent for p in rollouts.glob("*/meta.json"))
     roll_meta = [json.loads((d / "meta.json").read_text()) for d in shards]
-    specs = [spec for spec, _, _ in rollout_runs(a.rollout_worlds, a.task_rollout_worlds, a.guarded_rollout_worlds, a.random_episodes)]
+    specs = [spec for spec, _, _, _ in runs]
     # --episodes applies only to the specs without their own @N; None when every spec has one
     rollout = {"beta": beta, "episodes_per_world": a.episodes if any("@" not in w for w in specs) else None, "seed": 100 + k,
                "worlds": [repo_relative_text(w) for w in default_rollout_worlds(a.rollout_worlds, a.task_rollout_worlds)],

@@ -258,8 +258,8 @@ def closest_return(lidar_raw: np.ndarray, range_min: float = RANGE_MIN, range_ma
 def close_weights(w: np.ndarray, closest: np.ndarray, factor: float, radius: float) -> np.ndarray:
     """`--close-weight`: the frames whose closest return is under `radius` metres × factor,
     renormalised to mean 1. Why: under 0.15 m the expert stops (v < 0.05 m/s) in 63 % of the
-    DAgger rollouts' frames and the shipped CNN-LSTM in none, but such frames are ~0.1 % of the
-    aggregate; the flag-4 band of `--near-weight` (0.35 m) is mostly driving past a wall."""
+    states of the CNN-LSTM's guards-off BARN-like runs and the policy in none, but such frames are
+    ~0.5 % of the aggregate; the flag-4 band of `--near-weight` (0.35 m) is mostly driving past a wall."""
     if not np.isfinite(factor) or factor <= 0:
         raise ValueError(f"--close-weight: expected a positive finite factor, got {factor}")
     if not np.isfinite(radius) or radius <= 0:

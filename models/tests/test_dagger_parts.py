@@ -110,8 +110,9 @@ def test_features_from_reuses_a_prefix_and_refuses_other_frames(tmp_path, synth_
 
 def test_rollout_runs_keep_fixed_tasks_whatever_random_episodes_says():
     from e2enav_train.dagger import rollout_runs
-    assert rollout_runs(None, [], [], False) == [("train", "off", False)]
+    assert rollout_runs(None, [], [], False) == [("train", "off", False, "rollout")]
     # fixed-task rollouts alone replace the default `train`
-    assert rollout_runs(None, ["../runs/barn_like_train@1"], [], True) == [("../runs/barn_like_train@1", "off", False)]
-    assert rollout_runs(["train@100"], ["b@1"], ["g@2"], True) == [
-        ("train@100", "off", True), ("b@1", "off", False), ("g@2", "on", True)]
+    assert rollout_runs(None, ["../runs/barn_like_train@1"], [], True) == [("../runs/barn_like_train@1", "off", False, "task")]
+    # the same spec as a random and a fixed-task run: told apart by kind, not by name
+    assert rollout_runs(["b@1"], ["b@1"], ["g@2"], True) == [
+        ("b@1", "off", True, "rollout"), ("b@1", "off", False, "task"), ("g@2", "on", True, "guarded")]
