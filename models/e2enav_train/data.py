@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .preprocess import RANGE_MAX, RANGE_MIN, compute_stats, normalize_cmd, preprocess_goal, preprocess_lidar
+from .preprocess import RANGE_MAX, RANGE_MIN, compute_stats, lidar_substitute, normalize_cmd, preprocess_goal, preprocess_lidar
 
 SPLITS = ("train", "eval1", "eval2")
 FLAG_HARD_TURN = 1
@@ -217,16 +217,20 @@ def chunk_batch(chunks: np.ndarray, seq_len: int = 8):
 
 # ----------------------------------------------------------------------------- class balance
 
-def flag_weights(w: np.ndarray, flags: np.ndarray, flag: int, factor: float, option: str) -> np.ndarray:
-    """Loss weights `w` with the frames carrying `flag` (dataset/src/lib.rs) multiplied by `factor`,
-    renormalised to mean 1; factor 1 returns `w` unchanged. `option` names the flag in errors."""
+def mask_weights(w: np.ndarray, hit: np.ndarray, factor: float, option: str) -> np.ndarray:
+    """Loss weights `w` with the frames where `hit` is true multiplied by `factor`, renormalised to
+    mean 1; factor 1 returns `w` unchanged. `option` names the training flag in errors."""
     if not np.isfinite(factor) or factor <= 0:
         raise ValueError(f"{option}: expected a positive finite factor, got {factor}")
     if factor == 1.0:
         return w
-    hit = (np.asarray(flags) & flag) != 0
     out = np.asarray(w, np.float64) * np.where(hit, factor, 1.0)
     return (out / out.mean()).astype(np.float32)
+
+
+def flag_weights(w: np.ndarray, flags: np.ndarray, flag: int, factor: float, option: str) -> np.ndarray:
+    """`mask_weights` on the frames carrying `flag` (dataset/src/lib.rs)."""
+    return mask_weights(w, (np.asarray(flags) & flag) != 0, factor, option)
 
 
 def near_obstacle_weights(w: np.ndarray, flags: np.ndarray, factor: float) -> np.ndarray:
@@ -248,10 +252,8 @@ def closest_return(lidar_raw: np.ndarray, range_min: float = RANGE_MIN, range_ma
     raw = np.asarray(lidar_raw)
     out = np.empty(raw.shape[0], np.float32)
     for a in range(0, raw.shape[0], rows):  # row blocks: no [N,360] temporaries for a 400k-frame aggregate
-        r = np.asarray(raw[a:a + rows], np.float32)
-        with np.errstate(invalid="ignore"):
-            valid = np.isfinite(r) & (r >= np.float32(range_min)) & (r <= np.float32(range_max))
-        out[a:a + rows] = np.where(valid, r, np.float32(np.inf)).min(axis=1)
+        r = lidar_substitute(raw[a:a + rows], range_min, range_max)  # the network's rule: invalid -> -1
+        out[a:a + rows] = np.where(r < 0, np.float32(np.inf), r).min(axis=1)
     return out
 
 
@@ -260,15 +262,9 @@ def close_weights(w: np.ndarray, closest: np.ndarray, factor: float, radius: flo
     renormalised to mean 1. Why: under 0.15 m the expert stops (v < 0.05 m/s) in 63 % of the
     states of the CNN-LSTM's guards-off BARN-like runs and the policy in none, but such frames are
     ~0.5 % of the aggregate; the flag-4 band of `--near-weight` (0.35 m) is mostly driving past a wall."""
-    if not np.isfinite(factor) or factor <= 0:
-        raise ValueError(f"--close-weight: expected a positive finite factor, got {factor}")
     if not np.isfinite(radius) or radius <= 0:
         raise ValueError(f"--close-range: expected a positive distance in metres, got {radius}")
-    if factor == 1.0:
-        return w
-    hit = np.asarray(closest) < radius
-    out = np.asarray(w, np.float64) * np.where(hit, factor, 1.0)
-    return (out / out.mean()).astype(np.float32)
+    return mask_weights(w, np.asarray(closest) < radius, factor, "--close-weight")
 
 
 def omega_weights(cmd: np.ndarray, bin_width: float = 0.2, power: float = 0.5, w_max: float = 2.84,

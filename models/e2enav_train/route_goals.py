@@ -104,17 +104,6 @@ def relabel_shard(shard: Path, eval_dir: Path, tol: float = 1e-4) -> dict:
             "policy_goal_median_m": float(np.median(np.hypot(new[:, 0], new[:, 1]))) if len(new) else 0.0}
 
 
-def relabel_rollouts(rollouts: Path, eval_dirs: list[Path], tol: float = 1e-4) -> list[dict]:
-    """Every shard of `rollouts` (a DAgger iteration's rollouts/), each with the eval dir holding its telemetry."""
-    out = []
-    for shard in sorted(p.parent for p in Path(rollouts).glob("*/meta.json")):
-        homes = [d for d in eval_dirs if (Path(d) / f"{shard.name}.telemetry.jsonl").exists()]
-        if len(homes) != 1:
-            raise RelabelError(f"{shard}: its telemetry is in {len(homes)} of the eval dirs {[str(d) for d in eval_dirs]}, expected 1")
-        out.append(relabel_shard(shard, homes[0], tol))
-    return out
-
-
 def relabel_eval(rollouts: Path, eval_dir: Path, tol: float = 1e-4) -> list[dict]:
     """The shards of `rollouts` that one rollout eval run wrote (those with telemetry in `eval_dir`)."""
     stems = sorted(p.name[: -len(".telemetry.jsonl")] for p in Path(eval_dir).glob("*.telemetry.jsonl"))
@@ -129,10 +118,11 @@ def relabel_eval(rollouts: Path, eval_dir: Path, tol: float = 1e-4) -> list[dict
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--rollouts", required=True, help="a DAgger iteration's rollouts/ folder")
-    ap.add_argument("--evals", action="append", required=True, help="the rollout eval folders (rollout_eval_j)")
+    ap.add_argument("--evals", action="append", required=True,
+                    help="a rollout eval folder (rollout_eval_j) whose shards to relabel; repeatable")
     a = ap.parse_args(argv)
     try:
-        rows = relabel_rollouts(Path(a.rollouts), [Path(d) for d in a.evals])
+        rows = [r for d in a.evals for r in relabel_eval(Path(a.rollouts), Path(d))]
     except RelabelError as e:
         raise SystemExit(f"route_goals: {e}")
     n = sum(r["frames"] for r in rows)
