@@ -126,8 +126,8 @@ def main(argv=None):
     except RelabelError as e:
         raise SystemExit(f"route_goals: {e}")
     n = sum(r["frames"] for r in rows)
-    print(f"{len(rows)} shards, {n} frames: goal input = the policy's subgoal; median goal distance "
-          f"{np.median([r['real_goal_median_m'] for r in rows]):.2f} m recorded -> "
+    print(f"{len(rows)} shards, {n} frames: goal input = the policy's subgoal; the shards' median goal distance, "
+          f"median over shards: {np.median([r['real_goal_median_m'] for r in rows]):.2f} m recorded -> "
           f"{np.median([r['policy_goal_median_m'] for r in rows]):.2f} m fed")
 
 
