@@ -223,6 +223,10 @@ struct EvalArgs {
     dagger_beta: Option<f64>,
     #[arg(long, value_name = "DIR", requires = "dagger_beta")]
     dagger_out: Option<PathBuf>,
+    /// … labelled toward the episode's goal (`real`) or toward the goal the runtime fed its
+    /// policy on each step (`policy`: the route layer's subgoal; also written as the goal input).
+    #[arg(long, value_enum, default_value_t = e2enav::tools::eval::LabelGoal::Real, requires = "dagger_beta")]
+    dagger_label_goal: e2enav::tools::eval::LabelGoal,
     /// Random episodes (the task options' goal draws) even in worlds with fixed `[[task]]`s.
     #[arg(long)]
     random_episodes: bool,
@@ -376,7 +380,7 @@ fn eval(a: EvalArgs) -> Result<()> {
         for &p in &a.policies {
             let settings: Vec<bool> = if p == EvalPolicy::Expert { vec![true] } else { a.guards.iter().map(|g| *g == GuardSetting::On).collect() };
             for guards in settings {
-                jobs.push(EvalJob { policy: p, guards, world: world.clone(), worlds_dir: a.worlds_dir.clone(), episodes: a.episodes, seed: a.seed, config: config.clone(), startup: a.startup, head: a.head, model: a.model.clone(), out_dir: a.out.clone(), parallel, route, route_map: route_map.clone(), task: e2enav::tools::eval::TaskOptions { goal_radius: a.goal_radius, min_goal_distance: a.min_goal_distance, time_limit: a.time_limit, progress_window: a.progress_window, random_episodes: a.random_episodes, dagger: a.dagger_beta.zip(a.dagger_out.clone()).map(|(beta, dir)| e2enav::tools::eval::DaggerOptions { beta, dir }) } });
+                jobs.push(EvalJob { policy: p, guards, world: world.clone(), worlds_dir: a.worlds_dir.clone(), episodes: a.episodes, seed: a.seed, config: config.clone(), startup: a.startup, head: a.head, model: a.model.clone(), out_dir: a.out.clone(), parallel, route, route_map: route_map.clone(), task: e2enav::tools::eval::TaskOptions { goal_radius: a.goal_radius, min_goal_distance: a.min_goal_distance, time_limit: a.time_limit, progress_window: a.progress_window, random_episodes: a.random_episodes, dagger: a.dagger_beta.zip(a.dagger_out.clone()).map(|(beta, dir)| e2enav::tools::eval::DaggerOptions { beta, dir, label_goal: a.dagger_label_goal }) } });
             }
         }
     }

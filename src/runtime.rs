@@ -11,7 +11,7 @@ use crate::ports::config::{ClockKind, Config, Trigger};
 use crate::core::control::{Controller, Inputs};
 use crate::ports::model::ModelError;
 use crate::ports::telemetry::{Summary, TelemetrySink, TickRecord};
-use e2enav_msgs::wire::{self, CommandStatus, VelocityCommand, WireError};
+use e2enav_msgs::wire::{self, CommandStatus, PolicyGoal, VelocityCommand, WireError};
 
 #[derive(Debug, thiserror::Error)]
 pub enum RuntimeError {
@@ -51,8 +51,9 @@ pub trait LoopPorts {
     fn wait_scan(&mut self, timeout: Duration) -> Result<bool, RuntimeError>;
     /// Take the newest samples into `inputs` (older ones stay where nothing new arrived).
     fn receive(&mut self, inputs: &mut Inputs) -> Result<(), RuntimeError>;
-    /// Publish a command and wake the peer.
-    fn publish(&mut self, cmd: VelocityCommand) -> Result<(), RuntimeError>;
+    /// Publish the goal the policy was fed this tick (when it ran), then the command, and wake
+    /// the peer: a peer woken by the command finds the goal of the same tick already there.
+    fn publish(&mut self, cmd: VelocityCommand, policy_goal: Option<PolicyGoal>) -> Result<(), RuntimeError>;
 }
 
 /// Add the route layer when the config asks for it. In real time it plans on its own thread
@@ -106,7 +107,7 @@ pub fn run_with_ports(cfg: &Config, controller: &mut Controller, ports: &mut dyn
         ClockKind::Lockstep => state.inputs.scan.map_or(0, |s| s.stamp_ns),
     };
     let status = if result.is_ok() { CommandStatus::Shutdown } else { CommandStatus::Fault };
-    let last = ports.publish(VelocityCommand { stamp_ns: stamp, seq: state.cmd_seq, scan_seq: 0, v: 0.0, w: 0.0, status: status as u32, changed_by: 0 });
+    let last = ports.publish(VelocityCommand { stamp_ns: stamp, seq: state.cmd_seq, scan_seq: 0, v: 0.0, w: 0.0, status: status as u32, changed_by: 0 }, None);
     let summary = telemetry.finish();
     let recorded = recorder.map(|r| r.finish()).transpose();
     // The loop's own error first: it is why the robot stopped.
@@ -209,7 +210,9 @@ fn control_loop(cfg: &Config, controller: &mut Controller, ports: &mut dyn LoopP
         // waiting for that seq gets its answer); a watchdog's stale command answers none.
         let answered = if new_scan || r.status != CommandStatus::Stale { r.scan_seq } else { 0 };
         let cmd = VelocityCommand { stamp_ns: now, seq: state.cmd_seq, scan_seq: answered, v: r.v, w: r.w, status: r.status as u32, changed_by: r.changed_by };
-        ports.publish(cmd)?;
+        let [gx, gy, gt] = r.policy_goal;
+        let policy_goal = r.policy.map(|_| PolicyGoal { stamp_ns: now, scan_seq: r.scan_seq, goal_id: r.goal_id, x: gx, y: gy, theta: gt, subgoal: u32::from(r.subgoal), reserved: 0 });
+        ports.publish(cmd, policy_goal)?;
         let done = wall.now_ns();
         if new_scan && done > wake + cfg.period_ns {
             ticker.overruns += 1;
@@ -309,7 +312,7 @@ mod tests {
             inputs.goal = Some(Goal { stamp_ns: 0, id: 1, x: 2.0, y: 0.0, theta: 0.0 });
             Ok(())
         }
-        fn publish(&mut self, cmd: VelocityCommand) -> Result<(), RuntimeError> {
+        fn publish(&mut self, cmd: VelocityCommand, _: Option<PolicyGoal>) -> Result<(), RuntimeError> {
             self.published.push(cmd);
             Ok(())
         }
@@ -365,7 +368,7 @@ mod tests {
                 inputs.goal = Some(Goal { stamp_ns: 0, id: 1, x: 2.0, y: 0.0, theta: 0.0 });
                 Ok(())
             }
-            fn publish(&mut self, cmd: VelocityCommand) -> Result<(), RuntimeError> {
+            fn publish(&mut self, cmd: VelocityCommand, _: Option<PolicyGoal>) -> Result<(), RuntimeError> {
                 self.1.push(cmd);
                 if self.1.len() >= 3 {
                     return Err(RuntimeError::Port { service: "test".into(), what: "send", source: Box::new(WireError::Contended { name: "test".into(), attempts: 1 }) });
@@ -418,7 +421,7 @@ mod tests {
             }
             Ok(())
         }
-        fn publish(&mut self, _: VelocityCommand) -> Result<(), RuntimeError> {
+        fn publish(&mut self, _: VelocityCommand, _: Option<PolicyGoal>) -> Result<(), RuntimeError> {
             Ok(())
         }
     }

@@ -171,8 +171,9 @@ fn the_real_loop_allocates_nothing_per_tick_outside_tract_and_iceoryx2() {
         );
         assert_eq!(n.outside, 0, "{policy}: the loop allocated {} times in {TICKS} ticks outside tract, iceoryx2 and the planner", n.outside);
         assert!(n.tract >= TICKS, "{policy}: the probe sees tract's allocations (sanity check of the counter): {}", n.tract);
-        // iceoryx2 0.10's loan_uninit allocates one shared-state cell per sample: one command per tick.
-        assert!(n.ipc <= 2 * TICKS, "{policy}: iceoryx2 allocated {} times for {TICKS} publishes", n.ipc);
+        // iceoryx2 0.10's loan_uninit allocates one shared-state cell per sample: two samples per
+        // tick (the policy's goal, then the command), bounded with the same 2× slack as before.
+        assert!(n.ipc <= 4 * TICKS, "{policy}: iceoryx2 allocated {} times for {TICKS} ticks (2 publishes each)", n.ipc);
         // The plans ran (a replan every second) and the probe saw them, or none ran.
         assert_eq!(n.planner > 0, route, "{policy}: inline planner allocations {}", n.planner);
     }

@@ -163,6 +163,10 @@ def main(argv=None):
     ap.add_argument("--task-goal-input", choices=["recorded", "subgoal"], default="subgoal",
                     help="the goal input of the --task-rollout-worlds frames: the route layer's subgoal the policy "
                          "saw (from the runtime's telemetry, route_goals.py; needs --route) or the recorded real goal")
+    ap.add_argument("--label-goal", choices=["real", "policy"], default="real",
+                    help="the goal the expert's labels steer to: the episode's (real), or the one the runtime fed its "
+                         "policy on each step (policy: the route layer's subgoal, read by the simulator from "
+                         "<ns>/policy_goal and written as the frame's goal input; needs --route)")
     ap.add_argument("--extra-demos", action="append", default=[], metavar="SPLIT_DIR",
                     help="more demonstrations (e.g. `sim_bridge collect --worlds …` on BARN-like train worlds), "
                          "aggregated from this iteration on")
@@ -186,6 +190,8 @@ def main(argv=None):
     ap.add_argument("--max-batches", type=int, default=None, help="smoke runs: cap batches per epoch")
     ap.add_argument("--max-frames", type=int, default=None, help="smoke runs: cap demonstration frames")
     ap.add_argument("--fresh", action="store_true", help="redo this iteration's rollouts")
+    ap.add_argument("--rollouts-only", action="store_true",
+                    help="stop after the rollouts (and their relabelling): a later iteration aggregates them")
     ap.add_argument("--previous", default=None, metavar="MODEL_JSON",
                     help="roll out and fine-tune from this model instead of iteration k-1's "
                          "(e.g. the best earlier iteration on the tune worlds); recorded in metrics.json")
@@ -208,6 +214,8 @@ def main(argv=None):
         raise SystemExit(f"{prev} not found: run iteration {k - 1} first")
     e2enav = binary("e2enav")
     route_flag = "--route" if a.route else "--no-route"
+    if a.label_goal == "policy" and not a.route:
+        raise SystemExit("--label-goal policy needs --route (without the route layer the policy's goal is the real goal)")
     timings = {}
 
     # 1. roll out the previous model
@@ -231,9 +239,12 @@ def main(argv=None):
                    "--dagger-beta", beta, "--dagger-out", rollouts, "--out", it / f"rollout_eval_{j}", route_flag]
             if random_episodes:
                 cmd.append("--random-episodes")
+            if a.label_goal == "policy":
+                cmd += ["--dagger-label-goal", "policy"]
             t += run(cmd, log)
         timings["rollout_s"] = t
-    if a.task_rollout_worlds and a.task_goal_input == "subgoal":
+    # With --label-goal policy the simulator already wrote the policy's goal as the goal input.
+    if a.task_rollout_worlds and a.task_goal_input == "subgoal" and a.label_goal == "real":
         if not a.route:
             raise SystemExit("--task-goal-input subgoal needs --route (without the route layer the policy sees the real goal)")
         from .route_goals import RelabelError, relabel_eval
@@ -257,7 +268,11 @@ def main(argv=None):
     rollout = {"beta": beta, "episodes_per_world": a.episodes if any("@" not in w for w in specs) else None, "seed": 100 + k,
                "worlds": [repo_relative_text(w) for w in default_rollout_worlds(a.rollout_worlds, a.task_rollout_worlds)],
                "task_worlds": [repo_relative_text(w) for w in a.task_rollout_worlds],
-               "task_goal_input": a.task_goal_input if a.task_rollout_worlds else None,
+               "task_goal_input": a.task_goal_input if a.task_rollout_worlds and a.label_goal == "real" else None,
+               "label_goal": a.label_goal,
+               "policy_goal_labels": sum(m["dagger"].get("policy_goal_labels", 0) for m in roll_meta),
+               "fallback_no_policy_goal": sum(m["dagger"].get("fallback_no_policy_goal", 0) for m in roll_meta),
+               "fallback_unreachable": sum(m["dagger"].get("fallback_unreachable", 0) for m in roll_meta),
                "guarded_worlds": [repo_relative_text(w) for w in a.guarded_rollout_worlds], "random_episodes": a.random_episodes,
                "extra_demos": [repo_relative(d) for d in a.extra_demos], "history_dropout": a.history_dropout,
                "frames": sum(m["frames"] for m in roll_meta), "episodes": sum(m["episodes"] for m in roll_meta),
@@ -265,6 +280,8 @@ def main(argv=None):
                "expert_steps": sum(m["dagger"]["expert_steps"] for m in roll_meta),
                "episode_success": sum(m["dagger"]["episode_success"] for m in roll_meta)}
     print(f"rollouts: {rollout}", flush=True)
+    if a.rollouts_only:
+        return
 
     # 2.–3. aggregate and fine-tune
     extra = []

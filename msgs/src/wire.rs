@@ -213,6 +213,31 @@ pub struct VelocityCommand {
     pub changed_by: u32,
 }
 
+/// The goal the runtime gave its policy on one tick, in the robot frame at that tick: the route
+/// layer's subgoal, or the real goal without a route layer. The runtime publishes it just
+/// before the command answering the same scan, on every tick the policy ran, so a peer can see
+/// what the network was asked to do (a simulator labels the state with its expert's command
+/// toward this goal: `sim_bridge serve --dagger-label-goal policy`; a viewer draws it).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("e2enav::PolicyGoal/v1")]
+pub struct PolicyGoal {
+    pub stamp_ns: u64,
+    /// `seq` of the scan whose tick fed this goal to the policy.
+    pub scan_seq: u64,
+    /// The [`Goal`] `id` it serves.
+    pub goal_id: u64,
+    /// Relative goal as fed to the network (before normalisation): metres ahead, metres to the
+    /// left, heading (rad) relative to the robot's.
+    pub x: f64,
+    pub y: f64,
+    pub theta: f64,
+    /// 1: a route-layer subgoal; 0: the real goal.
+    pub subgoal: u32,
+    /// Always 0.
+    pub reserved: u32,
+}
+
 /// The guard stages a command passes, in the default order. A command's `changed_by` has one
 /// bit per stage that changed it; the status names the last one.
 #[repr(u32)]
@@ -358,9 +383,10 @@ pub const ODOM: Topic = Topic { suffix: "odom", history: 0 };
 pub const GOAL: Topic = Topic { suffix: "goal", history: 1 };
 pub const CMD_VEL: Topic = Topic { suffix: "cmd_vel", history: 0 };
 pub const SIM_STATUS: Topic = Topic { suffix: "sim_status", history: 1 };
+pub const POLICY_GOAL: Topic = Topic { suffix: "policy_goal", history: 0 };
 
 /// All topics of the contract (tables, tests).
-pub const TOPICS: [Topic; 5] = [SCAN, ODOM, GOAL, CMD_VEL, SIM_STATUS];
+pub const TOPICS: [Topic; 6] = [SCAN, ODOM, GOAL, CMD_VEL, SIM_STATUS, POLICY_GOAL];
 
 /// Publisher slots a process creates a topic with when it is the first to open it. A process
 /// that finds the topic already there takes it as it is and only needs one free slot.
@@ -917,6 +943,20 @@ mod tests {
                     (offset_of!(SimStatus, sim_time), "f64", "sim_time"),
                 ],
             ),
+            (
+                "e2enav::PolicyGoal/v1",
+                size_of::<PolicyGoal>(),
+                vec![
+                    (offset_of!(PolicyGoal, stamp_ns), "u64", "stamp_ns"),
+                    (offset_of!(PolicyGoal, scan_seq), "u64", "scan_seq"),
+                    (offset_of!(PolicyGoal, goal_id), "u64", "goal_id"),
+                    (offset_of!(PolicyGoal, x), "f64", "x"),
+                    (offset_of!(PolicyGoal, y), "f64", "y"),
+                    (offset_of!(PolicyGoal, theta), "f64", "theta"),
+                    (offset_of!(PolicyGoal, subgoal), "u32", "subgoal"),
+                    (offset_of!(PolicyGoal, reserved), "u32", "reserved"),
+                ],
+            ),
         ]
     }
 
@@ -930,12 +970,14 @@ mod tests {
         assert_eq!(size_of::<Goal>(), 40);
         assert_eq!(size_of::<VelocityCommand>(), 48);
         assert_eq!(size_of::<SimStatus>(), 104);
-        let pinned: [(&str, &[usize]); 5] = [
+        assert_eq!(size_of::<PolicyGoal>(), 56);
+        let pinned: [(&str, &[usize]); 6] = [
             ("e2enav::LaserScan/v1", &[0, 8, 16, 20, 24, 28, 32, 36, 40]),
             ("e2enav::Odometry/v1", &[0, 8, 16, 24, 32, 40, 48]),
             ("e2enav::Goal/v1", &[0, 8, 16, 24, 32]),
             ("e2enav::VelocityCommand/v2", &[0, 8, 16, 24, 32, 40, 44]),
             ("e2enav::SimStatus/v1", &[0, 8, 16, 24, 28, 32, 40, 48, 56, 64, 72, 80, 88, 96]),
+            ("e2enav::PolicyGoal/v1", &[0, 8, 16, 24, 32, 40, 48, 52]),
         ];
         for ((type_name, _, fields), (pinned_name, offsets)) in layouts().iter().zip(pinned) {
             assert_eq!(*type_name, pinned_name);
@@ -947,6 +989,7 @@ mod tests {
         assert_eq!(payload_type_name::<Goal>(), "e2enav::Goal/v1");
         assert_eq!(payload_type_name::<VelocityCommand>(), "e2enav::VelocityCommand/v2");
         assert_eq!(payload_type_name::<SimStatus>(), "e2enav::SimStatus/v1");
+        assert_eq!(payload_type_name::<PolicyGoal>(), "e2enav::PolicyGoal/v1");
         assert_eq!(payload_type_name::<u64>(), "u64", "controller_lock's payload type name");
     }
 

@@ -20,10 +20,12 @@ pub fn split_seed(seed: u64, split: &str) -> u64 {
 
 /// One dataset frame: the observation, the expert's command for it (the label) and the
 /// frame's flags. The one definition for demonstrations (`collect`) and DAgger rollouts
-/// (`serve --dagger-out`), so both write the same format.
-pub fn record_frame(frames: &mut Frames, obs: &Observation, cmd: (f64, f64), sim: &Sim, episode_id: i32, world_id: u8) {
+/// (`serve --dagger-out`), so both write the same format. `goal_input` is the relative goal
+/// written for the frame when it is not the episode's goal (a DAgger label toward the goal the
+/// runtime fed its policy).
+pub fn record_frame(frames: &mut Frames, obs: &Observation, goal_input: Option<[f32; 3]>, cmd: (f64, f64), sim: &Sim, episode_id: i32, world_id: u8) {
     let flags = frame_flags(cmd.1, sim.step, Sim::min_range(&obs.ranges, &sim.cfg.lidar), sim.hard);
-    let g = goal_in_robot_frame((obs.state.x, obs.state.y, obs.state.theta), obs.goal).map(|x| x as f32);
+    let g = goal_input.unwrap_or_else(|| goal_in_robot_frame((obs.state.x, obs.state.y, obs.state.theta), obs.goal).map(|x| x as f32));
     frames.push(&obs.ranges, g, [cmd.0 as f32, cmd.1 as f32], episode_id, sim.step as i32, obs.sim_time as f32, world_id, flags);
 }
 
@@ -49,7 +51,7 @@ pub fn collect(worlds: &[WorldSpec], world_ids: &[u8], frames_per_world: usize, 
         while frames.len() < frames_per_world {
             let before = frames.len();
             let episode_id = (i as i32) * 1_000_000 + ep as i32;
-            let r = run_expert_episode(&mut sim, ep, |obs, cmd, sim| record_frame(&mut frames, obs, cmd, sim, episode_id, world_ids[i]))?;
+            let r = run_expert_episode(&mut sim, ep, |obs, cmd, sim| record_frame(&mut frames, obs, None, cmd, sim, episode_id, world_ids[i]))?;
             bar.inc((frames.len() - before) as u64);
             reports.push(r);
             ep += 1;

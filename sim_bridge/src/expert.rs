@@ -186,3 +186,91 @@ impl Expert {
         }
     }
 }
+
+/// The expert toward a goal that moves from step to step (the runtime's route subgoal, which
+/// slides along its path as the robot drives): planned afresh when the goal moved more than
+/// [`MovingGoalExpert::REPLAN_M`] or turned more than [`MovingGoalExpert::REPLAN_RAD`] since the
+/// last plan, so the plan's state (the aligning latch at the goal) holds while the goal stays.
+#[derive(Debug, Default)]
+pub struct MovingGoalExpert {
+    current: Option<Expert>,
+    /// Plans made, and plans that found no path (the goal, or every way out of the robot's
+    /// cell, closer to an obstacle than the expert's clearance).
+    pub plans: u64,
+    pub unreachable: u64,
+}
+
+impl MovingGoalExpert {
+    /// A goal this much nearer or further (m) than the planned one is planned again.
+    pub const REPLAN_M: f64 = 0.02;
+    /// … or whose heading differs this much (rad).
+    pub const REPLAN_RAD: f64 = 0.05;
+
+    /// Forget the plan (a new episode).
+    pub fn reset(&mut self) {
+        self.current = None;
+    }
+
+    /// The expert's command in state `s` toward `goal` (world frame: x, y, heading); `None`
+    /// when no path at the expert's clearance leads there from `s`.
+    pub fn command(&mut self, grid: &NavGrid, s: &RobotState, goal: (f64, f64, f64), params: DwaParams) -> Option<(f64, f64)> {
+        let g = Vec2::new(goal.0, goal.1);
+        let stale = self.current.as_ref().is_none_or(|e| (e.goal - g).norm() > Self::REPLAN_M || wrap_angle(e.goal_theta - goal.2).abs() > Self::REPLAN_RAD);
+        if stale {
+            self.plans += 1;
+            self.current = Expert::plan(grid, s.pos(), g, goal.2, params);
+            if self.current.is_none() {
+                self.unreachable += 1;
+            }
+        }
+        self.current.as_mut().map(|e| e.command(grid, s))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::Circle;
+    use crate::world::World;
+
+    /// A 6 × 4 m room with one post of radius 0.3 m at (3, 2).
+    fn room() -> NavGrid {
+        let mut w = World::from_parts("t".into(), (Vec2::new(0.0, 0.0), Vec2::new(6.0, 4.0)), Vec::new(), Vec::new(), None);
+        w.add_circle(Circle { c: Vec2::new(3.0, 2.0), r: 0.3 });
+        NavGrid::build(&w, 0.05)
+    }
+
+    #[test]
+    fn a_moving_goal_expert_equals_a_fresh_plan_and_replans_only_when_the_goal_moves() {
+        let grid = room();
+        let s = RobotState { v: 0.1, w: 0.0, ..RobotState::at(1.0, 2.0, 0.0) };
+        let params = DwaParams::default();
+        let goal = (2.2, 2.6, 0.3);
+        let mut moving = MovingGoalExpert::default();
+        let fresh = Expert::plan(&grid, s.pos(), Vec2::new(goal.0, goal.1), goal.2, params).unwrap().command(&grid, &s);
+        assert_eq!(moving.command(&grid, &s, goal, params), Some(fresh));
+        // A goal 1 cm away and 0.01 rad turned keeps the plan …
+        moving.command(&grid, &s, (goal.0 + 0.01, goal.1, goal.2 + 0.01), params).unwrap();
+        assert_eq!(moving.plans, 1);
+        // … one 5 cm away, or turned 0.2 rad, is planned again.
+        moving.command(&grid, &s, (goal.0 + 0.05, goal.1, goal.2), params).unwrap();
+        moving.command(&grid, &s, (goal.0 + 0.05, goal.1, goal.2 + 0.2), params).unwrap();
+        assert_eq!(moving.plans, 3);
+        assert_eq!(moving.unreachable, 0);
+    }
+
+    #[test]
+    fn a_goal_inside_the_expert_clearance_has_no_command_and_is_counted() {
+        let grid = room();
+        let s = RobotState::at(1.0, 2.0, 0.0);
+        let mut moving = MovingGoalExpert::default();
+        // 0.35 m from the post's centre: 5 cm from its surface, inside the footprint plus margin.
+        assert_eq!(moving.command(&grid, &s, (2.65, 2.0, 0.0), DwaParams::default()), None);
+        assert_eq!((moving.plans, moving.unreachable), (1, 1));
+        // The next step plans again (nothing is kept from a failed plan).
+        assert_eq!(moving.command(&grid, &s, (2.65, 2.0, 0.0), DwaParams::default()), None);
+        assert_eq!((moving.plans, moving.unreachable), (2, 2));
+        moving.reset();
+        assert!(moving.command(&grid, &s, (2.0, 1.0, 0.0), DwaParams::default()).is_some());
+    }
+}

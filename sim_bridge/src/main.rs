@@ -159,6 +159,11 @@ enum Cmd {
         /// … episode ids are this plus the episode index.
         #[arg(long, default_value_t = 0, requires = "dagger_out")]
         dagger_episode_base: i32,
+        /// … labels toward this goal: `real`, the episode's; `policy`, the one the runtime fed its
+        /// policy on that step (`<ns>/policy_goal`, the route layer's subgoal), also written as
+        /// the frame's goal input.
+        #[arg(long, value_enum, default_value_t = sim_bridge::server::LabelGoal::Real, requires = "dagger_out")]
+        dagger_label_goal: sim_bridge::server::LabelGoal,
         #[command(flatten)]
         sim: SimArgs,
     },
@@ -378,11 +383,11 @@ fn run(cli: Cli) -> Result<()> {
                 println!("wrote {}", c.display());
             }
         }
-        Cmd::Serve { world, namespace, clock, controller, episodes, first_episode, duration_s, lockstep_timeout_s, startup_timeout_s, report, trace, trace_expert_episodes, trace_expert_steps, dagger_out, dagger_beta, dagger_seed, dagger_world_id, dagger_episode_base, sim } => {
+        Cmd::Serve { world, namespace, clock, controller, episodes, first_episode, duration_s, lockstep_timeout_s, startup_timeout_s, report, trace, trace_expert_episodes, trace_expert_steps, dagger_out, dagger_beta, dagger_seed, dagger_world_id, dagger_episode_base, dagger_label_goal, sim } => {
             if !(0.0..=1.0).contains(&dagger_beta) {
                 anyhow::bail!("--dagger-beta {dagger_beta}: expected a probability in [0, 1]");
             }
-            let dagger = dagger_out.map(|out| sim_bridge::server::DaggerConfig { beta: dagger_beta, seed: dagger_seed, out, world_id: dagger_world_id, episode_base: dagger_episode_base });
+            let dagger = dagger_out.map(|out| sim_bridge::server::DaggerConfig { beta: dagger_beta, seed: dagger_seed, out, world_id: dagger_world_id, episode_base: dagger_episode_base, label_goal: dagger_label_goal });
             let spec = load_world(&world, &dir)?;
             let mut s = Sim::new(spec, sim.config()?);
             let stop = Arc::new(AtomicBool::new(false));

@@ -12,7 +12,7 @@ use std::io::Write;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use e2enav_msgs::wire::{self, CommandStatus, EpisodeState, Goal, LaserScan, Odometry, SimStatus, VelocityCommand, WireError};
+use e2enav_msgs::wire::{self, CommandStatus, EpisodeState, Goal, LaserScan, Odometry, PolicyGoal, SimStatus, VelocityCommand, WireError};
 
 use rand::{Rng, SeedableRng};
 
@@ -79,6 +79,23 @@ pub struct DaggerConfig {
     pub world_id: u8,
     /// Episode ids in `episode.npy` are `episode_base + episode index`.
     pub episode_base: i32,
+    /// Which goal the expert's labels (and the recorded goal input) are toward.
+    pub label_goal: LabelGoal,
+}
+
+/// The goal a DAgger label steers to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum, serde::Serialize)]
+#[value(rename_all = "snake_case")]
+#[serde(rename_all = "snake_case")]
+pub enum LabelGoal {
+    /// The episode's goal, as the simulator gave it.
+    #[default]
+    Real,
+    /// The goal the runtime fed its policy on that step (`<ns>/policy_goal`: the route layer's
+    /// subgoal), so the label and the recorded goal input agree with what the network saw.
+    /// Where that step has no policy goal, or no path at the expert's clearance leads to it,
+    /// the step is labelled toward the real goal (both counted in `meta.json`).
+    Policy,
 }
 
 /// What a DAgger rollout recorded.
@@ -87,6 +104,11 @@ struct DaggerRecording {
     frames: crate::dataset::Frames,
     expert_steps: u64,
     learner_steps: u64,
+    /// `LabelGoal::Policy`: steps labelled toward the policy's goal, and steps that fell back
+    /// to the real goal for want of a policy goal for that scan or of a path to it.
+    policy_goal_labels: u64,
+    fallback_no_policy_goal: u64,
+    fallback_unreachable: u64,
 }
 
 pub use e2enav_msgs::files::TraceStep;
@@ -114,6 +136,7 @@ struct Ports {
     status: iceoryx2::port::publisher::Publisher<wire::Ipc, SimStatus, ()>,
     cmd_pub: iceoryx2::port::publisher::Publisher<wire::Ipc, VelocityCommand, ()>,
     cmd: iceoryx2::port::subscriber::Subscriber<wire::Ipc, VelocityCommand, ()>,
+    policy_goal: iceoryx2::port::subscriber::Subscriber<wire::Ipc, PolicyGoal, ()>,
     scan_ready: iceoryx2::port::notifier::Notifier<wire::Ipc>,
     cmd_ready: iceoryx2::port::listener::Listener<wire::Ipc>,
 }
@@ -129,6 +152,7 @@ pub fn serve(sim: &mut Sim, cfg: &ServeConfig, stop: &AtomicBool) -> Result<Vec<
         status: wire::publisher(&node, ns, wire::SIM_STATUS)?,
         cmd_pub: wire::publisher(&node, ns, wire::CMD_VEL)?,
         cmd: wire::subscriber(&node, ns, wire::CMD_VEL)?,
+        policy_goal: wire::subscriber(&node, ns, wire::POLICY_GOAL)?,
         scan_ready: wire::notifier(&node, ns, wire::SCAN_EVENT)?,
         cmd_ready: wire::listener(&node, ns, wire::CMD_EVENT)?,
     };
@@ -150,11 +174,13 @@ pub fn serve(sim: &mut Sim, cfg: &ServeConfig, stop: &AtomicBool) -> Result<Vec<
     let mut peer_has_goal = peer_seen;
     let mut ep = cfg.first_episode;
     let mut dagger = cfg.dagger.as_ref().map(|_| DaggerRecording::default());
+    let mut policy_goal_expert = crate::expert::MovingGoalExpert::default();
     'episodes: loop {
         if cfg.episodes.is_some_and(|n| ep >= cfg.first_episode + n) || stop.load(Ordering::Relaxed) || cfg.duration.is_some_and(|d| started.elapsed() >= d) {
             break;
         }
         sim.reset(ep)?;
+        policy_goal_expert.reset();
         let mut mix_rng = cfg.dagger.as_ref().map(|d| rand_chacha::ChaCha8Rng::seed_from_u64(crate::sim::mix(d.seed ^ 0xDA66, ep)));
         let goal_id = ep + 1;
         let stamp = |steps: u64| match cfg.clock {
@@ -240,9 +266,33 @@ pub fn serve(sim: &mut Sim, cfg: &ServeConfig, stop: &AtomicBool) -> Result<Vec<
             };
             // DAgger: label the state with the expert's command; execute the expert's with
             // probability β (the learned one otherwise).
+            let mut label = expert_cmd;
             let cmd = match (dagger.as_mut(), cfg.dagger.as_ref(), mix_rng.as_mut(), expert_cmd) {
                 (Some(rec), Some(d), Some(rng), Some(e)) => {
-                    crate::collect::record_frame(&mut rec.frames, &obs, e, sim, d.episode_base.saturating_add(ep as i32), d.world_id);
+                    let (e, goal_input) = match d.label_goal {
+                        LabelGoal::Real => (e, None),
+                        LabelGoal::Policy => match wire::receive_latest(&ports.policy_goal)?.filter(|g| g.scan_seq == seq) {
+                            None => {
+                                rec.fallback_no_policy_goal += 1;
+                                (e, None)
+                            }
+                            Some(g) => {
+                                let world = goal_in_world_frame(&obs.state, &g);
+                                match policy_goal_expert.command(&sim.grid, &sim.state, world, crate::expert::DwaParams::default()) {
+                                    Some(c) => {
+                                        rec.policy_goal_labels += 1;
+                                        (c, Some([g.x as f32, g.y as f32, g.theta as f32]))
+                                    }
+                                    None => {
+                                        rec.fallback_unreachable += 1;
+                                        (e, None)
+                                    }
+                                }
+                            }
+                        },
+                    };
+                    label = Some(e);
+                    crate::collect::record_frame(&mut rec.frames, &obs, goal_input, e, sim, d.episode_base.saturating_add(ep as i32), d.world_id);
                     if rng.random_bool(d.beta.clamp(0.0, 1.0)) {
                         rec.expert_steps += 1;
                         Some(e)
@@ -263,8 +313,8 @@ pub fn serve(sim: &mut Sim, cfg: &ServeConfig, stop: &AtomicBool) -> Result<Vec<
                     v: cmd.map(|c| c.0),
                     w: cmd.map(|c| c.1),
                     status: if cfg.controller == Controller::Expert { Some(CommandStatus::Expert as u32) } else { cmd_status },
-                    v_expert: expert_cmd.map(|e| e.0),
-                    w_expert: expert_cmd.map(|e| e.1),
+                    v_expert: label.map(|e| e.0),
+                    w_expert: label.map(|e| e.1),
                     min_range: Sim::min_range(&obs.ranges, &sim.cfg.lidar),
                 };
                 serde_json::to_writer(&mut *f, &t).map_err(|e| ServeError::Report { path: cfg.trace.clone().unwrap_or_default(), source: e.into() })?;
@@ -306,7 +356,9 @@ fn write_dagger(rec: &DaggerRecording, d: &DaggerConfig, sim: &Sim, reports: &[E
         "episodes": reports.len(),
         "seed": sim.cfg.seed,
         "dagger": {"beta": d.beta, "mix_seed": d.seed, "expert_steps": rec.expert_steps, "learner_steps": rec.learner_steps,
-                   "episode_success": ok, "labels": "the expert's command in every visited state"},
+                   "episode_success": ok, "labels": "the expert's command in every visited state",
+                   "label_goal": d.label_goal, "policy_goal_labels": rec.policy_goal_labels,
+                   "fallback_no_policy_goal": rec.fallback_no_policy_goal, "fallback_unreachable": rec.fallback_unreachable},
         "lidar": {"beams": 360, "angle_min": lidar.angle_min, "angle_increment": lidar.angle_increment, "range_min": lidar.range_min, "range_max": lidar.range_max, "noise_std": lidar.noise_std},
         "shares": {"hard_turn": rec.frames.share(FLAG_HARD_TURN), "startup": rec.frames.share(FLAG_STARTUP), "near_obstacle": rec.frames.share(FLAG_NEAR_OBSTACLE)},
     });
@@ -314,6 +366,12 @@ fn write_dagger(rec: &DaggerRecording, d: &DaggerConfig, sim: &Sim, reports: &[E
     let text = serde_json::to_string_pretty(&meta).map_err(|e| ServeError::Meta { path: path.clone(), message: e.to_string() })?;
     std::fs::write(&path, text).map_err(|e| ServeError::Meta { path: path.clone(), message: e.to_string() })?;
     Ok(())
+}
+
+/// A relative goal of the runtime (robot frame at the step's pose) in the world frame.
+fn goal_in_world_frame(pose: &crate::robot::RobotState, g: &PolicyGoal) -> (f64, f64, f64) {
+    let (s, c) = pose.theta.sin_cos();
+    (pose.x + c * g.x - s * g.y, pose.y + s * g.x + c * g.y, crate::geometry::wrap_angle(pose.theta + g.theta))
 }
 
 fn publish_observation(ports: &Ports, obs: &Observation, seq: u64, stamp_ns: u64) -> Result<(), WireError> {

@@ -51,6 +51,8 @@ pub struct TickResult {
     pub policy_goal: [f64; 3],
     /// The same in the odom frame.
     pub policy_goal_odom: [f64; 3],
+    /// The route layer chose `policy_goal` (on the last stretch it is the real goal).
+    pub subgoal: bool,
 }
 
 pub struct Controller {
@@ -107,6 +109,7 @@ impl Controller {
             plan_ns: 0,
             policy_goal: [0.0; 3],
             policy_goal_odom: [0.0; 3],
+            subgoal: false,
         };
         // A new goal (or none) resets the sequence and the goal checker.
         let new_goal = r.goal_id != self.goal_id;
@@ -199,6 +202,7 @@ impl Controller {
         let policy_goal = if self.route.is_some() { goal_in_robot_frame((odom.x, odom.y, odom.theta), sub) } else { goal_robot };
         r.policy_goal = policy_goal;
         r.policy_goal_odom = [sub.0, sub.1, sub.2];
+        r.subgoal = self.route.is_some();
         let guard_input = GuardInput {
             goal_robot,
             heading_goal: policy_goal,

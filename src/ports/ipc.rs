@@ -4,7 +4,7 @@
 
 use std::time::Duration;
 
-use e2enav_msgs::wire::{self, Goal, Ipc, LaserScan, Odometry, VelocityCommand, WireError};
+use e2enav_msgs::wire::{self, Goal, Ipc, LaserScan, Odometry, PolicyGoal, VelocityCommand, WireError};
 use iceoryx2::node::Node;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
@@ -21,6 +21,7 @@ pub struct IpcPorts {
     odom: Subscriber<Ipc, Odometry, ()>,
     goal: Subscriber<Ipc, Goal, ()>,
     cmd: Publisher<Ipc, VelocityCommand, ()>,
+    policy_goal: Publisher<Ipc, PolicyGoal, ()>,
     scan_ready: Listener<Ipc>,
     cmd_ready: Notifier<Ipc>,
 }
@@ -36,6 +37,7 @@ impl IpcPorts {
             odom: wire::subscriber(node, ns, wire::ODOM)?,
             goal,
             cmd: wire::publisher(node, ns, wire::CMD_VEL)?,
+            policy_goal: wire::publisher(node, ns, wire::POLICY_GOAL)?,
             scan_ready: wire::listener(node, ns, wire::SCAN_EVENT)?,
             cmd_ready: wire::notifier(node, ns, wire::CMD_EVENT)?,
         })
@@ -67,9 +69,12 @@ impl LoopPorts for IpcPorts {
         Ok(())
     }
 
-    fn publish(&mut self, cmd: VelocityCommand) -> Result<(), RuntimeError> {
+    fn publish(&mut self, cmd: VelocityCommand, policy_goal: Option<PolicyGoal>) -> Result<(), RuntimeError> {
         // iceoryx2 0.10's `loan_uninit` allocates one small cell per sample: counted as its own.
         let _ipc = crate::ports::alloc_probe::Section::enter(crate::ports::alloc_probe::Owner::Ipc);
+        if let Some(g) = policy_goal {
+            wire::send(&self.policy_goal, g).map_err(|e| self.err(wire::POLICY_GOAL.suffix, "send", e))?;
+        }
         wire::send(&self.cmd, cmd).map_err(|e| self.err(wire::CMD_VEL.suffix, "send", e))?;
         // A lost wake-up only costs the peer its own poll interval; the command is out.
         let _ = self.cmd_ready.notify();

@@ -405,6 +405,17 @@ pub struct TaskOptions {
 pub struct DaggerOptions {
     pub beta: f64,
     pub dir: PathBuf,
+    pub label_goal: LabelGoal,
+}
+
+/// The goal DAgger labels steer to (`sim_bridge serve --dagger-label-goal`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[value(rename_all = "snake_case")]
+pub enum LabelGoal {
+    /// The episode's goal.
+    Real,
+    /// The goal the runtime fed its policy on that step (the route layer's subgoal).
+    Policy,
 }
 
 impl TaskOptions {
@@ -421,6 +432,9 @@ impl TaskOptions {
         if let Some(d) = &self.dagger {
             a.extend(["--dagger-beta".to_string(), d.beta.to_string(), "--dagger-seed".to_string(), seed.to_string(), "--dagger-out".to_string()]);
             a.push(d.dir.join(shard).to_string_lossy().into_owned());
+            if d.label_goal == LabelGoal::Policy {
+                a.extend(["--dagger-label-goal".to_string(), "policy".to_string()]);
+            }
         }
         a
     }
