@@ -1,0 +1,145 @@
+"""Per-world outcomes of an `e2enav eval` run, compared with other runs, and the guards-off
+traces near obstacles (the policy's command against the expert's label in the same state).
+
+    python -m e2enav_train.eval_outcomes RUN [--against BASE ...] [--near 0.15]
+
+RUN and each BASE: an eval output folder (its `*.episodes.jsonl`) or a committed eval table
+(a `.txt` of the eval's printed per-world rows, e.g. `dagger/cnn_lstm/iter_6_task/barn_tune300.txt`).
+For each guards setting it prints the outcome counts and, against each BASE, the worlds fixed
+and lost on the episodes both have (one episode per world, as the BARN-like runs have).
+`--near M`: over RUN's guards-off traces, the steps whose closest return is under M metres —
+mean v of the policy and of the expert's label, the share of stops (v < 0.05 m/s), and on the
+steps where the expert turns (|ω| > 0.3 rad/s) the share where the policy turns the same way.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import re
+from collections import Counter
+from pathlib import Path
+
+STEM = re.compile(r"^(?P<policy>cnn_lstm|cnn|expert)_(?P<guards>raw|guarded)_(?P<world>.+)$")
+
+
+class OutcomeError(Exception):
+    pass
+
+
+def _jsonl(p: Path) -> list[dict]:
+    try:
+        return [json.loads(line) for line in p.read_text().splitlines() if line.strip()]
+    except (OSError, json.JSONDecodeError) as e:
+        raise OutcomeError(f"{p}: cannot read it as JSON lines ({e})") from e
+
+
+def from_dir(d: Path) -> dict[tuple[str, str, int], str]:
+    """(guards 'off'/'on', world, episode index) → outcome, from an eval folder."""
+    out = {}
+    files = sorted(d.glob("*.episodes.jsonl"))
+    if not files:
+        raise OutcomeError(f"{d}: no *.episodes.jsonl (not an eval output folder?)")
+    for p in files:
+        m = STEM.match(p.name[: -len(".episodes.jsonl")])
+        if not m:
+            continue
+        guards = "off" if m["guards"] == "raw" else "on"
+        for k, r in enumerate(_jsonl(p)):
+            if "outcome" not in r:
+                raise OutcomeError(f"{p}: line {k + 1} has no `outcome`")
+            out[(guards, m["world"], k)] = r["outcome"]
+    return out
+
+
+def from_table(p: Path) -> dict[tuple[str, str, int], str]:
+    """The same from an eval's printed table: the first row per (guards, world) with one episode
+    (`policy guards world eps success collide timeout …`; later tables repeat the worlds)."""
+    out = {}
+    try:
+        lines = p.read_text().splitlines()
+    except OSError as e:
+        raise OutcomeError(f"{p}: {e}") from e
+    for line in lines:
+        f = line.split()
+        if len(f) < 7 or f[1] not in ("on", "off") or f[3] != "1":
+            continue
+        key = (f[1], f[2], 0)
+        if key in out:
+            continue
+        try:
+            success, collision = float(f[4]), float(f[5])
+        except ValueError:
+            continue
+        out[key] = "success" if success == 1.0 else ("collision" if collision == 1.0 else "timeout")
+    if not out:
+        raise OutcomeError(f"{p}: no one-episode rows (policy guards world 1 success collide timeout …)")
+    return out
+
+
+def load(x: str | Path) -> dict[tuple[str, str, int], str]:
+    x = Path(x)
+    return from_table(x) if x.suffix == ".txt" else from_dir(x)
+
+
+def counts(run: dict) -> dict[str, Counter]:
+    c: dict[str, Counter] = {}
+    for (guards, _, _), outcome in run.items():
+        c.setdefault(guards, Counter())[outcome] += 1
+    return c
+
+
+def compare(run: dict, base: dict, guards: str) -> dict:
+    """Successes of both on their common episodes, and the worlds fixed / lost by `run`."""
+    common = [k for k in run if k[0] == guards and k in base]
+    won = lambda d, k: d[k] == "success"
+    return {"common": len(common), "run": sum(won(run, k) for k in common), "base": sum(won(base, k) for k in common),
+            "fixed": sorted(k[1] for k in common if won(run, k) and not won(base, k)),
+            "lost": sorted(k[1] for k in common if won(base, k) and not won(run, k))}
+
+
+def near_stats(d: Path, closer_than: float = 0.15) -> dict:
+    """Guards-off trace steps with the closest return under `closer_than` (m)."""
+    n = stops_p = stops_e = turns = agree = 0
+    sum_v = sum_ve = 0.0
+    for p in sorted(Path(d).glob("*_raw_*.trace.jsonl")):
+        for t in _jsonl(p):
+            mr, v, ve = t.get("min_range"), t.get("v"), t.get("v_expert")
+            if mr is None or v is None or ve is None or mr >= closer_than:
+                continue
+            n += 1
+            sum_v += v
+            sum_ve += ve
+            stops_p += v < 0.05
+            stops_e += ve < 0.05
+            if abs(t["w_expert"]) > 0.3:
+                turns += 1
+                agree += (t["w"] > 0) == (t["w_expert"] > 0)
+    div = lambda a, b: a / b if b else None
+    return {"steps": n, "mean_v_policy": div(sum_v, n), "mean_v_expert": div(sum_ve, n), "stops_policy": div(stops_p, n),
+            "stops_expert": div(stops_e, n), "turn_steps": turns, "turn_agreement": div(agree, turns)}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("run")
+    ap.add_argument("--against", action="append", default=[], metavar="BASE")
+    ap.add_argument("--near", type=float, default=None, metavar="M")
+    a = ap.parse_args(argv)
+    try:
+        run = load(a.run)
+        for guards, c in sorted(counts(run).items()):
+            print(f"{a.run} guards {guards}: " + ", ".join(f"{k} {v}" for k, v in sorted(c.items())) + f" of {sum(c.values())}")
+        for b in a.against:
+            base = load(b)
+            for guards in ("off", "on"):
+                r = compare(run, base, guards)
+                if r["common"]:
+                    print(f"  against {b}, guards {guards}: {r['run']} vs {r['base']} of {r['common']}; fixed {len(r['fixed'])}, lost {len(r['lost'])}")
+        if a.near is not None:
+            print(json.dumps(near_stats(Path(a.run), a.near)))
+    except OutcomeError as e:
+        raise SystemExit(f"eval_outcomes: {e}")
+
+
+if __name__ == "__main__":
+    main()

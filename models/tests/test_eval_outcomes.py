@@ -1,0 +1,55 @@
+import json
+
+import pytest
+
+from e2enav_train.eval_outcomes import OutcomeError, compare, counts, from_dir, from_table, near_stats
+
+
+def _run(tmp_path, name, outcomes):
+    """An eval folder with one episode per (guards, world): outcomes {(guards, world): outcome}."""
+    d = tmp_path / name
+    d.mkdir()
+    for (guards, world), o in outcomes.items():
+        stem = f"cnn_lstm_{'raw' if guards == 'off' else 'guarded'}_{world}"
+        (d / f"{stem}.episodes.jsonl").write_text(json.dumps({"outcome": o}) + "\n")
+    return d
+
+
+def test_fixed_and_lost_worlds_against_another_run(tmp_path):
+    a = from_dir(_run(tmp_path, "a", {("off", "w0"): "success", ("off", "w1"): "collision", ("off", "w2"): "success", ("on", "w0"): "success"}))
+    b = from_dir(_run(tmp_path, "b", {("off", "w0"): "collision", ("off", "w1"): "success", ("off", "w2"): "success"}))
+    assert counts(a)["off"] == {"success": 2, "collision": 1}
+    r = compare(a, b, "off")
+    assert (r["common"], r["run"], r["base"], r["fixed"], r["lost"]) == (3, 2, 2, ["w0"], ["w1"])
+    assert compare(a, b, "on")["common"] == 0
+
+
+def test_a_committed_table_reads_its_first_row_per_world(tmp_path):
+    p = tmp_path / "t.txt"
+    p.write_text("policy    guards world  eps success collide timeout\n"
+                 "cnn_lstm  off    w0     1   0.000   1.000   0.000\n"
+                 "cnn_lstm  on     w0     1   0.000   0.000   1.000\n"
+                 "cnn_lstm  off    family(2) 2 0.500 0.500 0.000\n"
+                 "cnn_lstm  off    w0     1   1.000   0.000   0.000\n")
+    t = from_table(p)
+    assert t == {("off", "w0", 0): "collision", ("on", "w0", 0): "timeout"}
+    with pytest.raises(OutcomeError, match="no one-episode rows"):
+        (tmp_path / "e.txt").write_text("nothing here\n")
+        from_table(tmp_path / "e.txt")
+
+
+def test_a_folder_without_episodes_is_refused_by_name(tmp_path):
+    with pytest.raises(OutcomeError, match="no \\*.episodes.jsonl"):
+        from_dir(tmp_path)
+
+
+def test_near_stats_count_only_close_guards_off_steps(tmp_path):
+    d = _run(tmp_path, "n", {("off", "w0"): "collision"})
+    steps = [{"min_range": 0.10, "v": 0.20, "w": 0.5, "v_expert": 0.0, "w_expert": 1.0},
+             {"min_range": 0.12, "v": 0.02, "w": -0.5, "v_expert": 0.0, "w_expert": 1.0},
+             {"min_range": 0.50, "v": 0.22, "w": 0.0, "v_expert": 0.22, "w_expert": 0.0}]
+    (d / "cnn_lstm_raw_w0.trace.jsonl").write_text("\n".join(json.dumps(s) for s in steps))
+    (d / "cnn_lstm_guarded_w0.trace.jsonl").write_text(json.dumps(steps[0]))
+    s = near_stats(d, 0.15)
+    assert s["steps"] == 2 and s["mean_v_policy"] == pytest.approx(0.11) and s["stops_policy"] == 0.5
+    assert s["stops_expert"] == 1.0 and s["turn_steps"] == 2 and s["turn_agreement"] == 0.5
