@@ -19,6 +19,8 @@ import re
 from collections import Counter
 from pathlib import Path
 
+from .jsonl import read_jsonl
+
 STEM = re.compile(r"^(?P<policy>cnn_lstm|cnn|expert)_(?P<guards>raw|guarded)_(?P<world>.+)$")
 
 
@@ -27,10 +29,7 @@ class OutcomeError(Exception):
 
 
 def _jsonl(p: Path) -> list[dict]:
-    try:
-        return [json.loads(line) for line in p.read_text().splitlines() if line.strip()]
-    except (OSError, json.JSONDecodeError) as e:
-        raise OutcomeError(f"{p}: cannot read it as JSON lines ({e})") from e
+    return read_jsonl(p, OutcomeError)
 
 
 def from_dir(d: Path) -> dict[tuple[str, str, int], str]:

@@ -20,16 +20,15 @@ from pathlib import Path
 
 import numpy as np
 
+from .jsonl import read_jsonl
+
 
 class RelabelError(ValueError):
     pass
 
 
 def _jsonl(p: Path) -> list[dict]:
-    try:
-        return [json.loads(line) for line in p.read_text().splitlines() if line.strip()]
-    except (OSError, json.JSONDecodeError) as e:
-        raise RelabelError(f"{p}: cannot read it as JSON lines ({e})") from e
+    return read_jsonl(p, RelabelError)
 
 
 def policy_goals(telemetry: list[dict]) -> list[tuple[int, np.ndarray, np.ndarray]]:
