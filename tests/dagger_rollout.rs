@@ -5,14 +5,14 @@
 mod common;
 use common::*;
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 /// A 10 × 5 m hall with a wall the robot must go round: the goal is 4 m away, behind it, so
 /// the route layer's subgoals (≤ 1 m ahead) differ from the goal for most of the drive.
 const HALL: &str = "name = \"hall\"\nsize = [10.0, 5.0]\ntime_limit_s = 200.0\n[[wall]]\nfrom = [0.0, 2.5]\nto = [7.0, 2.5]\n[[task]]\nstart = [1.0, 1.2, 0.0]\ngoal = [3.0, 3.8, 3.14159]\n";
 
-fn rollout(world: &Path, label_goal: &str, out: &Path, rollouts: &Path) {
+fn run_eval(world: &Path, label_goal: &str, out: &Path, rollouts: &Path) {
     let o = Command::new(workspace_bin("e2enav"))
         .args(["eval", "--config"])
         .arg(repo().join("config/runtime.toml"))
@@ -33,22 +33,23 @@ fn npy_f32(p: &Path) -> Vec<f32> {
     npyz::NpyFile::new(&bytes[..]).unwrap().into_vec().unwrap()
 }
 
-/// The one shard a one-world rollout wrote, with its meta.json.
-fn shard(rollouts: &Path) -> (std::path::PathBuf, serde_json::Value) {
-    let dirs: Vec<_> = std::fs::read_dir(rollouts).unwrap().map(|e| e.unwrap().path()).filter(|p| p.join("meta.json").is_file()).collect();
+/// One rollout episode in the hall with these labels: the eval folder, the one shard written
+/// and its meta.json.
+fn rollout(tag: &str, label_goal: &str) -> (PathBuf, PathBuf, serde_json::Value) {
+    let dir = temp_dir(tag);
+    let world = dir.join("hall.toml");
+    std::fs::write(&world, HALL).unwrap();
+    let (out, rollouts) = (dir.join("eval"), dir.join("rollouts"));
+    run_eval(&world, label_goal, &out, &rollouts);
+    let dirs: Vec<_> = std::fs::read_dir(&rollouts).unwrap().map(|e| e.unwrap().path()).filter(|p| p.join("meta.json").is_file()).collect();
     assert_eq!(dirs.len(), 1, "{dirs:?}");
     let meta = serde_json::from_str(&std::fs::read_to_string(dirs[0].join("meta.json")).unwrap()).unwrap();
-    (dirs[0].clone(), meta)
+    (out, dirs[0].clone(), meta)
 }
 
 #[test]
 fn policy_goal_labels_record_the_goal_the_policy_was_fed() {
-    let dir = temp_dir("dagger_rollout_policy");
-    let world = dir.join("hall.toml");
-    std::fs::write(&world, HALL).unwrap();
-    let (out, rollouts) = (dir.join("eval"), dir.join("rollouts"));
-    rollout(&world, "policy", &out, &rollouts);
-    let (shard, meta) = shard(&rollouts);
+    let (out, shard, meta) = rollout("dagger_rollout_policy", "policy");
     let d = &meta["dagger"];
     let frames = meta["frames"].as_u64().unwrap();
     assert_eq!(d["label_goal"], "policy", "{meta}");
@@ -84,12 +85,7 @@ fn policy_goal_labels_record_the_goal_the_policy_was_fed() {
 
 #[test]
 fn real_goal_labels_record_the_episode_goal() {
-    let dir = temp_dir("dagger_rollout_real");
-    let world = dir.join("hall.toml");
-    std::fs::write(&world, HALL).unwrap();
-    let (out, rollouts) = (dir.join("eval"), dir.join("rollouts"));
-    rollout(&world, "real", &out, &rollouts);
-    let (shard, meta) = shard(&rollouts);
+    let (_, shard, meta) = rollout("dagger_rollout_real", "real");
     assert_eq!(meta["dagger"]["label_goal"], "real", "{meta}");
     assert_eq!(meta["dagger"]["policy_goal_labels"].as_u64(), Some(0), "{meta}");
     // The first frame's goal input: the task's goal from its start pose, (2, 2.6) m and π turned.
