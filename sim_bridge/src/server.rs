@@ -93,7 +93,7 @@ pub enum LabelGoal {
     Real,
     /// The goal the runtime fed its policy on that step (`<ns>/policy_goal`: the route layer's
     /// subgoal), so the label and the recorded goal input agree with what the network saw.
-    /// Where that step has no policy goal, or no path at the expert's clearance leads to it,
+    /// Where that step has no (finite) policy goal, or no path at the expert's clearance leads to it,
     /// the step is labelled toward the real goal (both counted in `meta.json`).
     Policy,
 }
@@ -271,7 +271,8 @@ pub fn serve(sim: &mut Sim, cfg: &ServeConfig, stop: &AtomicBool) -> Result<Vec<
                 (Some(rec), Some(d), Some(rng), Some(e)) => {
                     let (e, goal_input) = match d.label_goal {
                         LabelGoal::Real => (e, None),
-                        LabelGoal::Policy => match wire::receive_latest(&ports.policy_goal)?.filter(|g| g.scan_seq == seq) {
+                        // A goal for another scan, or a non-finite one (a foreign publisher), is no goal.
+                        LabelGoal::Policy => match wire::receive_latest(&ports.policy_goal)?.filter(|g| g.scan_seq == seq && [g.x, g.y, g.theta].iter().all(|v| v.is_finite())) {
                             None => {
                                 rec.fallback_no_policy_goal += 1;
                                 (e, None)
