@@ -21,6 +21,13 @@ pub fn goal_in_robot_frame(robot: (f64, f64, f64), goal: (f64, f64, f64)) -> [f6
     [c * dx + s * dy, -s * dx + c * dy, wrap_angle(goal.2 - robot.2)]
 }
 
+/// The inverse: a pose given relative to the robot (x forward, y left, θ relative yaw) in the
+/// frame the robot pose is in, θ wrapped to (−π, π]. Composing poses is this too.
+pub fn goal_from_robot_frame(robot: (f64, f64, f64), rel: (f64, f64, f64)) -> [f64; 3] {
+    let (s, c) = robot.2.sin_cos();
+    [robot.0 + c * rel.0 - s * rel.1, robot.1 + s * rel.0 + c * rel.1, wrap_angle(robot.2 + rel.2)]
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -64,6 +71,10 @@ mod tests {
             prop_assert!(d < 1e-9 || (TAU - d) < 1e-9, "θ {} vs {}", g[2], gt - rt);
             // Distance is preserved.
             prop_assert!((g[0].hypot(g[1]) - (gx - rx).hypot(gy - ry)).abs() < 1e-9);
+            // And back: the inverse gives the goal again (yaw modulo 2π).
+            let b = goal_from_robot_frame((rx, ry, rt), (g[0], g[1], g[2]));
+            prop_assert!((b[0] - gx).abs() < 1e-9 && (b[1] - gy).abs() < 1e-9, "{b:?}");
+            prop_assert!(wrap_angle(b[2] - gt).abs() < 1e-9 && b[2] > -PI && b[2] <= PI);
         }
     }
 }

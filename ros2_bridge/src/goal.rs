@@ -6,7 +6,7 @@
 //! message naming it. Only the direct `map → odom` edge is read (what AMCL, slam_toolbox and
 //! cartographer publish), not a chain of transforms.
 
-use e2enav_msgs::frames::wrap_angle;
+use e2enav_msgs::frames::{goal_from_robot_frame, wrap_angle};
 
 use crate::msg::{PoseStamped, TfMessage};
 
@@ -21,8 +21,8 @@ pub struct Pose2 {
 impl Pose2 {
     /// `self ∘ p`: `p` given in the frame `self` describes.
     pub fn compose(&self, p: &Pose2) -> Pose2 {
-        let (s, c) = self.theta.sin_cos();
-        Pose2 { x: self.x + c * p.x - s * p.y, y: self.y + s * p.x + c * p.y, theta: wrap_angle(self.theta + p.theta) }
+        let [x, y, theta] = goal_from_robot_frame((self.x, self.y, self.theta), (p.x, p.y, p.theta));
+        Pose2 { x, y, theta }
     }
 
     pub fn inverse(&self) -> Pose2 {

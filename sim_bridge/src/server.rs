@@ -278,7 +278,9 @@ pub fn serve(sim: &mut Sim, cfg: &ServeConfig, stop: &AtomicBool) -> Result<Vec<
                                 (e, None)
                             }
                             Some(g) => {
-                                let world = goal_in_world_frame(&obs.state, &g);
+                                // The runtime's relative goal (robot frame at this step's pose) in the world frame.
+                                let [wx, wy, wt] = e2enav_msgs::frames::goal_from_robot_frame((obs.state.x, obs.state.y, obs.state.theta), (g.x, g.y, g.theta));
+                                let world = (wx, wy, wt);
                                 match policy_goal_expert.command(&sim.grid, &sim.state, world, crate::expert::DwaParams::default()) {
                                     Some(c) => {
                                         rec.policy_goal_labels += 1;
@@ -367,12 +369,6 @@ fn write_dagger(rec: &DaggerRecording, d: &DaggerConfig, sim: &Sim, reports: &[E
     let text = serde_json::to_string_pretty(&meta).map_err(|e| ServeError::Meta { path: path.clone(), message: e.to_string() })?;
     std::fs::write(&path, text).map_err(|e| ServeError::Meta { path: path.clone(), message: e.to_string() })?;
     Ok(())
-}
-
-/// A relative goal of the runtime (robot frame at the step's pose) in the world frame.
-fn goal_in_world_frame(pose: &crate::robot::RobotState, g: &PolicyGoal) -> (f64, f64, f64) {
-    let (s, c) = pose.theta.sin_cos();
-    (pose.x + c * g.x - s * g.y, pose.y + s * g.x + c * g.y, crate::geometry::wrap_angle(pose.theta + g.theta))
 }
 
 fn publish_observation(ports: &Ports, obs: &Observation, seq: u64, stamp_ns: u64) -> Result<(), WireError> {
