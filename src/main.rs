@@ -225,7 +225,8 @@ struct EvalArgs {
     dagger_out: Option<PathBuf>,
     /// … labelled toward the episode's goal (`real`) or toward the goal the runtime fed its
     /// policy on each step (`policy`: the route layer's subgoal; also written as the goal input).
-    #[arg(long, value_enum, default_value_t = e2enav::tools::eval::LabelGoal::Real, requires = "dagger_beta")]
+    /// [possible values: real, policy]
+    #[arg(long, default_value_t = e2enav::tools::eval::LabelGoal::Real, requires = "dagger_beta")]
     dagger_label_goal: e2enav::tools::eval::LabelGoal,
     /// Random episodes (the task options' goal draws) even in worlds with fixed `[[task]]`s.
     #[arg(long)]

@@ -24,6 +24,48 @@ pub fn read_json_lines<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<Vec<
         .collect()
 }
 
+/// The goal a DAgger label steers to: `sim_bridge serve --dagger-label-goal` (which `e2enav
+/// eval --dagger-label-goal` passes through) and `label_goal` in a rollout's `meta.json`. One
+/// definition, as the command line between the two processes is part of their contract.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LabelGoal {
+    /// The episode's goal, as the simulator gave it.
+    #[default]
+    Real,
+    /// The goal the runtime fed its policy on that step (`<ns>/policy_goal`: the route layer's
+    /// subgoal), so the label and the recorded goal input agree with what the network saw.
+    /// Where that step has no (finite) policy goal, or no path at the expert's clearance leads to it,
+    /// the step is labelled toward the real goal (both counted in `meta.json`).
+    Policy,
+}
+
+impl LabelGoal {
+    pub const ALL: [LabelGoal; 2] = [LabelGoal::Real, LabelGoal::Policy];
+
+    /// The command-line (and `meta.json`) spelling.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            LabelGoal::Real => "real",
+            LabelGoal::Policy => "policy",
+        }
+    }
+}
+
+impl std::fmt::Display for LabelGoal {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl std::str::FromStr for LabelGoal {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        Self::ALL.into_iter().find(|g| g.as_str() == s).ok_or_else(|| format!("label goal {s:?}: expected `real` or `policy`"))
+    }
+}
+
 /// One episode as `sim_bridge` reports it (a line of `serve --report`).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct EpisodeReport {
@@ -154,6 +196,16 @@ pub fn summarize(reports: &[EpisodeReport]) -> Summary {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn label_goal_spellings_round_trip_on_the_command_line_and_in_json() {
+        for g in super::LabelGoal::ALL {
+            assert_eq!(g.as_str().parse::<super::LabelGoal>(), Ok(g));
+            assert_eq!(serde_json::to_string(&g).unwrap(), format!("\"{}\"", g.as_str()));
+        }
+        let e = "Policy".parse::<super::LabelGoal>().unwrap_err();
+        assert!(e.contains("\"Policy\"") && e.contains("`real` or `policy`"), "{e}");
+    }
+
     use super::*;
 
     #[test]

@@ -161,8 +161,8 @@ enum Cmd {
         dagger_episode_base: i32,
         /// … labels toward this goal: `real`, the episode's; `policy`, the one the runtime fed its
         /// policy on that step (`<ns>/policy_goal`, the route layer's subgoal), also written as
-        /// the frame's goal input.
-        #[arg(long, value_enum, default_value_t = sim_bridge::server::LabelGoal::Real, requires = "dagger_out")]
+        /// the frame's goal input. [possible values: real, policy]
+        #[arg(long, default_value_t = sim_bridge::server::LabelGoal::Real, requires = "dagger_out")]
         dagger_label_goal: sim_bridge::server::LabelGoal,
         #[command(flatten)]
         sim: SimArgs,

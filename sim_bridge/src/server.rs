@@ -12,6 +12,7 @@ use std::io::Write;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+pub use e2enav_msgs::files::LabelGoal;
 use e2enav_msgs::wire::{self, CommandStatus, EpisodeState, Goal, LaserScan, Odometry, PolicyGoal, SimStatus, VelocityCommand, WireError};
 
 use rand::{Rng, SeedableRng};
@@ -81,21 +82,6 @@ pub struct DaggerConfig {
     pub episode_base: i32,
     /// Which goal the expert's labels (and the recorded goal input) are toward.
     pub label_goal: LabelGoal,
-}
-
-/// The goal a DAgger label steers to.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum, serde::Serialize)]
-#[value(rename_all = "snake_case")]
-#[serde(rename_all = "snake_case")]
-pub enum LabelGoal {
-    /// The episode's goal, as the simulator gave it.
-    #[default]
-    Real,
-    /// The goal the runtime fed its policy on that step (`<ns>/policy_goal`: the route layer's
-    /// subgoal), so the label and the recorded goal input agree with what the network saw.
-    /// Where that step has no (finite) policy goal, or no path at the expert's clearance leads to it,
-    /// the step is labelled toward the real goal (both counted in `meta.json`).
-    Policy,
 }
 
 /// What a DAgger rollout recorded.

@@ -11,7 +11,7 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-pub use e2enav_msgs::files::{EpisodeReport, TraceStep};
+pub use e2enav_msgs::files::{EpisodeReport, LabelGoal, TraceStep};
 use e2enav_msgs::files::read_json_lines;
 
 use crate::tools::process::{sibling_binary, ProcessError, Reaped, StderrTail};
@@ -408,16 +408,6 @@ pub struct DaggerOptions {
     pub label_goal: LabelGoal,
 }
 
-/// The goal DAgger labels steer to (`sim_bridge serve --dagger-label-goal`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-#[value(rename_all = "snake_case")]
-pub enum LabelGoal {
-    /// The episode's goal.
-    Real,
-    /// The goal the runtime fed its policy on that step (the route layer's subgoal).
-    Policy,
-}
-
 impl TaskOptions {
     fn args(&self, shard: &str, seed: u64) -> Vec<String> {
         let mut a = Vec::new();
@@ -432,9 +422,7 @@ impl TaskOptions {
         if let Some(d) = &self.dagger {
             a.extend(["--dagger-beta".to_string(), d.beta.to_string(), "--dagger-seed".to_string(), seed.to_string(), "--dagger-out".to_string()]);
             a.push(d.dir.join(shard).to_string_lossy().into_owned());
-            if d.label_goal == LabelGoal::Policy {
-                a.extend(["--dagger-label-goal".to_string(), "policy".to_string()]);
-            }
+            a.extend(["--dagger-label-goal".to_string(), d.label_goal.as_str().to_string()]);
         }
         a
     }
