@@ -8,6 +8,8 @@ flatten 22*256 = 5632.
 """
 from __future__ import annotations
 
+import math
+
 import torch
 import torch.nn as nn
 
@@ -78,23 +80,119 @@ class FeatureExtractor(nn.Module):
         return torch.cat([self.lidar_fc(self.trunk(lidar)), self.goal(goal)], dim=1)
 
 
+# Smallest log-σ of a mixture component, in normalised units (σ ≥ 0.02 of a standard deviation):
+# the expert's labels are near-deterministic, and an unbounded σ → 0 makes the likelihood blow up.
+LOG_SIGMA_MIN = math.log(0.02)
+LOG_SIGMA_MAX = math.log(4.0)
+MODE_SPREAD = 1.0  # initial spread of a mixture's omega means (normalised units): see MixtureOut
+
+
+class MixtureOut(nn.Module):
+    """An output that can hold several modes: K diagonal Gaussians over the normalised (v, omega),
+    with mixing weights, from the same dense layers as the plain output. A mean-squared-error fit
+    answers "stop and turn hard left" / "stop and turn hard right" with their average — drive on,
+    straight — while a mixture keeps both; the command is the most probable component's mean, so
+    the policy commits to one. Trained by negative log-likelihood (``nll``).
+
+    The dense output holds [K logits | K means of v | K means of omega | K log-σ v | K log-σ omega]
+    (slices only, no reshape: the exported graph stays a plain chain of elementwise ops)."""
+
+    def __init__(self, modes: int, hidden_in: int, dropout: float):
+        super().__init__()
+        if modes < 2:
+            raise ValueError(f"MixtureOut: modes = {modes}, expected at least 2")
+        self.modes = modes
+        self.mlp = nn.Sequential(nn.Dropout(dropout), nn.Linear(hidden_in, 128), _act("leaky_relu"),
+                                 nn.Linear(128, 5 * modes))
+        self._spread_omega_means()
+
+    @torch.no_grad()
+    def _spread_omega_means(self, spread: float = MODE_SPREAD):
+        """Offset the components' omega means symmetrically (−spread/2 … +spread/2, normalised
+        units): components that start at one mean sit on a saddle of the likelihood and part only
+        slowly; apart they take the turns' sides at once. Symmetric, so their average is unmoved."""
+        k = self.modes
+        last = self.mlp[3]
+        last.bias[2 * k:3 * k] += torch.linspace(-spread / 2, spread / 2, k)
+
+    def params(self, z: torch.Tensor):
+        """(logits [...,K], mean v [...,K], mean omega [...,K], log-σ v [...,K], log-σ omega [...,K])."""
+        y, k = self.mlp(z), self.modes
+        ls = y[..., 3 * k:].clamp(LOG_SIGMA_MIN, LOG_SIGMA_MAX)
+        return y[..., :k], y[..., k:2 * k], y[..., 2 * k:3 * k], ls[..., :k], ls[..., k:]
+
+    def forward(self, z: torch.Tensor) -> torch.Tensor:  # [...,in] -> [...,2]: the top component's mean
+        logits, mv, mw, _, _ = self.params(z)
+        top = (logits == logits.amax(dim=-1, keepdim=True)).to(mv.dtype)  # ONNX Equal + ReduceMax
+        top = top / top.sum(dim=-1, keepdim=True)  # a tie (never seen in float) averages the tied means
+        return torch.stack([(top * mv).sum(-1), (top * mw).sum(-1)], dim=-1)
+
+    def nll(self, z: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        """Negative log-likelihood of target [...,2] under the mixture, per sample [...]."""
+        logits, mv, mw, lsv, lsw = self.params(z)
+        dv = (target[..., :1] - mv) * torch.exp(-lsv)
+        dw = (target[..., 1:] - mw) * torch.exp(-lsw)
+        comp = -0.5 * (dv * dv + dw * dw) - lsv - lsw - math.log(2 * math.pi)
+        return -torch.logsumexp(torch.log_softmax(logits, dim=-1) + comp, dim=-1)
+
+    @torch.no_grad()
+    def init_from_plain(self, plain: nn.Sequential, seed: int = 0, jitter: float = 0.05):
+        """Start from a trained plain output (Dropout, Linear(in,128), LeakyReLU, Linear(128,2)):
+        the same hidden layer; every component's mean = the plain output, its omega offset by the
+        symmetric spread and its weights tilted a little at random (so the components can part);
+        equal mixing weights (the deployed command, their tie, is then the plain output exactly);
+        σ = 0.5."""
+        self.mlp[1].load_state_dict(plain[1].state_dict())
+        last, src, k = self.mlp[3], plain[3], self.modes
+        g = torch.Generator().manual_seed(seed)
+        last.weight.zero_()
+        last.bias.zero_()
+        for j, row in ((1, 0), (2, 1)):  # means of v, of omega
+            scale = jitter * src.weight[row].abs().mean()
+            for c in range(k):
+                last.weight[j * k + c] = src.weight[row] + scale * torch.randn(src.weight.shape[1], generator=g)
+                last.bias[j * k + c] = src.bias[row]
+        last.bias[3 * k:] = math.log(0.5)
+        self._spread_omega_means()
+
+
 class SteeringHead(nn.Module):
     """Thesis ch. 3.3.2: one bidirectional LSTM layer over the 8-frame feature sequence, dense layers
-    to (v, omega) at every time step. Output [B,T,2]; deployment uses step T-1."""
+    to (v, omega) at every time step. Output [B,T,2]; deployment uses step T-1. ``modes`` > 1: the
+    dense layers end in a :class:`MixtureOut` (the output is its top component's mean)."""
 
-    def __init__(self, hidden: int = 256, dropout: float = 0.3):
+    def __init__(self, hidden: int = 256, dropout: float = 0.3, modes: int = 1):
         super().__init__()
         self.hidden = hidden
+        self.modes = modes
         self.lstm = nn.LSTM(FEATURE_SIZE, hidden, num_layers=1, batch_first=True, bidirectional=True)
-        self.out = nn.Sequential(nn.Dropout(dropout), nn.Linear(2 * hidden, 128), _act("leaky_relu"),
-                                 nn.Linear(128, 2))
+        if modes > 1:
+            self.out = MixtureOut(modes, 2 * hidden, dropout)
+        else:
+            self.out = nn.Sequential(nn.Dropout(dropout), nn.Linear(2 * hidden, 128), _act("leaky_relu"),
+                                     nn.Linear(128, 2))
+
+    def hidden_all(self, feats: torch.Tensor) -> torch.Tensor:  # [B,T,512] -> [B,T,2H]
+        y, _ = self.lstm(feats)
+        return y
 
     def forward(self, feats: torch.Tensor) -> torch.Tensor:  # [B,T,512] -> [B,T,2]
-        y, _ = self.lstm(feats)
-        return self.out(y)
+        return self.out(self.hidden_all(feats))
 
     def forward_last(self, feats: torch.Tensor) -> torch.Tensor:  # [B,T,512] -> [B,2]
-        """``forward(feats)[:, -1]`` with this head's own parameters (so it trains them), computed as
+        """``forward(feats)[:, -1]``, computed as the deployed head does (``hidden_last``)."""
+        return self.out(self.hidden_last(feats))
+
+    def loss_elements(self, feats: torch.Tensor, target: torch.Tensor, last: bool) -> torch.Tensor:
+        """The training loss per element: squared error [...,2] (plain output) or the mixture's
+        negative log-likelihood [...,1]; of the last step ([B,..]) or of every step ([B,T,..])."""
+        z = self.hidden_last(feats) if last else self.hidden_all(feats)
+        if self.modes > 1:
+            return self.out.nll(z.float(), target).unsqueeze(-1)
+        return (self.out(z).float() - target) ** 2
+
+    def hidden_last(self, feats: torch.Tensor) -> torch.Tensor:  # [B,T,512] -> [B,2H]
+        """``hidden_all(feats)[:, -1]`` with this head's own parameters (so it trains them), computed as
         the deployed head does (``DeployHead``): the forward direction over all T steps, the
         backward direction's single step on the last frame from a zero state. About half the work
         of the full bidirectional pass, for a loss on the last step only."""
@@ -110,16 +208,17 @@ class SteeringHead(nn.Module):
         g = feats[:, -1] @ lstm.weight_ih_l0_reverse.T + (lstm.bias_ih_l0_reverse + lstm.bias_hh_l0_reverse)
         i, _, gg, o = g.split(h, dim=1)
         hb = torch.sigmoid(o) * torch.tanh(torch.sigmoid(i) * torch.tanh(gg))
-        return self.out(torch.cat([hf, hb], dim=1))
+        return torch.cat([hf, hb], dim=1)
 
 
 class CNNLSTM(nn.Module):
     kind = "cnn_lstm"
 
-    def __init__(self, hidden: int = 256, extractor_dropout: float = 0.2, head_dropout: float = 0.3):
+    def __init__(self, hidden: int = 256, extractor_dropout: float = 0.2, head_dropout: float = 0.3,
+                 head_modes: int = 1):
         super().__init__()
         self.extractor = FeatureExtractor(extractor_dropout)
-        self.head = SteeringHead(hidden, head_dropout)
+        self.head = SteeringHead(hidden, head_dropout, head_modes)
 
     def forward(self, lidar_seq: torch.Tensor, goal_seq: torch.Tensor) -> torch.Tensor:
         """Convenience full forward: lidar_seq [B,T,360], goal_seq [B,T,3] -> [B,T,2]."""
@@ -151,8 +250,12 @@ class DeployHead(nn.Module):
         with torch.no_grad():
             self.bw_cell.weight.copy_(src.weight_ih_l0_reverse)
             self.bw_cell.bias.copy_(src.bias_ih_l0_reverse + src.bias_hh_l0_reverse)
-        # only the Linear/activation part of the output MLP (dropout is identity in eval)
-        self.out = nn.Sequential(*[m for m in head.out if not isinstance(m, nn.Dropout)])
+        # only the Linear/activation part of the output MLP (dropout is identity in eval); a
+        # mixture output as it is (its dropout, identity in eval, is not exported)
+        if isinstance(head.out, MixtureOut):
+            self.out = head.out
+        else:
+            self.out = nn.Sequential(*[m for m in head.out if not isinstance(m, nn.Dropout)])
 
     def forward(self, feats: torch.Tensor) -> torch.Tensor:
         y, _ = self.fw(feats)
@@ -218,7 +321,7 @@ def build_model(config: dict) -> nn.Module:
         return CNN(config.get("conv_dropout", 0.1), config.get("dense_dropout", 0.3))
     if kind == "cnn_lstm":
         return CNNLSTM(config.get("hidden", 256), config.get("extractor_dropout", 0.2),
-                       config.get("head_dropout", 0.3))
+                       config.get("head_dropout", 0.3), config.get("head_modes", 1))
     raise ValueError(f"unknown model kind {kind!r}")
 
 

@@ -92,9 +92,15 @@ def import_model(json_path) -> tuple[torch.nn.Module, dict, dict]:
         new["head.lstm.bias_ih_l0_reverse"] = torch.from_numpy(hd["bw_cell.bias"].copy())
         new["head.lstm.bias_hh_l0_reverse"] = torch.zeros(4 * h)
         new["head.lstm.weight_hh_l0_reverse"] = torch.zeros(4 * h, h)  # not exported: see module doc
-        # DeployHead.out drops the Dropout: out.0 / out.2 are head.out.1 / head.out.3
-        for src, dst in (("out.0", "head.out.1"), ("out.2", "head.out.3")):
+        # DeployHead.out drops the Dropout: out.0 / out.2 are head.out.1 / head.out.3; a mixture
+        # output (nets.MixtureOut) is exported as it is: out.mlp.1 / out.mlp.3
+        pairs = ((("out.mlp.1", "head.out.mlp.1"), ("out.mlp.3", "head.out.mlp.3")) if model.head.modes > 1
+                 else (("out.0", "head.out.1"), ("out.2", "head.out.3")))
+        for src, dst in pairs:
             for p in ("weight", "bias"):
+                if f"{src}.{p}" not in hd:
+                    raise ValueError(f"{hp}: no initializer {src}.{p!s} (a head of {model.head.modes} mode(s), "
+                                     f"as {jp} says in training.model_config)")
                 new[f"{dst}.{p}"] = torch.from_numpy(hd[f"{src}.{p}"].copy())
     else:
         raise ValueError(f"{jp}: field 'kind' is {kind!r}, expected 'cnn' or 'cnn_lstm'")

@@ -95,6 +95,11 @@ def parse_args(argv=None):
                     help="with --freeze-extractor: an earlier run's folder whose cached features are of the same "
                          "extractor and of a prefix of these frames (a DAgger aggregate grows at its end); that "
                          "prefix is reused (spot-checked against a fresh pass), the rest computed")
+    ap.add_argument("--head-modes", type=int, default=1, metavar="K",
+                    help="CNN-LSTM: K > 1 ends the head in a K-component Gaussian mixture over (v, omega) "
+                         "(nets.MixtureOut), trained by negative log-likelihood, the command its most probable "
+                         "component's mean; eval1's NLL picks the best epoch. From a plain --init-from model the "
+                         "components start at its output (MixtureOut.init_from_plain). 1 = the thesis's output")
     ap.add_argument("--no-progress", action="store_true", help="no tqdm bar (log files)")
     ap.add_argument("--stop-after-batches", type=int, default=None, help=argparse.SUPPRESS)  # tests: simulated kill
     a = ap.parse_args(argv)
@@ -108,6 +113,8 @@ def parse_args(argv=None):
         ap.error(f"--close-range: expected a positive distance in metres, got {a.close_range}")
     if not (0.0 <= a.mirror <= 1.0):
         ap.error(f"--mirror: expected a probability in [0, 1], got {a.mirror}")
+    if a.head_modes < 1 or (a.head_modes > 1 and a.model != "cnn_lstm"):
+        ap.error(f"--head-modes: expected 1, or more for the CNN-LSTM only, got {a.head_modes} with --model {a.model}")
     if a.mirror > 0 and a.freeze_extractor:
         ap.error("--mirror with --freeze-extractor: the cached features are of the unmirrored scans")
     return a
@@ -180,12 +187,16 @@ class Trainer:
         self.config = default_config(a.model)
         if a.model == "cnn_lstm":
             self.config["hidden"] = a.hidden
+            if a.head_modes > 1:
+                self.config["head_modes"] = a.head_modes
             self.chunks = make_chunks(self.train.episode_bounds(), a.chunk)
         self.model = build_model(self.config).to(self.dev)
         if self.init_model is not None:
-            self.model.load_state_dict(self.init_model.state_dict())
+            self._load_init()
         if a.freeze_extractor and a.model != "cnn_lstm":
             raise SystemExit("--freeze-extractor: only the CNN-LSTM has a separate extractor")
+        if a.head_modes > 1 and not a.freeze_extractor:
+            raise SystemExit("--head-modes > 1 needs --freeze-extractor (the mixture head is trained alone, on cached features)")
         if a.freeze_extractor and self.init_model is None:
             raise SystemExit("--freeze-extractor needs --init-from (a trained extractor to keep)")
         self.feat = self.vfeat = None
@@ -201,6 +212,29 @@ class Trainer:
         self.state = {"epoch": 0, "batch": 0, "sum_loss": 0.0, "n_batches": 0, "best_val": math.inf,
                       "best_epoch": -1, "bad_epochs": 0, "history": [], "wall_time_s": 0.0,
                       "epoch_wall_s": 0.0, "done": False}
+
+    def _load_init(self):
+        """--init-from's weights; a plain model's output into a mixture head's components."""
+        src, modes = self.init_model, self.a.head_modes
+        src_modes = getattr(getattr(src, "head", None), "modes", 1)
+        if src_modes == modes:
+            self.model.load_state_dict(src.state_dict())
+            return
+        if src_modes != 1:
+            raise SystemExit(f"--init-from {self.a.init_from}: a head of {src_modes} modes, but --head-modes {modes}")
+        sd = {k: v for k, v in src.state_dict().items() if not k.startswith("head.out.")}
+        missing, unexpected = self.model.load_state_dict(sd, strict=False)
+        if unexpected or any(not k.startswith("head.out.") for k in missing):
+            raise SystemExit(f"--init-from {self.a.init_from}: weights do not fit (missing {missing}, unexpected {unexpected})")
+        self.model.head.out.init_from_plain(src.head.out, seed=self.a.seed)
+
+    def _mixture(self) -> bool:
+        return self.config.get("head_modes", 1) > 1
+
+    def _select_key(self) -> str:
+        """What picks the best epoch and drives the schedule: eval1's deployment MSE, or for a
+        mixture head its training objective (the NLL; its MSE is reported beside)."""
+        return "val_nll" if self._mixture() else "val_loss"
 
     # ------------------------------------------------------------------ frozen extractor
     def _trainable(self):
@@ -283,16 +317,12 @@ class Trainer:
             wf = wf.copy()
             wf[drop] = wf[drop, -1:]
         wf = torch.from_numpy(wf).to(self.dev)
+        last = self.a.loss_steps == "last"  # the deployed output only: the head's cheaper last-step pass
         with self._autocast():
-            if self.a.loss_steps == "last":  # the deployed output only: the head's cheaper last-step pass
-                pred = self.model.head.forward_last(self.feat[wf])  # [B,2]
-            else:
-                pred = self.model.head(self.feat[wf])  # [B,8,2]
-        if self.a.loss_steps == "last":
-            se = (pred.float() - self.tgt[wf[:, -1]]) ** 2
-            return (se * self.w[wf[:, -1], None]).mean()
-        se = (pred.float() - self.tgt[wf]) ** 2
-        return (se * self.w[wf][..., None]).mean()
+            el = self.model.head.loss_elements(self.feat[wf], self.tgt[wf[:, -1]] if last else self.tgt[wf], last)
+        if last:
+            return (el.float() * self.w[wf[:, -1], None]).mean()
+        return (el.float() * self.w[wf][..., None]).mean()
 
     def _validate_frozen(self):
         self.model.eval()
@@ -303,6 +333,22 @@ class Trainer:
                 w = torch.from_numpy(self.vwin_all[i:i + 4096]).to(self.dev)
                 steps[i:i + 4096] = self.model.head(self.vfeat[w]).float().cpu().numpy()
         return steps[:, -1], steps
+
+    def _val_nll(self) -> float:
+        """Mixture head: eval1's mean negative log-likelihood of the deployed (last) step."""
+        self.model.eval()
+        tgt = torch.from_numpy(self.pval.target).to(self.dev)
+        total, n = 0.0, 0
+        with torch.no_grad():
+            for i in range(0, len(self.vwin_all), 4096):
+                w = torch.from_numpy(self.vwin_all[i:i + 4096]).to(self.dev)
+                feats = self.vfeat[w] if self.vfeat is not None else None
+                if feats is None:
+                    raise SystemExit("--head-modes > 1 needs --freeze-extractor (eval1's NLL is computed on cached features)")
+                el = self.model.head.loss_elements(feats, tgt[w[:, -1]], last=True)
+                total += float(el.sum())
+                n += el.shape[0]
+        return total / max(n, 1)
 
     # ------------------------------------------------------------------ checkpoints
     def _ckpt(self, full: bool) -> dict:
@@ -324,7 +370,7 @@ class Trainer:
             return
         ck = torch.load(p, map_location="cpu", weights_only=False)
         old = ck.get("args", {})
-        for k in ("model", "batch", "chunk", "seed", "max_frames", "balance", "near_weight", "startup_weight", "close_weight", "close_range", "mirror", "lr", "weight_decay", "hidden"):
+        for k in ("model", "batch", "chunk", "seed", "max_frames", "balance", "near_weight", "startup_weight", "close_weight", "close_range", "mirror", "lr", "weight_decay", "hidden", "head_modes"):
             if k in old and old[k] != getattr(self.a, k):
                 print(f"warning: --resume with {k}={getattr(self.a, k)!r}, the run used {old[k]!r}", flush=True)
         self.config = ck["config"]
@@ -354,7 +400,8 @@ class Trainer:
                 "device": str(self.dev), "model_config": self.config,
                 "init_from": repo_relative(self.a.init_from) if self.a.init_from else None, "init_val": self.state.get("init_val"),
                 "extra_train": [repo_relative(d) for d in self.a.extra_train], "loss_steps": self.a.loss_steps, "history_dropout": self.a.history_dropout,
-                "freeze_extractor": self.a.freeze_extractor,
+                "freeze_extractor": self.a.freeze_extractor, "head_modes": self.a.head_modes,
+                "best_on": self._select_key(),
                 "train_parts": self.train.meta.get("parts")}
 
     # ------------------------------------------------------------------ steps
@@ -420,6 +467,8 @@ class Trainer:
                 # between the overlapping windows of a chunk
                 lid, goal = self.mirror.lidar(lid), self.mirror.goals(goal)
                 tgt = self.mirror.cmds(tgt)
+            if self._mixture():
+                raise SystemExit("--head-modes > 1 needs --freeze-extractor (the head alone, on cached features)")
             with self._autocast():
                 f = self.model.extractor(lid, goal)
                 pred = self.model.head(f[torch.from_numpy(win).to(self.dev)])  # [T,8,2]
@@ -446,6 +495,8 @@ class Trainer:
             wf = all_windows(bounds, SEQ_LEN)
             extra = {"val_loss_all_steps": float(((steps - self.pval.target[wf]) ** 2).mean())}
         se = (pred - self.pval.target) ** 2
+        if self._mixture():
+            extra["val_nll"] = self._val_nll()
         return {"val_loss": float(se.mean()), "val_mse_v": float(se[:, 0].mean()),
                 "val_mse_w": float(se[:, 1].mean()), **extra}
 
@@ -503,10 +554,11 @@ class Trainer:
                    "val_wall_s": now - t_val, "s_per_batch": (st["epoch_wall_s"] - (now - t_val)) / max(nb, 1),
                    "wall_time_s": st["wall_time_s"]}
             st["history"].append(rec)
-            self.sched.step(val["val_loss"])
-            improved = val["val_loss"] < st["best_val"]
+            key = self._select_key()
+            self.sched.step(val[key])
+            improved = val[key] < st["best_val"]
             if improved:
-                st["best_val"], st["best_epoch"], st["bad_epochs"] = val["val_loss"], ep + 1, 0
+                st["best_val"], st["best_epoch"], st["bad_epochs"] = val[key], ep + 1, 0
             else:
                 st["bad_epochs"] += 1
             st.update(epoch=ep + 1, batch=0, sum_loss=0.0, n_batches=0, epoch_wall_s=0.0)
@@ -518,9 +570,10 @@ class Trainer:
             self._save("last.pt", True)
             last_ck = time.time()
             self.write_logs()
+            nll_txt = f"nll {val['val_nll']:.4f} " if "val_nll" in val else ""
             print(f"epoch {ep + 1}: train {rec['train_loss']:.4f} val {val['val_loss']:.4f} "
                   f"(v {val['val_mse_v']:.4f}, w {val['val_mse_w']:.4f}) lr {rec['lr']:.2e} "
-                  f"{rec['epoch_wall_s']:.1f}s ({rec['s_per_batch']:.3f} s/batch){' *best*' if improved else ''}",
+                  f"{nll_txt}{rec['epoch_wall_s']:.1f}s ({rec['s_per_batch']:.3f} s/batch){' *best*' if improved else ''}",
                   flush=True)
         self.finish()
 
