@@ -130,3 +130,15 @@ def test_mixture_head_refusals(tmp_path, synth_root, exported):
         train.main(["--model", "cnn_lstm", "--data", str(synth_root), "--epochs", "1", "--batch", "16", "--chunk", "8",
                     "--no-progress", "--init-from", str(exported / "cnn_lstm.json"), "--loss-steps", "last",
                     "--head-modes", "2", "--out", str(tmp_path / "nf")])
+
+
+def test_linear_probe_separates_what_is_separable_and_not_noise():
+    from e2enav_train.close_probe import linear_probe
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(800, 20)).astype(np.float32)
+    groups = np.repeat(np.arange(80), 10)
+    y = (x[:, 3] + 0.1 * rng.normal(size=800) > 0.5).astype(np.float32)
+    r = linear_probe(x, y, groups)
+    assert r["balanced_accuracy"] > 0.9 and r["held_out_frames"] == 200  # whole groups held out
+    noise = rng.integers(0, 2, 800).astype(np.float32)
+    assert abs(linear_probe(x, noise, groups)["balanced_accuracy"] - 0.5) < 0.1
