@@ -171,6 +171,7 @@ impl Controller {
                 Progress::Stalled { .. } => {
                     self.stalls += 1;
                     self.policy.reset();
+                    self.policy.hand_over(self.recovery_cfg.fallback_ticks);
                     self.shim.reset();
                     self.backup.start(&self.recovery_cfg, now_ns, (odom.x, odom.y));
                     if let Some((route, _)) = self.route.as_mut() {
@@ -324,14 +325,18 @@ mod tests {
     use std::cell::Cell;
     use std::rc::Rc;
 
-    /// Drives forward and counts its resets: the tick's sequencing, not a model, is under test.
-    struct Forward(Rc<Cell<u32>>);
+    /// Drives forward and counts its resets (and the ticks handed over to a fallback): the
+    /// tick's sequencing, not a model, is under test.
+    struct Forward(Rc<Cell<u32>>, Rc<Cell<u32>>);
     impl Policy for Forward {
         fn name(&self) -> &'static str {
             "forward"
         }
         fn reset(&mut self) {
             self.0.set(self.0.get() + 1);
+        }
+        fn hand_over(&mut self, ticks: u32) {
+            self.1.set(self.1.get() + ticks);
         }
         fn prepare(&mut self, _: &[f32; BEAMS], _: [f64; 3]) {}
         fn infer(&mut self) -> Result<PolicyOutput, InferenceError> {
@@ -344,7 +349,7 @@ mod tests {
     /// A controller on [`Forward`] (counting into `resets`), the default guards, 1 s stale bound.
     fn forward_controller(resets: &Rc<Cell<u32>>, progress: ProgressConfig) -> Controller {
         let geometry = ScanGeometry { angle_min: 0.0, angle_increment: std::f32::consts::TAU / BEAMS as f32 };
-        Controller::new(Box::new(Forward(resets.clone())), GuardsConfig::default(), S, 50.0, geometry).with_progress(progress)
+        Controller::new(Box::new(Forward(resets.clone(), Rc::new(Cell::new(0)))), GuardsConfig::default(), S, 50.0, geometry).with_progress(progress)
     }
 
     fn inputs(t: u64, x: f64) -> Inputs {
@@ -392,10 +397,29 @@ mod tests {
     }
 
     #[test]
+    fn each_stall_hands_the_configured_ticks_to_the_fallback_after_the_reset() {
+        let (resets, handed) = (Rc::new(Cell::new(0)), Rc::new(Cell::new(0)));
+        let geometry = ScanGeometry { angle_min: 0.0, angle_increment: std::f32::consts::TAU / BEAMS as f32 };
+        let progress = ProgressConfig { enabled: true, min_progress_m: 0.1, window_ns: 5 * S, max_replans: 2 };
+        let recovery = RecoveryConfig { fallback_ticks: 25, ..RecoveryConfig::default() };
+        let mut c = Controller::new(Box::new(Forward(resets.clone(), handed.clone())), GuardsConfig::default(), S, 50.0, geometry)
+            .with_progress(progress)
+            .with_recovery(recovery);
+        let clock = ManualClock::new(0);
+        for k in 0..200u64 {
+            let now = k * S / 5;
+            c.tick(now, &inputs(now, 1.0), &clock);
+        }
+        // Held at x = 1: two stalls, then the goal fails; each stall handed over 25 ticks.
+        assert_eq!((c.stalls, c.failed_goals), (2, 1));
+        assert_eq!(handed.get(), 50);
+    }
+
+    #[test]
     fn a_stall_backs_the_robot_out_before_the_policy_drives_again() {
         let resets = Rc::new(Cell::new(0));
         let progress = ProgressConfig { enabled: true, min_progress_m: 0.1, window_ns: 5 * S, max_replans: 3 };
-        let recovery = RecoveryConfig { backup_distance: 0.15, backup_speed: 0.1 };
+        let recovery = RecoveryConfig { backup_distance: 0.15, backup_speed: 0.1, fallback_ticks: 0 };
         let mut c = forward_controller(&resets, progress).with_recovery(recovery);
         let clock = ManualClock::new(0);
         // Held at x = 1 (the scan shows nothing in the way): a stall after 5 s.
@@ -442,7 +466,7 @@ mod tests {
         let route_cfg = crate::core::route::RouteConfig { enabled: true, ..crate::core::route::RouteConfig::default() };
         let controller = |shim: bool, route: bool| {
             let resets = Rc::new(Cell::new(0));
-            let c = Controller::new(Box::new(Forward(resets)), GuardsConfig::default(), S, 50.0, geometry)
+            let c = Controller::new(Box::new(Forward(resets, Rc::new(Cell::new(0)))), GuardsConfig::default(), S, 50.0, geometry)
                 .with_rotation_shim(RotationShimConfig { enabled: shim, ..RotationShimConfig::default() });
             if route {
                 c.with_route(RouteLayer::new(route_cfg, None), Box::new(crate::core::route::InlinePlanner::new(route_cfg, None)))

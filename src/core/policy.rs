@@ -41,6 +41,8 @@ pub enum Source {
     CnnLstm,
     /// The CNN-LSTM's start-up fallback to the CNN (window not yet full).
     StartupCnn,
+    /// The same CNN driving after a stall ([`Policy::hand_over`], `[recovery] fallback_s`).
+    RecoveryCnn,
 }
 
 /// What CNN-LSTM does before the window holds `SEQ_LEN` real frames.
@@ -95,8 +97,12 @@ pub struct PolicyOutput {
 /// policy touching a clock.
 pub trait Policy {
     fn name(&self) -> &'static str;
-    /// Forget any history (called when the goal changes).
+    /// Forget any history (called when the goal changes); ends a hand-over.
     fn reset(&mut self);
+    /// Let the policy's fallback drive the next `ticks` ticks (a recovery after a stall: another
+    /// network may find the way out of a place this one is stuck in). A policy without a
+    /// fallback ignores it.
+    fn hand_over(&mut self, _ticks: u32) {}
     /// Preprocess this tick's frame into the policy's own input buffers.
     fn prepare(&mut self, ranges: &[f32; BEAMS], goal_robot: [f64; 3]);
     /// Run the model(s) on the prepared frame.
@@ -176,6 +182,8 @@ pub struct CnnLstmPolicy {
     startup: StartupStrategy,
     fallback: Option<CnnPolicy>,
     raw: ([f32; BEAMS], [f64; 3]),
+    /// Ticks the fallback still drives after a [`Policy::hand_over`].
+    handover_ticks: u32,
 }
 
 impl CnnLstmPolicy {
@@ -197,6 +205,7 @@ impl CnnLstmPolicy {
             goal: [0.0; 3],
             startup,
             fallback: if startup == StartupStrategy::CnnFallback { fallback } else { None },
+            handover_ticks: 0,
             raw: ([0.0; BEAMS], [0.0; 3]),
         }
     }
@@ -281,6 +290,12 @@ impl Policy for CnnLstmPolicy {
     fn reset(&mut self) {
         self.window.reset();
         self.gates_window.reset();
+        self.handover_ticks = 0;
+    }
+    fn hand_over(&mut self, ticks: u32) {
+        if self.fallback.is_some() {
+            self.handover_ticks = ticks;
+        }
     }
     fn prepare(&mut self, ranges: &[f32; BEAMS], goal_robot: [f64; 3]) {
         self.pre.lidar(ranges, &mut self.lidar);
@@ -291,6 +306,16 @@ impl Policy for CnnLstmPolicy {
     }
     fn infer(&mut self) -> Result<PolicyOutput, InferenceError> {
         self.encode_frame()?;
+        // A hand-over: the fallback drives while the window keeps filling, so the head takes
+        // back over with the last 8 frames.
+        if self.handover_ticks > 0 {
+            if let Some(cnn) = self.fallback.as_mut() {
+                self.handover_ticks -= 1;
+                cnn.prepare(&self.raw.0, self.raw.1);
+                let o = cnn.infer()?;
+                return Ok(PolicyOutput { source: Source::RecoveryCnn, ..o });
+            }
+        }
         if !self.window.is_full() {
             if let (StartupStrategy::CnnFallback, Some(cnn)) = (self.startup, self.fallback.as_mut()) {
                 cnn.prepare(&self.raw.0, self.raw.1);
@@ -317,7 +342,7 @@ impl Policy for CnnLstmPolicy {
             }
             None => self.head.run(&[&self.window_buf[..]], &mut out)?,
         }
-        if !self.window.is_full() {
+        if !self.window.is_full() || self.handover_ticks > 0 {
             if let Some(cnn) = self.fallback.as_mut() {
                 cnn.warm()?;
             }
@@ -386,6 +411,44 @@ mod tests {
         p.reset();
         p.prepare(&ranges, [1.0, 0.0, 0.0]);
         assert_eq!(p.infer().unwrap().source, Source::StartupCnn);
+    }
+
+    #[test]
+    fn a_hand_over_lets_the_fallback_drive_its_ticks_while_the_window_keeps_filling() {
+        let (ext, ext_runs) = net(0.0, false);
+        let (head, _) = net(0.5, false);
+        let (cnn, cnn_runs) = net(0.1, false);
+        let mut p = CnnLstmPolicy::new(ext, head, pre(), StartupStrategy::CnnFallback, Some(CnnPolicy::new(cnn, pre())));
+        let ranges = [1.0f32; BEAMS];
+        let mut step = |p: &mut CnnLstmPolicy| {
+            p.prepare(&ranges, [1.0, 0.0, 0.0]);
+            p.infer().unwrap().source
+        };
+        for _ in 0..SEQ_LEN {
+            step(&mut p);
+        }
+        assert_eq!(step(&mut p), Source::CnnLstm);
+        // A stall resets the window, then hands over for 12 ticks: the CNN drives all 12 (past
+        // the 8 of start-up), the head takes back over on a full window at once.
+        p.reset();
+        p.hand_over(12);
+        let cnn_before = cnn_runs.get();
+        let sources: Vec<Source> = (0..13).map(|_| step(&mut p)).collect();
+        assert_eq!(&sources[..12], &[Source::RecoveryCnn; 12]);
+        assert_eq!(sources[12], Source::CnnLstm);
+        assert_eq!(cnn_runs.get() - cnn_before, 12);
+        assert_eq!(ext_runs.get(), SEQ_LEN as u32 + 1 + 13, "the extractor ran on every frame");
+        // A new goal ends a hand-over.
+        p.hand_over(5);
+        p.reset();
+        assert_eq!(step(&mut p), Source::StartupCnn);
+        // Without a fallback (the thesis's padding) there is nothing to hand over to.
+        let (ext, _) = net(0.0, false);
+        let (head, _) = net(0.5, false);
+        let mut q = CnnLstmPolicy::new(ext, head, pre(), StartupStrategy::RepeatFirst, None);
+        q.hand_over(5);
+        q.prepare(&ranges, [1.0, 0.0, 0.0]);
+        assert_eq!(q.infer().unwrap().source, Source::CnnLstm);
     }
 
     /// A network computed by a closure over its inputs (counts its runs).

@@ -17,16 +17,20 @@ pub struct RecoveryConfig {
     pub backup_distance: f64,
     /// … at this speed (m/s, positive; the command is −speed).
     pub backup_speed: f64,
+    /// After a stall (and the back-up, if any) the policy's fallback drives this many ticks
+    /// ([`crate::core::policy::Policy::hand_over`]: the CNN-LSTM's start-up CNN); 0 = off.
+    pub fallback_ticks: u32,
 }
 
 impl Default for RecoveryConfig {
     fn default() -> Self {
-        Self { backup_distance: 0.0, backup_speed: 0.1 }
+        Self { backup_distance: 0.0, backup_speed: 0.1, fallback_ticks: 0 }
     }
 }
 
 impl RecoveryConfig {
-    pub fn enabled(&self) -> bool {
+    /// Whether a stall backs the robot out (the hand-over is [`Self::fallback_ticks`]).
+    pub fn backs_up(&self) -> bool {
         self.backup_distance > 0.0 && self.backup_speed > 0.0
     }
 
@@ -77,7 +81,7 @@ impl BackUp {
 
     /// A stall at `now_ns` with the robot at `pos`: start backing up (if configured).
     pub fn start(&mut self, cfg: &RecoveryConfig, now_ns: u64, pos: (f64, f64)) {
-        if cfg.enabled() {
+        if cfg.backs_up() {
             self.active = Some((pos, now_ns));
             self.started += 1;
         }
@@ -119,7 +123,7 @@ mod tests {
     const S: u64 = 1_000_000_000;
 
     fn cfg() -> RecoveryConfig {
-        RecoveryConfig { backup_distance: 0.15, backup_speed: 0.1 }
+        RecoveryConfig { backup_distance: 0.15, backup_speed: 0.1, fallback_ticks: 0 }
     }
 
     #[test]

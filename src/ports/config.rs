@@ -112,6 +112,9 @@ struct RawProgress {
 struct RawRecovery {
     backup_distance_m: f64,
     backup_speed: f64,
+    /// Absent in configs older than the key: off.
+    #[serde(default)]
+    fallback_s: f64,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -381,7 +384,16 @@ impl Config {
         let recovery = RecoveryConfig {
             backup_distance: check("recovery.backup_distance_m", raw.recovery.backup_distance_m, 0.0, 1.0, "m (0 = no back-up)")?,
             backup_speed: check("recovery.backup_speed", raw.recovery.backup_speed, 0.01, 0.22, "m/s (the burger reverses at most 0.22 m/s)")?,
+            fallback_ticks: (check("recovery.fallback_s", raw.recovery.fallback_s, 0.0, 120.0, "s (0 = off)")? * rate).round() as u32,
         };
+        if recovery.fallback_ticks > 0 && !(raw.policy.kind == PolicyKind::CnnLstm && raw.policy.startup == StartupStrategy::CnnFallback) {
+            return Err(ConfigError::Invalid {
+                path: path.to_path_buf(),
+                key: "recovery.fallback_s".into(),
+                value: raw.recovery.fallback_s.to_string(),
+                expected: "0 unless policy.kind = \"cnn_lstm\" with policy.startup = \"cnn_fallback\" (the hand-over drives the start-up CNN)".into(),
+            });
+        }
         let rs = &raw.rotation_shim;
         let rotation_shim = crate::core::rotation_shim::RotationShimConfig {
             enabled: rs.enabled,
@@ -700,7 +712,17 @@ mod tests {
         let e = Config::parse(&shipped().replace("backup_distance_m = 0.0", "backup_distance_m = -0.2"), p).unwrap_err().to_string();
         assert!(e.contains("recovery.backup_distance_m") && e.contains("-0.2"), "{e}");
         let c = Config::parse(&shipped().replace("backup_distance_m = 0.0", "backup_distance_m = 0.15"), p).unwrap();
-        assert_eq!((c.recovery.backup_distance, c.recovery.backup_speed, c.recovery.enabled()), (0.15, 0.1, true));
+        assert_eq!((c.recovery.backup_distance, c.recovery.backup_speed, c.recovery.backs_up()), (0.15, 0.1, true));
+        // The hand-over: seconds at the loop's rate, and only with the start-up CNN to hand to.
+        let c = Config::parse(&shipped().replace("fallback_s = 0.0", "fallback_s = 10.0"), p).unwrap();
+        assert_eq!(c.recovery.fallback_ticks, 50);
+        let e = Config::parse(&shipped().replace("fallback_s = 0.0", "fallback_s = -1.0"), p).unwrap_err().to_string();
+        assert!(e.contains("recovery.fallback_s") && e.contains("-1"), "{e}");
+        let e = Config::parse(&shipped().replace("fallback_s = 0.0", "fallback_s = 10.0").replace("startup = \"cnn_fallback\"", "startup = \"repeat_first\""), p).unwrap_err().to_string();
+        assert!(e.contains("recovery.fallback_s") && e.contains("cnn_fallback"), "{e}");
+        // A config written before the key: off.
+        let c = Config::parse(&shipped().replace("fallback_s = 0.0", ""), p).unwrap();
+        assert_eq!(c.recovery.fallback_ticks, 0);
         let e = Config::parse(&shipped().replace("release_rad = 0.35", "release_rad = 1.5"), p).unwrap_err().to_string();
         assert!(e.contains("rotation_shim.release_rad") && e.contains("1.5") && e.contains("less than rotation_shim.engage_rad (1.2)"), "{e}");
         let e = Config::parse(&shipped().replace("\nw = 1.2", "\nw = 3.5"), p).unwrap_err().to_string();
@@ -714,7 +736,7 @@ mod tests {
         let c = Config::load(&shipped_path()).unwrap();
         assert_eq!(c.progress, ProgressConfig::default());
         assert_eq!(c.recovery, RecoveryConfig::default());
-        assert!(!c.recovery.enabled(), "the back-up is shipped off (README: measured no gain)");
+        assert!(!c.recovery.backs_up(), "the back-up is shipped off (README: measured no gain)");
         assert_eq!(c.rotation_shim, crate::core::rotation_shim::RotationShimConfig::default());
         assert!(!c.rotation_shim.enabled, "the rotation shim is shipped off (README: it lost BARN-like tune worlds)");
     }
