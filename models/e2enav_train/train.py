@@ -335,17 +335,15 @@ class Trainer:
         return steps[:, -1], steps
 
     def _val_nll(self) -> float:
-        """Mixture head: eval1's mean negative log-likelihood of the deployed (last) step."""
+        """Mixture head (always on cached features: ``__init__`` refuses it without
+        --freeze-extractor): eval1's mean negative log-likelihood of the deployed (last) step."""
         self.model.eval()
         tgt = torch.from_numpy(self.pval.target).to(self.dev)
         total, n = 0.0, 0
         with torch.no_grad():
             for i in range(0, len(self.vwin_all), 4096):
                 w = torch.from_numpy(self.vwin_all[i:i + 4096]).to(self.dev)
-                feats = self.vfeat[w] if self.vfeat is not None else None
-                if feats is None:
-                    raise SystemExit("--head-modes > 1 needs --freeze-extractor (eval1's NLL is computed on cached features)")
-                el = self.model.head.loss_elements(feats, tgt[w[:, -1]], last=True)
+                el = self.model.head.loss_elements(self.vfeat[w], tgt[w[:, -1]], last=True)
                 total += float(el.sum())
                 n += el.shape[0]
         return total / max(n, 1)
@@ -467,8 +465,6 @@ class Trainer:
                 # between the overlapping windows of a chunk
                 lid, goal = self.mirror.lidar(lid), self.mirror.goals(goal)
                 tgt = self.mirror.cmds(tgt)
-            if self._mixture():
-                raise SystemExit("--head-modes > 1 needs --freeze-extractor (the head alone, on cached features)")
             with self._autocast():
                 f = self.model.extractor(lid, goal)
                 pred = self.model.head(f[torch.from_numpy(win).to(self.dev)])  # [T,8,2]
