@@ -70,10 +70,15 @@ pub fn check(cfg: &Config) -> Result<String, CheckError> {
         let _ = writeln!(r, "route layer off");
     }
     let rc = &cfg.recovery;
-    let backup = (rc.backup_distance > 0.0).then(|| format!("back up {} m at {} m/s", rc.backup_distance, rc.backup_speed));
-    let handover = (rc.fallback_ticks > 0).then(|| format!("the start-up CNN drives {} ticks", rc.fallback_ticks));
-    let steps: Vec<String> = backup.into_iter().chain(handover).collect();
-    let _ = writeln!(r, "recovery on a stall: {}", if steps.is_empty() { "none (the policy restarts)".into() } else { format!("{}, then the policy restarts", steps.join(", then ")) });
+    let backup = match rc.backup_distance > 0.0 {
+        true => format!("back up {} m at {} m/s, then the policy restarts", rc.backup_distance, rc.backup_speed),
+        false => "none (the policy restarts)".into(),
+    };
+    let handover = match rc.fallback_ticks {
+        0 => String::new(),
+        n => format!("; its start-up CNN drives the first {n} ticks"),
+    };
+    let _ = writeln!(r, "recovery on a stall: {backup}{handover}");
     let l = &g.velocity_limiter.limits;
     let _ = writeln!(r, "limits v [{}, {}] m/s, |ω| ≤ {} rad/s, acc {} m/s², {} rad/s²", l.v_min, l.v_max, l.w_max, l.acc_v, l.acc_w);
     let rt = &cfg.realtime;
