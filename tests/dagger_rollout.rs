@@ -81,6 +81,14 @@ fn policy_goal_labels_record_the_goal_the_policy_was_fed() {
         assert!(max_abs_diff(&cmd[2 * k..2 * k + 2], &want) < 1e-6, "frame {k}: cmd.npy {:?}, trace {want:?}", &cmd[2 * k..2 * k + 2]);
     }
     assert_eq!(meta["dagger"]["episode_success"].as_u64(), Some(1), "{meta}");
+
+    // Beside each label, the robot's measured velocity at that scan: at rest at the start, then
+    // the motion the executed commands gave it (within the burger's limits).
+    let vel = npy_f32(&shard.join("velocity.npy"));
+    assert_eq!(vel.len() as u64, 2 * frames);
+    assert_eq!(&vel[..2], &[0.0, 0.0]);
+    assert!(vel.chunks(2).all(|c| c.iter().all(|x| x.is_finite()) && (0.0..=0.22 + 1e-6).contains(&c[0]) && c[1].abs() <= 2.84 + 1e-6), "{vel:?}");
+    assert!(vel.chunks(2).any(|c| c[0] > 0.1), "the robot drove: {vel:?}");
 }
 
 #[test]

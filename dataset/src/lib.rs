@@ -60,6 +60,9 @@ pub struct Frames {
     pub lidar: Vec<f32>,
     pub goal: Vec<f32>,
     pub cmd: Vec<f32>,
+    /// The robot's measured (v, ω) at the frame's scan (odometry's twist; the simulator's
+    /// state): what it was doing when the label was given, `velocity.npy` [N,2].
+    pub velocity: Vec<f32>,
     pub episode: Vec<i32>,
     pub step: Vec<i32>,
     pub sim_time: Vec<f32>,
@@ -76,10 +79,11 @@ impl Frames {
     }
 
     #[allow(clippy::too_many_arguments)]
-    pub fn push(&mut self, ranges: &[f32; BEAMS], goal_robot: [f32; 3], cmd: [f32; 2], episode: i32, step: i32, sim_time: f32, world: u8, flags: u8) {
+    pub fn push(&mut self, ranges: &[f32; BEAMS], goal_robot: [f32; 3], cmd: [f32; 2], velocity: [f32; 2], episode: i32, step: i32, sim_time: f32, world: u8, flags: u8) {
         self.lidar.extend_from_slice(ranges);
         self.goal.extend_from_slice(&goal_robot);
         self.cmd.extend_from_slice(&cmd);
+        self.velocity.extend_from_slice(&velocity);
         self.episode.push(episode);
         self.step.push(step);
         self.sim_time.push(sim_time);
@@ -91,6 +95,7 @@ impl Frames {
         self.lidar.append(&mut o.lidar);
         self.goal.append(&mut o.goal);
         self.cmd.append(&mut o.cmd);
+        self.velocity.append(&mut o.velocity);
         self.episode.append(&mut o.episode);
         self.step.append(&mut o.step);
         self.sim_time.append(&mut o.sim_time);
@@ -117,6 +122,7 @@ impl Frames {
         write_npy(&dir.join("lidar.npy"), &[n, BEAMS as u64], &self.lidar)?;
         write_npy(&dir.join("goal.npy"), &[n, 3], &self.goal)?;
         write_npy(&dir.join("cmd.npy"), &[n, 2], &self.cmd)?;
+        write_npy(&dir.join("velocity.npy"), &[n, 2], &self.velocity)?;
         write_npy(&dir.join("episode.npy"), &[n], &self.episode)?;
         write_npy(&dir.join("step.npy"), &[n], &self.step)?;
         write_npy(&dir.join("sim_time.npy"), &[n], &self.sim_time)?;
@@ -203,9 +209,9 @@ mod tests {
         let mut f = Frames::default();
         let mut r = [1.5f32; BEAMS];
         r[3] = f32::INFINITY;
-        f.push(&r, [1.0, -2.0, 0.5], [0.2, -0.7], 4, 0, 0.0, 2, FLAG_STARTUP);
+        f.push(&r, [1.0, -2.0, 0.5], [0.2, -0.7], [0.0, 0.0], 4, 0, 0.0, 2, FLAG_STARTUP);
         r[4] = 0.25;
-        f.push(&r, [0.9, -2.0, 0.4], [0.21, -1.0], 4, 1, 0.2, 2, FLAG_STARTUP | FLAG_HARD_TURN);
+        f.push(&r, [0.9, -2.0, 0.4], [0.21, -1.0], [0.18, -0.5], 4, 1, 0.2, 2, FLAG_STARTUP | FLAG_HARD_TURN);
         f.write(&dir, true).unwrap();
         let bytes = std::fs::read(dir.join("lidar.npy")).unwrap();
         let npy = npyz::NpyFile::new(&bytes[..]).unwrap();
@@ -216,6 +222,11 @@ mod tests {
         let bytes = std::fs::read(dir.join("cmd.npy")).unwrap();
         let cmd: Vec<f32> = npyz::NpyFile::new(&bytes[..]).unwrap().into_vec().unwrap();
         assert_eq!(cmd, vec![0.2, -0.7, 0.21, -1.0]);
+        let bytes = std::fs::read(dir.join("velocity.npy")).unwrap();
+        let npy = npyz::NpyFile::new(&bytes[..]).unwrap();
+        assert_eq!(npy.shape(), &[2, 2]);
+        let vel: Vec<f32> = npy.into_vec().unwrap();
+        assert_eq!(vel, vec![0.0, 0.0, 0.18, -0.5]);
         let bytes = std::fs::read(dir.join("flags.npy")).unwrap();
         let flags: Vec<u8> = npyz::NpyFile::new(&bytes[..]).unwrap().into_vec().unwrap();
         assert_eq!(flags, vec![2, 3]);

@@ -27,6 +27,8 @@ class Split:
     world: np.ndarray
     flags: np.ndarray
     sim_time: np.ndarray
+    # [N,2] the robot's measured (v, ω) at the scan; None where the dataset predates velocity.npy
+    velocity: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -90,6 +92,7 @@ def load_split(root, split: str, max_frames: int | None = None, mmap: bool = Tru
         world=np.asarray(ld("world", zeros_u8)[sl]),
         flags=np.asarray(ld("flags", zeros_u8)[sl]),
         sim_time=np.asarray(ld("sim_time", np.zeros(cmd.shape[0], np.float32))[sl]),
+        velocity=np.asarray(ld("velocity")[sl], dtype=np.float32) if (d / "velocity.npy").exists() else None,
     )
 
 
@@ -137,7 +140,9 @@ def concat_splits(parts: list[Split], name: str = "train") -> Split:
     cat = lambda f: np.concatenate([np.asarray(getattr(p, f)) for p in parts])
     return Split(name=name, meta=meta, lidar_raw=cat("lidar_raw"), goal=cat("goal"), cmd=cat("cmd"),
                  episode=np.concatenate(eps), step=cat("step"), world=np.concatenate(wids), flags=cat("flags"),
-                 sim_time=cat("sim_time"))
+                 sim_time=cat("sim_time"),
+                 # the measured velocity only where every part has it (an aggregate with older data has none)
+                 velocity=cat("velocity") if all(p.velocity is not None for p in parts) else None)
 
 
 def split_stats(s: Split) -> dict:

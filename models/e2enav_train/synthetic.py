@@ -65,7 +65,7 @@ def _expert(scan, gx, gy):
 
 
 def generate_split(n_frames, worlds, rng, ep_offset=0):
-    cols = {k: [] for k in ("lidar", "goal", "cmd", "episode", "step", "sim_time", "world", "flags")}
+    cols = {k: [] for k in ("lidar", "goal", "cmd", "velocity", "episode", "step", "sim_time", "world", "flags")}
     ep = ep_offset
     total = 0
     while total < n_frames:
@@ -85,6 +85,7 @@ def generate_split(n_frames, worlds, rng, ep_offset=0):
         yaw = rng.uniform(-math.pi, math.pi)
         gyaw = rng.uniform(-math.pi, math.pi)
         steps = int(rng.integers(20, 80))
+        vel = (0.0, 0.0)  # every episode starts at rest; then the last command executed
         for s in range(min(steps, n_frames - total)):
             scan = _raycast(px, py, yaw, half, circles, rng)
             if s == 3:
@@ -100,6 +101,8 @@ def generate_split(n_frames, worlds, rng, ep_offset=0):
             cols["lidar"].append(scan)
             cols["goal"].append([gx, gy, gth])
             cols["cmd"].append([v, w])
+            cols["velocity"].append(list(vel))
+            vel = (v, w)
             cols["episode"].append(ep)
             cols["step"].append(s)
             cols["sim_time"].append(s * DT)
@@ -117,7 +120,7 @@ def generate_split(n_frames, worlds, rng, ep_offset=0):
 
 def write_split(path: Path, cols, worlds, episodes, seed):
     path.mkdir(parents=True, exist_ok=True)
-    dtypes = {"lidar": np.float32, "goal": np.float32, "cmd": np.float32, "episode": np.int32, "step": np.int32,
+    dtypes = {"lidar": np.float32, "goal": np.float32, "cmd": np.float32, "velocity": np.float32, "episode": np.int32, "step": np.int32,
               "sim_time": np.float32, "world": np.uint8, "flags": np.uint8}
     for k, dt in dtypes.items():
         np.save(path / f"{k}.npy", np.asarray(cols[k], dtype=dt))

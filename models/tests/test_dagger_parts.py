@@ -116,3 +116,20 @@ def test_rollout_runs_keep_fixed_tasks_whatever_random_episodes_says():
     # the same spec as a random and a fixed-task run: told apart by kind, not by name
     assert rollout_runs(["b@1"], ["b@1"], ["g@2"], True) == [
         ("b@1", "off", True, "rollout"), ("b@1", "off", False, "task"), ("g@2", "on", True, "guarded")]
+
+
+def test_the_measured_velocity_loads_and_aggregates_only_where_every_part_has_it(tmp_path, synth_root):
+    a = load_split(synth_root, "train")
+    assert a.velocity is not None and a.velocity.shape == (a.n, 2)
+    starts = a.episode_bounds()[:, 0]
+    assert np.all(a.velocity[starts] == 0.0)  # every episode starts at rest
+    np.testing.assert_array_equal(a.velocity[starts[0] + 1], a.cmd[starts[0]])  # then it drives the last command
+    c = concat_splits([a, a])
+    np.testing.assert_array_equal(c.velocity, np.concatenate([a.velocity, a.velocity]))
+    # a split written before velocity.npy existed: none, and an aggregate with it has none
+    import shutil
+    old = tmp_path / "old" / "train"
+    shutil.copytree(synth_root / "train", old)
+    (old / "velocity.npy").unlink()
+    b = load_split(tmp_path / "old", "train")
+    assert b.velocity is None and concat_splits([a, b]).velocity is None

@@ -94,8 +94,8 @@ pub struct DemoRecorder {
     pending: Option<PendingScan>,
     /// (goal id, pose in odom, valid from this stamp on)
     goals: VecDeque<(u64, Pose2, u64)>,
-    /// (stamp, pose)
-    odom: VecDeque<(u64, Pose2)>,
+    /// (stamp, pose, measured (v, ω): the odometry's twist)
+    odom: VecDeque<(u64, Pose2, [f32; 2])>,
     /// (arrival, v, ω)
     commands: VecDeque<(u64, f64, f64)>,
     episode: Option<Episode>,
@@ -142,11 +142,13 @@ impl DemoRecorder {
         self.goals.push_back((id, pose, from));
     }
 
-    pub fn on_odom(&mut self, stamp_ns: u64, pose: Pose2) {
+    /// Odometry: the pose and the measured velocity (twist: linear x, angular z), which each
+    /// frame records beside its label (`velocity.npy`).
+    pub fn on_odom(&mut self, stamp_ns: u64, pose: Pose2, v: f64, w: f64) {
         if self.odom.len() == ODOM_KEPT {
             self.odom.pop_front();
         }
-        self.odom.push_back((stamp_ns, pose));
+        self.odom.push_back((stamp_ns, pose, [v as f32, w as f32]));
     }
 
     pub fn on_command(&mut self, v: f64, w: f64, arrival_ns: u64) {
@@ -200,7 +202,7 @@ impl DemoRecorder {
             self.stats.dropped_no_goal += 1;
             return;
         };
-        let Some(&(_, pose)) = self.odom.iter().filter(|o| o.0.abs_diff(p.stamp_ns) <= self.cfg.max_odom_skew_ns).min_by_key(|o| o.0.abs_diff(p.stamp_ns)) else {
+        let Some(&(_, pose, velocity)) = self.odom.iter().filter(|o| o.0.abs_diff(p.stamp_ns) <= self.cfg.max_odom_skew_ns).min_by_key(|o| o.0.abs_diff(p.stamp_ns)) else {
             self.stats.dropped_no_odom += 1;
             return;
         };
@@ -230,7 +232,7 @@ impl DemoRecorder {
         let g = goal_in_robot_frame((pose.x, pose.y, pose.theta), (goal.x, goal.y, goal.theta)).map(|x| x as f32);
         let flags = frame_flags(w, episode.step, min_valid_range(&p.ranges, self.cfg.range_min, self.cfg.range_max), false);
         let t = (p.stamp_ns - episode.first_stamp_ns) as f64 * 1e-9;
-        self.frames.push(&p.ranges, g, [v as f32, w as f32], episode.id, episode.step as i32, t as f32, self.cfg.world_id, flags);
+        self.frames.push(&p.ranges, g, [v as f32, w as f32], velocity, episode.id, episode.step as i32, t as f32, self.cfg.world_id, flags);
         self.stats.frames += 1;
     }
 }
@@ -252,7 +254,7 @@ mod tests {
         let mut r = DemoRecorder::new(RecorderConfig::default());
         r.on_goal(1, Pose2 { x: 2.0, y: 0.0, theta: 0.0 }, 0);
         for k in 0..ODOM_KEPT as u64 {
-            r.on_odom(k * 50 * MS, Pose2::default());
+            r.on_odom(k * 50 * MS, Pose2::default(), 0.1, -0.2);
         }
         r
     }
@@ -270,6 +272,8 @@ mod tests {
         let (f, s) = r.finish();
         assert_eq!(s.frames, 3);
         assert_eq!(f.cmd, vec![0.1, 0.0, 0.2, 0.0, 0.3f32, 0.0]);
+        // The odometry's twist nearest each scan, beside the label.
+        assert_eq!(f.velocity, [0.1f32, -0.2].repeat(3));
         assert_eq!(f.step, vec![0, 1, 2]);
         assert_eq!(f.goal[..3], [2.0, 0.0, 0.0]);
         assert!(f.flags.iter().all(|&x| x & FLAG_STARTUP != 0));
@@ -296,9 +300,9 @@ mod tests {
         r.on_scan(&scan(1.0), 0, 0); // no goal yet
         r.on_goal(1, Pose2 { x: 1.0, ..Pose2::default() }, 100 * MS);
         r.on_scan(&scan(1.0), 200 * MS, 200 * MS); // no odometry near 200 ms
-        r.on_odom(400 * MS, Pose2::default());
+        r.on_odom(400 * MS, Pose2::default(), 0.0, 0.0);
         r.on_scan(&scan(1.0), 400 * MS, 400 * MS); // the last command is 0.5 s old at 500 ms: still in force
-        r.on_odom(600 * MS, Pose2::default());
+        r.on_odom(600 * MS, Pose2::default(), 0.0, 0.0);
         r.on_scan(&scan(1.0), 600 * MS, 600 * MS); // 0.7 s old at 700 ms: nothing drives
         let (f, s) = r.finish();
         assert_eq!((s.dropped_no_goal, s.dropped_no_odom, s.dropped_no_command, s.frames), (1, 1, 1, 1));

@@ -158,8 +158,8 @@ pub fn run(cfg: &Config, opts: &RecordOptions, stop: &AtomicBool) -> Result<Reco
             rec.on_goal(id, p, stamp);
         }
         while let Ok(Some((m, _))) = odom_sub.take() {
-            let p = &m.pose.pose;
-            rec.on_odom(stamp_ns(&m.header.stamp), Pose2 { x: p.position.x, y: p.position.y, theta: p.orientation.yaw() });
+            let (p, t) = (&m.pose.pose, &m.twist.twist);
+            rec.on_odom(stamp_ns(&m.header.stamp), Pose2 { x: p.position.x, y: p.position.y, theta: p.orientation.yaw() }, t.linear.x, t.angular.z);
         }
         while let Ok(Some((m, _))) = scan_sub.take() {
             last_scan = Some(Instant::now());

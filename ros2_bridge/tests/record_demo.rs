@@ -20,18 +20,19 @@ fn npy<T: npyz::Deserialize>(dir: &Path, name: &str) -> Vec<T> {
     npyz::NpyFile::new(&bytes[..]).unwrap().into_vec().unwrap()
 }
 
-/// One split's frames, by episode (in order): (lidar, goal, cmd, step, sim_time, flags) per frame.
-type Frame = (Vec<f32>, [f32; 3], [f32; 2], i32, f32, u8);
+/// One split's frames, by episode (in order): (lidar, goal, cmd, step, sim_time, flags, measured velocity) per frame.
+type Frame = (Vec<f32>, [f32; 3], [f32; 2], i32, f32, u8, [f32; 2]);
 
 fn episodes(dir: &Path) -> Vec<Vec<Frame>> {
     let (lidar, goal, cmd) = (npy::<f32>(dir, "lidar"), npy::<f32>(dir, "goal"), npy::<f32>(dir, "cmd"));
     let (ep, step, t, flags) = (npy::<i32>(dir, "episode"), npy::<i32>(dir, "step"), npy::<f32>(dir, "sim_time"), npy::<u8>(dir, "flags"));
+    let vel = npy::<f32>(dir, "velocity");
     let mut out: Vec<Vec<Frame>> = Vec::new();
     for i in 0..ep.len() {
         if i == 0 || ep[i] != ep[i - 1] {
             out.push(Vec::new());
         }
-        let f = (lidar[i * 360..(i + 1) * 360].to_vec(), [goal[3 * i], goal[3 * i + 1], goal[3 * i + 2]], [cmd[2 * i], cmd[2 * i + 1]], step[i], t[i], flags[i]);
+        let f = (lidar[i * 360..(i + 1) * 360].to_vec(), [goal[3 * i], goal[3 * i + 1], goal[3 * i + 2]], [cmd[2 * i], cmd[2 * i + 1]], step[i], t[i], flags[i], [vel[2 * i], vel[2 * i + 1]]);
         out.last_mut().unwrap().push(f);
     }
     out
@@ -110,6 +111,8 @@ fn recording_the_simulators_expert_over_ros2_gives_collects_frames() {
             assert_eq!(a.3, b.3, "{at}: step");
             assert_eq!(a.5 & 7, b.5 & 7, "{at}: flags");
             assert_eq!(a.2, b.2, "{at}: command (the expert's, f64 → f32 on both paths)");
+            // The odometry's twist over DDS against the simulator's state.
+            assert!((a.6[0] - b.6[0]).abs() <= 1e-5 && (a.6[1] - b.6[1]).abs() <= 1e-5, "{at}: velocity {:?} vs {:?}", a.6, b.6);
             for j in 0..3 {
                 assert!((a.1[j] - b.1[j]).abs() <= 1e-5, "{at}: goal {:?} vs {:?}", a.1, b.1);
             }

@@ -26,7 +26,8 @@ pub fn split_seed(seed: u64, split: &str) -> u64 {
 pub fn record_frame(frames: &mut Frames, obs: &Observation, goal_input: Option<[f32; 3]>, cmd: (f64, f64), sim: &Sim, episode_id: i32, world_id: u8) {
     let flags = frame_flags(cmd.1, sim.step, Sim::min_range(&obs.ranges, &sim.cfg.lidar), sim.hard);
     let g = goal_input.unwrap_or_else(|| goal_in_robot_frame((obs.state.x, obs.state.y, obs.state.theta), obs.goal).map(|x| x as f32));
-    frames.push(&obs.ranges, g, [cmd.0 as f32, cmd.1 as f32], episode_id, sim.step as i32, obs.sim_time as f32, world_id, flags);
+    let velocity = [obs.state.v as f32, obs.state.w as f32];
+    frames.push(&obs.ranges, g, [cmd.0 as f32, cmd.1 as f32], velocity, episode_id, sim.step as i32, obs.sim_time as f32, world_id, flags);
 }
 
 /// Run `f` for each item on a pool of `threads` threads (rayon); results come back in item
