@@ -23,6 +23,7 @@ import numpy as np
 import torch
 
 from .data import all_windows, closest_return, concat_splits, load_split, load_split_dir, prepare
+from .export import load_checkpoint
 from .nets import SEQ_LEN, MixtureOut, build_model
 from .onnx_import import import_model
 
@@ -30,11 +31,11 @@ STOP_V = 0.05  # m/s: slower than this counts as a stop
 
 
 def load_any(path: str):
-    """(model, stats) from an export's JSON or a train.py checkpoint (.pt)."""
+    """(model, stats) from an export's JSON or a train.py checkpoint (.pt, or a run folder's best.pt)."""
     if path.endswith(".json"):
         m, stats, _ = import_model(path)
     else:
-        ck = torch.load(path, map_location="cpu", weights_only=False)
+        ck = load_checkpoint(path)
         m = build_model(ck["config"])
         m.load_state_dict(ck["model"])
         stats = ck["stats"]

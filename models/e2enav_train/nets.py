@@ -139,9 +139,10 @@ class MixtureOut(nn.Module):
     def init_from_plain(self, plain: nn.Sequential, seed: int = 0, jitter: float = 0.05):
         """Start from a trained plain output (Dropout, Linear(in,128), LeakyReLU, Linear(128,2)):
         the same hidden layer; every component's mean = the plain output, its omega offset by the
-        symmetric spread and its weights tilted a little at random (so the components can part);
-        equal mixing weights (the deployed command, their tie, is then the plain output exactly);
-        σ = 0.5."""
+        symmetric spread and its weights tilted a little at random (``jitter``, so the components
+        can part); equal mixing weights, so the deployed command is their tie, the mean of the
+        means: the plain output exactly with ``jitter = 0``, near it with the tilt (the shipped
+        CNN-LSTM: eval1 MSE 0.0488 at the start against its own 0.0490); σ = 0.5."""
         self.mlp[1].load_state_dict(plain[1].state_dict())
         last, src, k = self.mlp[3], plain[3], self.modes
         g = torch.Generator().manual_seed(seed)

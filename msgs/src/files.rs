@@ -196,17 +196,17 @@ pub fn summarize(reports: &[EpisodeReport]) -> Summary {
 
 #[cfg(test)]
 mod tests {
+    use super::*;
+
     #[test]
     fn label_goal_spellings_round_trip_on_the_command_line_and_in_json() {
-        for g in super::LabelGoal::ALL {
-            assert_eq!(g.as_str().parse::<super::LabelGoal>(), Ok(g));
+        for g in LabelGoal::ALL {
+            assert_eq!(g.as_str().parse::<LabelGoal>(), Ok(g));
             assert_eq!(serde_json::to_string(&g).unwrap(), format!("\"{}\"", g.as_str()));
         }
-        let e = "Policy".parse::<super::LabelGoal>().unwrap_err();
+        let e = "Policy".parse::<LabelGoal>().unwrap_err();
         assert!(e.contains("\"Policy\"") && e.contains("`real` or `policy`"), "{e}");
     }
-
-    use super::*;
 
     #[test]
     fn json_lines_errors_name_file_and_line() {

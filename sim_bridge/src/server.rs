@@ -265,9 +265,8 @@ pub fn serve(sim: &mut Sim, cfg: &ServeConfig, stop: &AtomicBool) -> Result<Vec<
                             }
                             Some(g) => {
                                 // The runtime's relative goal (robot frame at this step's pose) in the world frame.
-                                let [wx, wy, wt] = e2enav_msgs::frames::goal_from_robot_frame((obs.state.x, obs.state.y, obs.state.theta), (g.x, g.y, g.theta));
-                                let world = (wx, wy, wt);
-                                match policy_goal_expert.command(&sim.grid, &sim.state, world, crate::expert::DwaParams::default()) {
+                                let [x, y, theta] = e2enav_msgs::frames::goal_from_robot_frame((obs.state.x, obs.state.y, obs.state.theta), (g.x, g.y, g.theta));
+                                match policy_goal_expert.command(&sim.grid, &sim.state, (x, y, theta), crate::expert::DwaParams::default()) {
                                     Some(c) => {
                                         rec.policy_goal_labels += 1;
                                         (c, Some([g.x as f32, g.y as f32, g.theta as f32]))

@@ -187,6 +187,20 @@ pub struct CnnLstmPolicy {
 }
 
 impl CnnLstmPolicy {
+    /// Who drives this tick instead of the head, if anyone: the fallback during a hand-over,
+    /// or during start-up under [`StartupStrategy::CnnFallback`] (`fallback` is only kept then).
+    fn fallback_source(&self) -> Option<Source> {
+        if self.fallback.is_none() {
+            None
+        } else if self.handover_ticks > 0 {
+            Some(Source::RecoveryCnn)
+        } else if !self.window.is_full() && self.startup == StartupStrategy::CnnFallback {
+            Some(Source::StartupCnn)
+        } else {
+            None
+        }
+    }
+
     /// `fallback` drives during start-up under [`StartupStrategy::CnnFallback`] (the loader
     /// requires it there); under `RepeatFirst` it is not used.
     pub fn new(extractor: Box<dyn Network>, head: Box<dyn Network>, pre: Preprocessor, startup: StartupStrategy, fallback: Option<CnnPolicy>) -> Self {
@@ -306,21 +320,16 @@ impl Policy for CnnLstmPolicy {
     }
     fn infer(&mut self) -> Result<PolicyOutput, InferenceError> {
         self.encode_frame()?;
-        // A hand-over: the fallback drives while the window keeps filling, so the head takes
-        // back over with the last 8 frames.
-        if self.handover_ticks > 0 {
+        // The fallback drives during a hand-over and during start-up; the window keeps filling
+        // meanwhile, so the head takes (back) over on the last 8 frames.
+        if let Some(source) = self.fallback_source() {
             if let Some(cnn) = self.fallback.as_mut() {
-                self.handover_ticks -= 1;
+                if source == Source::RecoveryCnn {
+                    self.handover_ticks -= 1;
+                }
                 cnn.prepare(&self.raw.0, self.raw.1);
                 let o = cnn.infer()?;
-                return Ok(PolicyOutput { source: Source::RecoveryCnn, ..o });
-            }
-        }
-        if !self.window.is_full() {
-            if let (StartupStrategy::CnnFallback, Some(cnn)) = (self.startup, self.fallback.as_mut()) {
-                cnn.prepare(&self.raw.0, self.raw.1);
-                let o = cnn.infer()?;
-                return Ok(PolicyOutput { source: Source::StartupCnn, ..o });
+                return Ok(PolicyOutput { source, ..o });
             }
         }
         let mut out = [0f32; 2];
@@ -342,7 +351,7 @@ impl Policy for CnnLstmPolicy {
             }
             None => self.head.run(&[&self.window_buf[..]], &mut out)?,
         }
-        if !self.window.is_full() || self.handover_ticks > 0 {
+        if self.fallback_source().is_some() {
             if let Some(cnn) = self.fallback.as_mut() {
                 cnn.warm()?;
             }
