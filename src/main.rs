@@ -148,6 +148,11 @@ impl Overrides {
             c.prewarm_lead_ns = e2enav::ports::config::prewarm_lead_ns(ms, c.period_ns).map_err(|expected| anyhow::anyhow!("--prewarm-lead-ms {ms}: expected {expected}"))?;
         }
         c.allow_untrained |= self.allow_untrained;
+        if c.policy == PolicyKind::CnnLstm {
+            if let Some(expected) = c.recovery.hand_over_conflict(c.startup) {
+                anyhow::bail!("--startup {}: the config's recovery.fallback_s must be {expected}", c.startup.name());
+            }
+        }
         Ok(c)
     }
 }
@@ -364,6 +369,12 @@ fn eval(a: EvalArgs) -> Result<()> {
     let (snapshot, snapshot_cfg) = e2enav::ports::config::snapshot(&given).with_context(|| format!("--config {}", given.display()))?;
     // Learned policies drive with the route layer as the config says, unless a flag decides.
     let route = a.route.enabled(snapshot_cfg.route.enabled);
+    // Refused before any process starts (each runtime would refuse it too).
+    if let (Some(s), true) = (a.startup, a.policies.contains(&EvalPolicy::CnnLstm)) {
+        if let Some(expected) = snapshot_cfg.recovery.hand_over_conflict(s) {
+            anyhow::bail!("--startup {} with --config {}: recovery.fallback_s must be {expected}", s.name(), given.display());
+        }
+    }
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating --out {}", a.out.display()))?;
     let config = a.out.join("runtime.toml");
     std::fs::write(&config, snapshot).with_context(|| format!("writing the config snapshot {}", config.display()))?;

@@ -44,3 +44,38 @@ fn a_world_file_by_path_and_a_worlds_dir() {
     assert!(!out.status.success() && err.contains("no_such_world") && err.contains("eval1"), "{err}");
     assert!(!err.contains("maps") && !err.contains("README") && !err.contains("make_test_worlds"), "{err}");
 }
+
+/// A config with a hand-over (`[recovery] fallback_s`) and `--startup repeat_first` contradict
+/// each other (the hand-over drives the start-up CNN): `eval` refuses before any process starts,
+/// and a runtime given the same pair refuses too, both naming the key and the flag.
+#[test]
+fn startup_override_that_would_switch_off_the_hand_over_is_refused() {
+    let dir = temp_dir("eval_handover");
+    let models = repo().join("models");
+    let text = std::fs::read_to_string(repo().join("config/runtime.toml"))
+        .unwrap()
+        .replace("\"../models/", &format!("\"{}/", models.display()))
+        .replacen("fallback_s = 0.0", "fallback_s = 10.0", 1);
+    assert!(text.contains("fallback_s = 10.0"), "the shipped config's fallback_s line moved");
+    let cfg = dir.join("runtime.toml");
+    std::fs::write(&cfg, &text).unwrap();
+    let out_dir = dir.join("out");
+    let out = Command::new(workspace_bin("e2enav"))
+        .args(["eval", "--config"])
+        .arg(&cfg)
+        .args(["--policies", "cnn_lstm", "--startup", "repeat_first", "--episodes", "1", "--worlds", "eval2", "--out"])
+        .arg(&out_dir)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(err.contains("--startup repeat_first") && err.contains("recovery.fallback_s") && err.contains("cnn_fallback"), "{err}");
+    assert!(!out_dir.join("cnn_lstm_guarded_eval2.episodes.jsonl").exists(), "no episode may have run");
+    // The runtime itself: `check` applies the same overrides as `run`.
+    let out = Command::new(workspace_bin("e2enav")).args(["check", "--config"]).arg(&cfg).args(["--startup", "repeat_first"]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("recovery.fallback_s") && err.contains("repeat_first"), "{err}");
+    // Without the override the same config is accepted (the hand-over is valid there).
+    let out = Command::new(workspace_bin("e2enav")).args(["check", "--config"]).arg(&cfg).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+}

@@ -386,13 +386,16 @@ impl Config {
             backup_speed: check("recovery.backup_speed", raw.recovery.backup_speed, 0.01, 0.22, "m/s (the burger reverses at most 0.22 m/s)")?,
             fallback_ticks: (check("recovery.fallback_s", raw.recovery.fallback_s, 0.0, 120.0, "s (0 = off)")? * rate).round() as u32,
         };
-        if recovery.fallback_ticks > 0 && !(raw.policy.kind == PolicyKind::CnnLstm && raw.policy.startup == StartupStrategy::CnnFallback) {
+        if recovery.fallback_ticks > 0 && raw.policy.kind != PolicyKind::CnnLstm {
             return Err(ConfigError::Invalid {
                 path: path.to_path_buf(),
                 key: "recovery.fallback_s".into(),
                 value: raw.recovery.fallback_s.to_string(),
-                expected: "0 unless policy.kind = \"cnn_lstm\" with policy.startup = \"cnn_fallback\" (the hand-over drives the start-up CNN)".into(),
+                expected: format!("0 unless policy.kind = \"cnn_lstm\" with policy.startup = \"cnn_fallback\" ({})", crate::core::recovery::HAND_OVER_NEEDS),
             });
+        }
+        if let Some(expected) = recovery.hand_over_conflict(raw.policy.startup) {
+            return Err(ConfigError::Invalid { path: path.to_path_buf(), key: "recovery.fallback_s".into(), value: raw.recovery.fallback_s.to_string(), expected });
         }
         let rs = &raw.rotation_shim;
         let rotation_shim = crate::core::rotation_shim::RotationShimConfig {
