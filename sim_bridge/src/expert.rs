@@ -194,10 +194,10 @@ impl Expert {
 #[derive(Debug, Default)]
 pub struct MovingGoalExpert {
     current: Option<Expert>,
-    /// Plans made, and plans that found no path (the goal, or every way out of the robot's
-    /// cell, closer to an obstacle than the expert's clearance).
+    /// Plans made, failed ones included (a failed plan is tried again on the next step; the
+    /// steps left without a command are counted where they are labelled: the server's
+    /// `fallback_unreachable`).
     pub plans: u64,
-    pub unreachable: u64,
 }
 
 impl MovingGoalExpert {
@@ -219,9 +219,6 @@ impl MovingGoalExpert {
         if stale {
             self.plans += 1;
             self.current = Expert::plan(grid, s.pos(), g, goal.2, params);
-            if self.current.is_none() {
-                self.unreachable += 1;
-            }
         }
         self.current.as_mut().map(|e| e.command(grid, s))
     }
@@ -256,20 +253,19 @@ mod tests {
         moving.command(&grid, &s, (goal.0 + 0.05, goal.1, goal.2), params).unwrap();
         moving.command(&grid, &s, (goal.0 + 0.05, goal.1, goal.2 + 0.2), params).unwrap();
         assert_eq!(moving.plans, 3);
-        assert_eq!(moving.unreachable, 0);
     }
 
     #[test]
-    fn a_goal_inside_the_expert_clearance_has_no_command_and_is_counted() {
+    fn a_goal_inside_the_expert_clearance_has_no_command_and_is_planned_again() {
         let grid = room();
         let s = RobotState::at(1.0, 2.0, 0.0);
         let mut moving = MovingGoalExpert::default();
         // 0.35 m from the post's centre: 5 cm from its surface, inside the footprint plus margin.
         assert_eq!(moving.command(&grid, &s, (2.65, 2.0, 0.0), DwaParams::default()), None);
-        assert_eq!((moving.plans, moving.unreachable), (1, 1));
+        assert_eq!(moving.plans, 1);
         // The next step plans again (nothing is kept from a failed plan).
         assert_eq!(moving.command(&grid, &s, (2.65, 2.0, 0.0), DwaParams::default()), None);
-        assert_eq!((moving.plans, moving.unreachable), (2, 2));
+        assert_eq!(moving.plans, 2);
         moving.reset();
         assert!(moving.command(&grid, &s, (2.0, 1.0, 0.0), DwaParams::default()).is_some());
     }
