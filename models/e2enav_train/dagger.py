@@ -106,6 +106,24 @@ def eval_cells(eval_json: Path) -> list[dict]:
     return [{k: m[k] for k in keep} for m in json.loads(eval_json.read_text())]
 
 
+def record_eval(src: Path, dst: Path) -> int:
+    """Write `e2enav eval --json` output `src` as the committed record `dst`, losslessly smaller:
+    compact JSON, and a merged ``family(N)`` cell without its ``rows`` when they are exactly its
+    worlds' rows in order (``"rows_from": "worlds"`` says so; the per-world cells keep theirs).
+    About a third of the pretty-printed file. Returns the bytes written."""
+    cells = json.loads(Path(src).read_text())
+    by_world = {(c["policy"], c["guards"], c["world"]): c for c in cells if c.get("worlds") == [c["world"]]}
+    out = []
+    for c in cells:
+        parts = [by_world.get((c["policy"], c["guards"], w)) for w in c.get("worlds", [])]
+        if len(parts) > 1 and all(parts) and "rows" in c and c["rows"] == [r for p in parts for r in p.get("rows", [])]:
+            c = {k: v for k, v in c.items() if k != "rows"} | {"rows_from": "worlds"}
+        out.append(c)
+    text = json.dumps(out, separators=(",", ":"))
+    Path(dst).write_text(text)
+    return len(text)
+
+
 def offline_metrics(model_json: Path, data_root: Path) -> dict:
     """Validation MSE (normalised, eval1, deployment semantics), ω RMSE on hard manoeuvres and start-up frames."""
     import torch
@@ -337,7 +355,7 @@ def main(argv=None):
         cells = eval_cells(out / "eval.json")
         # the printed tables, for the record
         text = log.read_text()
-        shutil.copy(out / "eval.json", report_dir / "eval_tune.json")
+        record_eval(out / "eval.json", report_dir / "eval_tune.json")
         (report_dir / "eval_tune.txt").write_text(repo_relative_text(text[text.rfind("$ "):], [e2enav, sys.executable]))
     summary = json.loads((train_dir / "summary.json").read_text())
     for f in ("log.json", "log.csv", "summary.json"):

@@ -133,3 +133,24 @@ def test_the_measured_velocity_loads_and_aggregates_only_where_every_part_has_it
     (old / "velocity.npy").unlink()
     b = load_split(tmp_path / "old", "train")
     assert b.velocity is None and concat_splits([a, b]).velocity is None
+
+
+def test_the_eval_record_drops_only_the_family_rows_its_worlds_repeat(tmp_path):
+    from e2enav_train.dagger import record_eval
+    row = lambda w, i: {"world": w, "episode": i, "outcome": "success"}
+    a = {"policy": "cnn", "guards": True, "world": "eval1", "worlds": ["eval1"], "success_rate": 1.0, "rows": [row("eval1", 0), row("eval1", 1)]}
+    b = {"policy": "cnn", "guards": True, "world": "eval2", "worlds": ["eval2"], "success_rate": 0.5, "rows": [row("eval2", 0)]}
+    fam = {"policy": "cnn", "guards": True, "world": "family(2)", "worlds": ["eval1", "eval2"], "success_rate": 0.8,
+           "rows": a["rows"] + b["rows"]}
+    # a family whose rows are not its worlds' (another guard setting's worlds missing): kept whole
+    odd = dict(fam, guards=False)
+    src = tmp_path / "eval.json"
+    src.write_text(json.dumps([a, b, fam, odd], indent=2))
+    n = record_eval(src, tmp_path / "rec.json")
+    got = json.loads((tmp_path / "rec.json").read_text())
+    assert n == len((tmp_path / "rec.json").read_text()) < len(src.read_text())
+    assert got[0] == a and got[1] == b and got[3] == odd
+    assert "rows" not in got[2] and got[2]["rows_from"] == "worlds"
+    assert {k: v for k, v in got[2].items() if k != "rows_from"} == {k: v for k, v in fam.items() if k != "rows"}
+    # the dropped rows are the concatenation of the worlds' rows, so nothing is lost
+    assert [r for w in got[2]["worlds"] for r in next(c for c in got if c["world"] == w)["rows"]] == fam["rows"]
