@@ -148,10 +148,8 @@ impl Overrides {
             c.prewarm_lead_ns = e2enav::ports::config::prewarm_lead_ns(ms, c.period_ns).map_err(|expected| anyhow::anyhow!("--prewarm-lead-ms {ms}: expected {expected}"))?;
         }
         c.allow_untrained |= self.allow_untrained;
-        if c.policy == PolicyKind::CnnLstm {
-            if let Some(expected) = c.recovery.hand_over_conflict(c.startup) {
-                anyhow::bail!("--startup {}: the config's recovery.fallback_s must be {expected}", c.startup.name());
-            }
+        if let Some(e) = c.startup_cnn_conflict(c.startup) {
+            anyhow::bail!("--startup {} (or --policy): the config's {e}", c.startup.name());
         }
         Ok(c)
     }
@@ -371,8 +369,9 @@ fn eval(a: EvalArgs) -> Result<()> {
     let route = a.route.enabled(snapshot_cfg.route.enabled);
     // Refused before any process starts (each runtime would refuse it too).
     if let (Some(s), true) = (a.startup, a.policies.contains(&EvalPolicy::CnnLstm)) {
-        if let Some(expected) = snapshot_cfg.recovery.hand_over_conflict(s) {
-            anyhow::bail!("--startup {} with --config {}: recovery.fallback_s must be {expected}", s.name(), given.display());
+        let as_cnn_lstm = Config { policy: PolicyKind::CnnLstm, ..snapshot_cfg.clone() };
+        if let Some(e) = as_cnn_lstm.startup_cnn_conflict(s) {
+            anyhow::bail!("--startup {} with --config {}: {e}", s.name(), given.display());
         }
     }
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating --out {}", a.out.display()))?;

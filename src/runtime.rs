@@ -257,6 +257,7 @@ fn control_loop(cfg: &Config, controller: &mut Controller, ports: &mut dyn LoopP
                 Some(crate::core::policy::Source::CnnLstm) => "cnn_lstm",
                 Some(crate::core::policy::Source::StartupCnn) => "startup_cnn",
                 Some(crate::core::policy::Source::RecoveryCnn) => "recovery_cnn",
+                Some(crate::core::policy::Source::Blend) => "blend",
                 None => "none",
             },
         });

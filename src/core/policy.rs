@@ -43,6 +43,8 @@ pub enum Source {
     StartupCnn,
     /// The same CNN driving after a stall ([`Policy::hand_over`], `[recovery] fallback_s`).
     RecoveryCnn,
+    /// The head's command blended with the start-up CNN's ([`CnnLstmPolicy::with_cnn_blend`]).
+    Blend,
 }
 
 /// What CNN-LSTM does before the window holds `SEQ_LEN` real frames.
@@ -184,6 +186,8 @@ pub struct CnnLstmPolicy {
     raw: ([f32; BEAMS], [f64; 3]),
     /// Ticks the fallback still drives after a [`Policy::hand_over`].
     handover_ticks: u32,
+    /// The fallback CNN's weight in the command once the head drives; 0 = the head alone.
+    cnn_blend: f64,
 }
 
 impl CnnLstmPolicy {
@@ -221,7 +225,24 @@ impl CnnLstmPolicy {
             fallback: if startup == StartupStrategy::CnnFallback { fallback } else { None },
             handover_ticks: 0,
             raw: ([0.0; BEAMS], [0.0; 3]),
+            cnn_blend: 0.0,
         }
+    }
+
+    /// Once the head drives, command `(1 − weight)·head + weight·CNN` (each in m/s and rad/s,
+    /// denormalised by its own model): two networks trained on the same labels err partly
+    /// independently, so their mean errs less (an ensemble of two; `policy.cnn_blend`). The CNN
+    /// is the start-up fallback, so this needs [`StartupStrategy::CnnFallback`]; without a
+    /// fallback, or with weight 0, the head drives alone. `weight` is clamped to [0, 1] (the
+    /// config validates it).
+    pub fn with_cnn_blend(mut self, weight: f64) -> Self {
+        self.cnn_blend = if weight.is_finite() { weight.clamp(0.0, 1.0) } else { 0.0 };
+        self
+    }
+
+    /// Whether the CNN runs beside the head once the window is full.
+    fn blends(&self) -> bool {
+        self.cnn_blend > 0.0 && self.fallback.is_some()
     }
 
     /// Run the head split (see [`HeadMode::Split`]); the window starts empty.
@@ -335,6 +356,14 @@ impl Policy for CnnLstmPolicy {
         let mut out = [0f32; 2];
         self.head_on_window(&mut out)?;
         let (v, w) = self.pre.denormalize(out);
+        if self.blends() {
+            if let Some(cnn) = self.fallback.as_mut() {
+                cnn.prepare(&self.raw.0, self.raw.1);
+                let c = cnn.infer()?;
+                let k = self.cnn_blend;
+                return Ok(PolicyOutput { v: (1.0 - k) * v + k * c.v, w: (1.0 - k) * w + k * c.w, source: Source::Blend });
+            }
+        }
         Ok(PolicyOutput { v, w, source: Source::CnnLstm })
     }
     fn warm(&mut self) -> Result<(), InferenceError> {
@@ -351,7 +380,7 @@ impl Policy for CnnLstmPolicy {
             }
             None => self.head.run(&[&self.window_buf[..]], &mut out)?,
         }
-        if self.fallback_source().is_some() {
+        if self.fallback_source().is_some() || self.blends() {
             if let Some(cnn) = self.fallback.as_mut() {
                 cnn.warm()?;
             }
@@ -458,6 +487,54 @@ mod tests {
         q.hand_over(5);
         q.prepare(&ranges, [1.0, 0.0, 0.0]);
         assert_eq!(q.infer().unwrap().source, Source::CnnLstm);
+    }
+
+    #[test]
+    fn a_cnn_blend_mixes_the_two_commands_once_the_head_drives() {
+        let (ext, _) = net(0.0, false);
+        let (head, head_runs) = net(0.5, false);
+        let (cnn, cnn_runs) = net(0.1, false);
+        let mut p = CnnLstmPolicy::new(ext, head, pre(), StartupStrategy::CnnFallback, Some(CnnPolicy::new(cnn, pre()))).with_cnn_blend(0.25);
+        let ranges = [1.0f32; BEAMS];
+        let outs: Vec<PolicyOutput> = (0..SEQ_LEN + 1)
+            .map(|_| {
+                p.prepare(&ranges, [1.0, 0.0, 0.0]);
+                p.infer().unwrap()
+            })
+            .collect();
+        // Start-up: the CNN alone, as without a blend.
+        assert!(outs[..SEQ_LEN - 1].iter().all(|o| o.source == Source::StartupCnn && o.v as f32 == 0.1));
+        // Then 0.75 · head + 0.25 · CNN, in both outputs, both networks run each tick.
+        for o in &outs[SEQ_LEN - 1..] {
+            assert_eq!(o.source, Source::Blend);
+            assert!((o.v - (0.75 * 0.5 + 0.25 * 0.1)).abs() < 1e-6 && (o.w - o.v).abs() < 1e-12, "{o:?}");
+        }
+        assert_eq!((head_runs.get(), cnn_runs.get()), (2, SEQ_LEN as u32 + 1));
+        // A hand-over still gives the CNN the wheel alone.
+        p.hand_over(1);
+        p.prepare(&ranges, [1.0, 0.0, 0.0]);
+        assert_eq!(p.infer().unwrap().source, Source::RecoveryCnn);
+        // Weight 0, or no fallback to blend with (the thesis's padding): the head alone.
+        for (startup, weight) in [(StartupStrategy::CnnFallback, 0.0), (StartupStrategy::RepeatFirst, 0.5)] {
+            let (ext, _) = net(0.0, false);
+            let (head, _) = net(0.5, false);
+            let (cnn, _) = net(0.1, false);
+            let mut q = CnnLstmPolicy::new(ext, head, pre(), startup, Some(CnnPolicy::new(cnn, pre()))).with_cnn_blend(weight);
+            let mut last = None;
+            for _ in 0..SEQ_LEN {
+                q.prepare(&ranges, [1.0, 0.0, 0.0]);
+                last = Some(q.infer().unwrap());
+            }
+            let o = last.unwrap();
+            assert_eq!((o.source, o.v as f32), (Source::CnnLstm, 0.5), "{startup:?} {weight}");
+        }
+        // A CNN that fails fails the tick (no silent head-only command).
+        let (ext, _) = net(0.0, false);
+        let (head, _) = net(0.5, false);
+        let (cnn, _) = net(0.1, true);
+        let mut q = CnnLstmPolicy::new(ext, head, pre(), StartupStrategy::CnnFallback, Some(CnnPolicy::new(cnn, pre()))).with_cnn_blend(0.5);
+        q.prepare(&ranges, [1.0, 0.0, 0.0]);
+        assert!(q.infer().is_err());
     }
 
     /// A network computed by a closure over its inputs (counts its runs).

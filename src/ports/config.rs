@@ -96,6 +96,9 @@ struct RawPolicy {
     head: HeadMode,
     backend: crate::ports::model::Backend,
     precision: crate::ports::model::Precision,
+    /// Absent in configs older than the key: 0 (the CNN-LSTM alone).
+    #[serde(default)]
+    cnn_blend: f64,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -272,6 +275,9 @@ pub struct Config {
     /// The weights that run (`policy.precision`): f32, f16 weight storage (tract), or the models'
     /// int8 variant (onnxruntime).
     pub precision: crate::ports::model::Precision,
+    /// The start-up CNN's weight in the CNN-LSTM's command once its window is full
+    /// (`policy.cnn_blend`, [`crate::core::policy::CnnLstmPolicy::with_cnn_blend`]); 0 = off.
+    pub cnn_blend: f64,
     pub guards: GuardsConfig,
     pub progress: ProgressConfig,
     pub recovery: RecoveryConfig,
@@ -324,7 +330,28 @@ pub fn prewarm_lead_ns(ms: f64, period_ns: u64) -> Result<u64, String> {
     }
 }
 
+/// `policy.cnn_blend` blends the CNN-LSTM with its start-up CNN: `None` when `weight` can run
+/// with this kind and start-up, else what a consistent setting is.
+fn blend_conflict(weight: f64, kind: PolicyKind, startup: StartupStrategy) -> Option<String> {
+    (weight > 0.0 && !(kind == PolicyKind::CnnLstm && startup == StartupStrategy::CnnFallback)).then(|| {
+        format!("0 with policy.kind = \"{}\" and policy.startup = \"{}\" (the blend is with the CNN-LSTM's start-up CNN: it needs kind \"cnn_lstm\" with startup \"cnn_fallback\")", kind.name(), startup.name())
+    })
+}
+
 impl Config {
+    /// What the start-up CNN is needed for and `startup` would take away (a `--startup`
+    /// override): the hand-over (`recovery.fallback_s`) and the blend (`policy.cnn_blend`).
+    /// The CNN policy has neither, so only the CNN-LSTM is checked. `None` = consistent.
+    pub fn startup_cnn_conflict(&self, startup: StartupStrategy) -> Option<String> {
+        if self.policy != PolicyKind::CnnLstm {
+            return None;
+        }
+        self.recovery
+            .hand_over_conflict(startup)
+            .map(|e| format!("recovery.fallback_s must be {e}"))
+            .or_else(|| blend_conflict(self.cnn_blend, self.policy, startup).map(|e| format!("policy.cnn_blend must be {e}")))
+    }
+
     /// The engine the configured models run on (`policy.backend`, `policy.precision`).
     pub fn engine(&self) -> crate::ports::model::Engine {
         crate::ports::model::Engine { backend: self.backend, precision: self.precision }
@@ -396,6 +423,10 @@ impl Config {
         }
         if let Some(expected) = recovery.hand_over_conflict(raw.policy.startup) {
             return Err(ConfigError::Invalid { path: path.to_path_buf(), key: "recovery.fallback_s".into(), value: raw.recovery.fallback_s.to_string(), expected });
+        }
+        let cnn_blend = check("policy.cnn_blend", raw.policy.cnn_blend, 0.0, 1.0, "(the CNN's weight; 0 = the CNN-LSTM alone)")?;
+        if let Some(expected) = blend_conflict(cnn_blend, raw.policy.kind, raw.policy.startup) {
+            return Err(ConfigError::Invalid { path: path.to_path_buf(), key: "policy.cnn_blend".into(), value: raw.policy.cnn_blend.to_string(), expected });
         }
         let rs = &raw.rotation_shim;
         let rotation_shim = crate::core::rotation_shim::RotationShimConfig {
@@ -470,6 +501,7 @@ impl Config {
             head: raw.policy.head,
             backend: raw.policy.backend,
             precision: raw.policy.precision,
+            cnn_blend,
             guards,
             progress,
             recovery,
@@ -726,6 +758,21 @@ mod tests {
         // A config written before the key: off.
         let c = Config::parse(&shipped().replace("fallback_s = 0.0", ""), p).unwrap();
         assert_eq!(c.recovery.fallback_ticks, 0);
+        // The blend: a weight in [0, 1], only with the start-up CNN to blend with; absent = 0.
+        let c = Config::parse(&shipped().replace("cnn_blend = 0.0", "cnn_blend = 0.5"), p).unwrap();
+        assert_eq!((c.cnn_blend, c.startup_cnn_conflict(StartupStrategy::CnnFallback)), (0.5, None));
+        let e = c.startup_cnn_conflict(StartupStrategy::RepeatFirst).expect("repeat_first has no CNN to blend with");
+        assert!(e.contains("policy.cnn_blend") && e.contains("cnn_fallback"), "{e}");
+        assert_eq!(Config { policy: PolicyKind::Cnn, ..c.clone() }.startup_cnn_conflict(StartupStrategy::RepeatFirst), None, "the CNN has no blend");
+        for bad in ["1.5", "-0.1", "nan"] {
+            let e = Config::parse(&shipped().replace("cnn_blend = 0.0", &format!("cnn_blend = {bad}")), p).unwrap_err().to_string();
+            assert!(e.contains("policy.cnn_blend") && e.contains("[0, 1]"), "{bad}: {e}");
+        }
+        let e = Config::parse(&shipped().replace("cnn_blend = 0.0", "cnn_blend = 0.5").replace("kind = \"cnn_lstm\"", "kind = \"cnn\""), p).unwrap_err().to_string();
+        assert!(e.contains("policy.cnn_blend") && e.contains("kind \"cnn_lstm\""), "{e}");
+        let e = Config::parse(&shipped().replace("cnn_blend = 0.0", "cnn_blend = 0.5").replace("startup = \"cnn_fallback\"", "startup = \"repeat_first\""), p).unwrap_err().to_string();
+        assert!(e.contains("policy.cnn_blend") && e.contains("repeat_first"), "{e}");
+        assert_eq!(Config::parse(&shipped().replace("cnn_blend = 0.0", ""), p).unwrap().cnn_blend, 0.0);
         let e = Config::parse(&shipped().replace("release_rad = 0.35", "release_rad = 1.5"), p).unwrap_err().to_string();
         assert!(e.contains("rotation_shim.release_rad") && e.contains("1.5") && e.contains("less than rotation_shim.engage_rad (1.2)"), "{e}");
         let e = Config::parse(&shipped().replace("\nw = 1.2", "\nw = 3.5"), p).unwrap_err().to_string();

@@ -710,7 +710,7 @@ pub fn load_policy(cfg: &Config) -> Result<(Box<dyn Policy>, ScanGeometry), Mode
         }
         PolicyKind::CnnLstm => {
             let (p, meta) = load_cnn_lstm_with_meta(&cfg.cnn_lstm_model, cfg.startup, Some(&cfg.cnn_model), cfg.head, cfg.engine())?;
-            Ok((Box::new(p), geometry(&meta)))
+            Ok((Box::new(p.with_cnn_blend(cfg.cnn_blend)), geometry(&meta)))
         }
     }
 }

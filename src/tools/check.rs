@@ -21,7 +21,14 @@ pub fn check(cfg: &Config) -> Result<String, CheckError> {
     let _ = writeln!(r, "namespace {:?}, {} Hz ({} clock, {} trigger), stale after {} ms, goals up to {} m", cfg.namespace, 1e9 / cfg.period_ns as f64, cfg.clock.name(), cfg.trigger.name(), cfg.stale_timeout_ns / 1_000_000, cfg.max_goal_distance_m);
     let policy = match cfg.policy {
         PolicyKind::Cnn => format!("cnn (backend: {}, precision: {})", cfg.backend.name(), cfg.precision.name()),
-        PolicyKind::CnnLstm => format!("cnn_lstm (start-up: {}, head: {}, backend: {}, precision: {})", cfg.startup.name(), cfg.head.name(), cfg.backend.name(), cfg.precision.name()),
+        PolicyKind::CnnLstm => format!(
+            "cnn_lstm (start-up: {}, head: {}, backend: {}, precision: {}{})",
+            cfg.startup.name(),
+            cfg.head.name(),
+            cfg.backend.name(),
+            cfg.precision.name(),
+            if cfg.cnn_blend > 0.0 { format!(", blended with the start-up CNN at weight {} once the window is full", cfg.cnn_blend) } else { String::new() }
+        ),
     };
     let _ = writeln!(r, "policy {policy}");
     for path in configured_models(cfg) {
