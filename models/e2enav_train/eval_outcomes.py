@@ -7,6 +7,8 @@ RUN and each BASE: an eval output folder (its `*.episodes.jsonl`) or a committed
 (a `.txt` of the eval's printed per-world rows, e.g. `dagger/cnn_lstm/iter_6_task/barn_tune300.txt`).
 For each guards setting it prints the outcome counts and, against each BASE, the worlds fixed
 and lost on the episodes both have (one episode per world, as the BARN-like runs have).
+`--contacts WORLDS_DIR`: where RUN's guards-off collisions hit (the struck cylinder's bearing from
+the heading, the last step's command against the expert's label).
 `--near M`: over RUN's guards-off traces, the steps whose closest return is under M metres —
 mean v of the policy and of the expert's label, the share of stops (v < 0.05 m/s), and on the
 steps where the expert turns (|ω| > 0.3 rad/s) the share where the policy turns the same way.
@@ -118,11 +120,68 @@ def near_stats(d: Path, closer_than: float = 0.15) -> dict:
             "stops_expert": div(stops_e, n), "turn_steps": turns, "turn_agreement": div(agree, turns)}
 
 
+def _circles(world_file: Path) -> list[tuple[float, float, float]]:
+    import tomllib
+    try:
+        w = tomllib.loads(world_file.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as e:
+        raise OutcomeError(f"{world_file}: {e}") from e
+    return [(c["center"][0], c["center"][1], c["radius"]) for c in w.get("circle", [])]
+
+
+def contact_stats(d: Path, worlds_dir: Path, footprint_m: float = 0.105) -> dict:
+    """Where the guards-off collisions of `d` hit: for each episode that ended in a collision,
+    its last trace step (pose, the executed command, the expert's label in that state) and the
+    cylinder (a world's `[[circle]]`) whose surface is nearest the robot. Bearing = the
+    cylinder's direction relative to the heading (0 = dead ahead). Contacts not at a cylinder
+    (nearest surface further than the footprint + 5 cm: a wall, or a world without circles)
+    are counted apart."""
+    import math
+    bearings, v, w, w_exp, same_sign, into = [], [], [], [], 0, 0
+    elsewhere = 0
+    for p in sorted(Path(d).glob("*_raw_*.episodes.jsonl")):
+        m = STEM.match(p.name[: -len(".episodes.jsonl")])
+        if not m:
+            continue
+        eps = _jsonl(p)
+        hit = [k for k, e in enumerate(eps) if e.get("outcome") == "collision"]
+        if not hit:
+            continue
+        trace = _jsonl(p.with_name(p.name.replace(".episodes.jsonl", ".trace.jsonl")))
+        circles = _circles(Path(worlds_dir) / f"{m['world']}.toml")
+        for k in hit:
+            steps = [t for t in trace if t.get("episode", 0) == k]
+            if not steps:
+                raise OutcomeError(f"{p}: episode {k} ended in a collision but its trace has no steps")
+            t = steps[-1]
+            gap, c = min(((math.hypot(cx - t["x"], cy - t["y"]) - r, (cx, cy)) for cx, cy, r in circles), default=(math.inf, None))
+            if gap > footprint_m + 0.05:
+                elsewhere += 1
+                continue
+            b = math.atan2(c[1] - t["y"], c[0] - t["x"]) - t["theta"]
+            b = (b + math.pi) % (2 * math.pi) - math.pi
+            bearings.append(abs(math.degrees(b)))
+            v.append(t["v"]); w.append(t["w"]); w_exp.append(t["w_expert"])
+            same_sign += (t["w"] > 0) == (t["w_expert"] > 0)
+            into += (t["w"] > 0) == (b > 0)
+    n = len(bearings)
+    div = lambda a: a / n if n else None
+    sector = lambda lo, hi: sum(lo <= x < hi for x in bearings)
+    return {"contacts": n, "not_at_a_cylinder": elsewhere,
+            "bearing_deg": {"0-30": sector(0, 30), "30-60": sector(30, 60), "60-120": sector(60, 120), "120-180": sector(120, 181)},
+            "median_bearing_deg": sorted(bearings)[n // 2] if n else None,
+            "mean_v": div(sum(v)), "mean_abs_w_policy": div(sum(map(abs, w))), "mean_abs_w_expert": div(sum(map(abs, w_exp))),
+            "turn_as_expert": div(same_sign), "turn_toward_cylinder": div(into)}
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("run")
     ap.add_argument("--against", action="append", default=[], metavar="BASE")
     ap.add_argument("--near", type=float, default=None, metavar="M")
+    ap.add_argument("--contacts", default=None, metavar="WORLDS_DIR",
+                    help="where RUN's guards-off collisions hit: the last step against the nearest cylinder of each "
+                         "world file in WORLDS_DIR (contact_stats)")
     a = ap.parse_args(argv)
     try:
         run = load(a.run)
@@ -136,6 +195,8 @@ def main(argv=None):
                     print(f"  against {b}, guards {guards}: {r['run']} vs {r['base']} of {r['common']}; fixed {len(r['fixed'])}, lost {len(r['lost'])}")
         if a.near is not None:
             print(json.dumps(near_stats(Path(a.run), a.near)))
+        if a.contacts is not None:
+            print(json.dumps(contact_stats(Path(a.run), Path(a.contacts))))
     except OutcomeError as e:
         raise SystemExit(f"eval_outcomes: {e}")
 

@@ -2,7 +2,7 @@ import json
 
 import pytest
 
-from e2enav_train.eval_outcomes import OutcomeError, compare, counts, from_dir, from_table, near_stats
+from e2enav_train.eval_outcomes import OutcomeError, compare, contact_stats, counts, from_dir, from_table, near_stats
 
 
 def _run(tmp_path, name, outcomes):
@@ -53,3 +53,25 @@ def test_near_stats_count_only_close_guards_off_steps(tmp_path):
     s = near_stats(d, 0.15)
     assert s["steps"] == 2 and s["mean_v_policy"] == pytest.approx(0.11) and s["stops_policy"] == 0.5
     assert s["stops_expert"] == 1.0 and s["turn_steps"] == 2 and s["turn_agreement"] == 0.5
+
+
+def test_contacts_name_the_struck_cylinders_bearing_and_the_last_command(tmp_path):
+    worlds = tmp_path / "worlds"
+    worlds.mkdir()
+    # w0: a post just left of dead ahead of the last pose (the robot turns away, right); w1: one to its left; w2: no post near (a wall)
+    for name, c in (("w0", (1.2, 1.02)), ("w1", (1.0, 1.2)), ("w2", (5.0, 5.0))):
+        (worlds / f"{name}.toml").write_text(f'name = "{name}"\n[[circle]]\ncenter = [{c[0]}, {c[1]}]\nradius = 0.08\n')
+    run = _run(tmp_path, "r", {("off", "w0"): "collision", ("off", "w1"): "collision", ("off", "w2"): "collision",
+                               ("off", "w3"): "success", ("on", "w0"): "collision"})
+    last = {"x": 1.0, "y": 1.0, "theta": 0.0, "v": 0.2, "min_range": 0.1}
+    for name, w, we in (("w0", -0.2, 0.8), ("w1", 0.4, -0.9), ("w2", 0.0, 0.0)):
+        rows = [dict(last, episode=0, step=0, x=0.5, w=0.0, w_expert=0.0), dict(last, episode=0, step=1, w=w, w_expert=we)]
+        (run / f"cnn_lstm_raw_{name}.trace.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    s = contact_stats(run, worlds)
+    assert (s["contacts"], s["not_at_a_cylinder"]) == (2, 1)
+    assert s["bearing_deg"] == {"0-30": 1, "30-60": 0, "60-120": 1, "120-180": 0}
+    assert abs(s["mean_abs_w_policy"] - 0.3) < 1e-9 and abs(s["mean_abs_w_expert"] - 0.85) < 1e-9
+    assert s["turn_as_expert"] == 0.0 and s["turn_toward_cylinder"] == 0.5  # w1: turned left into the post on its left
+    (run / "cnn_lstm_raw_w0.trace.jsonl").write_text("")
+    with pytest.raises(OutcomeError, match="no steps"):
+        contact_stats(run, worlds)
