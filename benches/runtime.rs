@@ -91,6 +91,9 @@ fn benches(c: &mut Criterion) {
         ("full tick: cnn_lstm", Box::new(e2enav::ports::model::load_cnn_lstm(&repo().join("models/cnn_lstm.json"), StartupStrategy::RepeatFirst, None).unwrap())),
         ("full tick: cnn_lstm, split head", Box::new(e2enav::ports::model::load_cnn_lstm_with(&repo().join("models/cnn_lstm.json"), StartupStrategy::RepeatFirst, None, HeadMode::Split, e2enav::ports::model::Backend::Tract).unwrap())),
         ("full tick: cnn_lstm, split head, Rust recurrence", Box::new(e2enav::ports::model::load_cnn_lstm_with(&repo().join("models/cnn_lstm.json"), StartupStrategy::RepeatFirst, None, HeadMode::SplitNative, e2enav::ports::model::Backend::Tract).unwrap())),
+        // policy.cnn_blend: the start-up CNN runs beside the head every tick once the window is
+        // full (the bench's ticks all are: the window fills in the first 8 warm-up iterations).
+        ("full tick: cnn_lstm + cnn blend", Box::new(e2enav::ports::model::load_cnn_lstm(&repo().join("models/cnn_lstm.json"), StartupStrategy::CnnFallback, Some(&repo().join("models/cnn.json"))).unwrap().with_cnn_blend(0.5))),
     ] {
         let mut ctl = Controller::new(policy, GuardsConfig::default(), u64::MAX / 4, 50.0, geometry);
         let inputs = Inputs { scan: Some(s), odom: Some(Odometry { stamp_ns: 1_000, ..Default::default() }), goal: Some(Goal { stamp_ns: 0, id: 1, x: 1.5, y: -0.5, theta: 0.7 }) };
