@@ -149,7 +149,7 @@ impl Overrides {
         }
         c.allow_untrained |= self.allow_untrained;
         if let Some(e) = c.startup_cnn_conflict(c.startup) {
-            anyhow::bail!("--startup {} (or --policy): the config's {e}", c.startup.name());
+            anyhow::bail!("--startup {}: the config's {e}", c.startup.name());
         }
         Ok(c)
     }
