@@ -240,6 +240,14 @@ impl CnnLstmPolicy {
         self
     }
 
+    /// The fallback CNN on this tick's raw frame (start-up, hand-over and blend all run it so);
+    /// `None` without a fallback.
+    fn run_fallback(&mut self) -> Result<Option<PolicyOutput>, InferenceError> {
+        let Some(cnn) = self.fallback.as_mut() else { return Ok(None) };
+        cnn.prepare(&self.raw.0, self.raw.1);
+        cnn.infer().map(Some)
+    }
+
     /// Whether the CNN runs beside the head once the window is full.
     fn blends(&self) -> bool {
         self.cnn_blend > 0.0 && self.fallback.is_some()
@@ -344,12 +352,10 @@ impl Policy for CnnLstmPolicy {
         // The fallback drives during a hand-over and during start-up; the window keeps filling
         // meanwhile, so the head takes (back) over on the last 8 frames.
         if let Some(source) = self.fallback_source() {
-            if let Some(cnn) = self.fallback.as_mut() {
-                if source == Source::RecoveryCnn {
-                    self.handover_ticks -= 1;
-                }
-                cnn.prepare(&self.raw.0, self.raw.1);
-                let o = cnn.infer()?;
+            if source == Source::RecoveryCnn {
+                self.handover_ticks -= 1;
+            }
+            if let Some(o) = self.run_fallback()? {
                 return Ok(PolicyOutput { source, ..o });
             }
         }
@@ -357,9 +363,7 @@ impl Policy for CnnLstmPolicy {
         self.head_on_window(&mut out)?;
         let (v, w) = self.pre.denormalize(out);
         if self.blends() {
-            if let Some(cnn) = self.fallback.as_mut() {
-                cnn.prepare(&self.raw.0, self.raw.1);
-                let c = cnn.infer()?;
+            if let Some(c) = self.run_fallback()? {
                 let k = self.cnn_blend;
                 return Ok(PolicyOutput { v: (1.0 - k) * v + k * c.v, w: (1.0 - k) * w + k * c.w, source: Source::Blend });
             }
@@ -458,7 +462,7 @@ mod tests {
         let (cnn, cnn_runs) = net(0.1, false);
         let mut p = CnnLstmPolicy::new(ext, head, pre(), StartupStrategy::CnnFallback, Some(CnnPolicy::new(cnn, pre())));
         let ranges = [1.0f32; BEAMS];
-        let mut step = |p: &mut CnnLstmPolicy| {
+        let step = |p: &mut CnnLstmPolicy| {
             p.prepare(&ranges, [1.0, 0.0, 0.0]);
             p.infer().unwrap().source
         };

@@ -10,9 +10,6 @@
 
 use serde::Serialize;
 
-/// What `[recovery] fallback_s` hands the robot to (the reason in its config errors).
-pub const HAND_OVER_NEEDS: &str = "the hand-over drives the CNN-LSTM's start-up CNN";
-
 /// Validated `[recovery]`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct RecoveryConfig {
@@ -35,16 +32,6 @@ impl RecoveryConfig {
     /// Whether a stall backs the robot out (the hand-over is [`Self::fallback_ticks`]).
     pub fn backs_up(&self) -> bool {
         self.backup_distance > 0.0 && self.backup_speed > 0.0
-    }
-
-    /// Why a hand-over needs `startup = "cnn_fallback"`: it drives the CNN-LSTM's start-up CNN.
-    /// `None` when the CNN-LSTM with this start-up can run this config's hand-over, else what a
-    /// consistent setting is. One rule for the config file, the command-line overrides and
-    /// `e2enav eval`, so `--startup repeat_first` cannot silently switch a hand-over off.
-    pub fn hand_over_conflict(&self, startup: crate::core::policy::StartupStrategy) -> Option<String> {
-        (self.fallback_ticks > 0 && startup != crate::core::policy::StartupStrategy::CnnFallback).then(|| {
-            format!("0 with policy.startup = \"{}\" ({HAND_OVER_NEEDS}; fallback_s > 0 needs startup \"cnn_fallback\")", startup.name())
-        })
     }
 
     /// The time the manoeuvre may take before it counts as done (ns): twice its nominal time.
@@ -137,17 +124,6 @@ mod tests {
 
     fn cfg() -> RecoveryConfig {
         RecoveryConfig { backup_distance: 0.15, backup_speed: 0.1, fallback_ticks: 0 }
-    }
-
-    #[test]
-    fn a_hand_over_needs_the_start_up_cnn() {
-        use crate::core::policy::StartupStrategy;
-        let off = cfg();
-        assert_eq!(off.hand_over_conflict(StartupStrategy::RepeatFirst), None, "no hand-over, nothing to contradict");
-        let on = RecoveryConfig { fallback_ticks: 50, ..cfg() };
-        assert_eq!(on.hand_over_conflict(StartupStrategy::CnnFallback), None);
-        let e = on.hand_over_conflict(StartupStrategy::RepeatFirst).expect("repeat_first has no CNN to hand to");
-        assert!(e.contains("repeat_first") && e.contains("cnn_fallback"), "{e}");
     }
 
     #[test]

@@ -330,11 +330,14 @@ pub fn prewarm_lead_ns(ms: f64, period_ns: u64) -> Result<u64, String> {
     }
 }
 
-/// `policy.cnn_blend` blends the CNN-LSTM with its start-up CNN: `None` when `weight` can run
-/// with this kind and start-up, else what a consistent setting is.
-fn blend_conflict(weight: f64, kind: PolicyKind, startup: StartupStrategy) -> Option<String> {
-    (weight > 0.0 && !(kind == PolicyKind::CnnLstm && startup == StartupStrategy::CnnFallback)).then(|| {
-        format!("0 with policy.kind = \"{}\" and policy.startup = \"{}\" (the blend is with the CNN-LSTM's start-up CNN: it needs kind \"cnn_lstm\" with startup \"cnn_fallback\")", kind.name(), startup.name())
+/// The keys that drive the CNN-LSTM's start-up CNN besides its start-up — the hand-over
+/// (`recovery.fallback_s`) and the blend (`policy.cnn_blend`) — need that CNN: `None` when
+/// `kind` and `startup` provide it, else what a key set > 0 must be instead. One rule for the
+/// config file, the command-line overrides and `e2enav eval`, so `--startup repeat_first`
+/// cannot silently switch either off.
+fn startup_cnn_missing(kind: PolicyKind, startup: StartupStrategy) -> Option<String> {
+    (!(kind == PolicyKind::CnnLstm && startup == StartupStrategy::CnnFallback)).then(|| {
+        format!("0 with policy.kind = \"{}\" and policy.startup = \"{}\" (it drives the CNN-LSTM's start-up CNN: it needs kind \"cnn_lstm\" with startup \"cnn_fallback\")", kind.name(), startup.name())
     })
 }
 
@@ -346,10 +349,8 @@ impl Config {
         if self.policy != PolicyKind::CnnLstm {
             return None;
         }
-        self.recovery
-            .hand_over_conflict(startup)
-            .map(|e| format!("recovery.fallback_s must be {e}"))
-            .or_else(|| blend_conflict(self.cnn_blend, self.policy, startup).map(|e| format!("policy.cnn_blend must be {e}")))
+        let key = [("recovery.fallback_s", self.recovery.fallback_ticks > 0), ("policy.cnn_blend", self.cnn_blend > 0.0)].into_iter().find(|k| k.1)?.0;
+        startup_cnn_missing(self.policy, startup).map(|e| format!("{key} must be {e}"))
     }
 
     /// The engine the configured models run on (`policy.backend`, `policy.precision`).
@@ -413,20 +414,11 @@ impl Config {
             backup_speed: check("recovery.backup_speed", raw.recovery.backup_speed, 0.01, 0.22, "m/s (the burger reverses at most 0.22 m/s)")?,
             fallback_ticks: (check("recovery.fallback_s", raw.recovery.fallback_s, 0.0, 120.0, "s (0 = off)")? * rate).round() as u32,
         };
-        if recovery.fallback_ticks > 0 && raw.policy.kind != PolicyKind::CnnLstm {
-            return Err(ConfigError::Invalid {
-                path: path.to_path_buf(),
-                key: "recovery.fallback_s".into(),
-                value: raw.recovery.fallback_s.to_string(),
-                expected: format!("0 unless policy.kind = \"cnn_lstm\" with policy.startup = \"cnn_fallback\" ({})", crate::core::recovery::HAND_OVER_NEEDS),
-            });
-        }
-        if let Some(expected) = recovery.hand_over_conflict(raw.policy.startup) {
-            return Err(ConfigError::Invalid { path: path.to_path_buf(), key: "recovery.fallback_s".into(), value: raw.recovery.fallback_s.to_string(), expected });
-        }
         let cnn_blend = check("policy.cnn_blend", raw.policy.cnn_blend, 0.0, 1.0, "(the CNN's weight; 0 = the CNN-LSTM alone)")?;
-        if let Some(expected) = blend_conflict(cnn_blend, raw.policy.kind, raw.policy.startup) {
-            return Err(ConfigError::Invalid { path: path.to_path_buf(), key: "policy.cnn_blend".into(), value: raw.policy.cnn_blend.to_string(), expected });
+        for (key, on, value) in [("recovery.fallback_s", recovery.fallback_ticks > 0, raw.recovery.fallback_s), ("policy.cnn_blend", cnn_blend > 0.0, cnn_blend)] {
+            if let Some(expected) = startup_cnn_missing(raw.policy.kind, raw.policy.startup).filter(|_| on) {
+                return Err(ConfigError::Invalid { path: path.to_path_buf(), key: key.into(), value: value.to_string(), expected });
+            }
         }
         let rs = &raw.rotation_shim;
         let rotation_shim = crate::core::rotation_shim::RotationShimConfig {
@@ -755,6 +747,14 @@ mod tests {
         assert!(e.contains("recovery.fallback_s") && e.contains("-1"), "{e}");
         let e = Config::parse(&shipped().replace("fallback_s = 0.0", "fallback_s = 10.0").replace("startup = \"cnn_fallback\"", "startup = \"repeat_first\""), p).unwrap_err().to_string();
         assert!(e.contains("recovery.fallback_s") && e.contains("cnn_fallback"), "{e}");
+        // … as against a --startup override (what RecoveryConfig::hand_over_conflict checked).
+        let c10 = Config::parse(&shipped().replace("fallback_s = 0.0", "fallback_s = 10.0"), p).unwrap();
+        assert_eq!(c10.startup_cnn_conflict(StartupStrategy::CnnFallback), None);
+        let e = c10.startup_cnn_conflict(StartupStrategy::RepeatFirst).expect("repeat_first has no CNN to hand to");
+        assert!(e.contains("recovery.fallback_s") && e.contains("repeat_first") && e.contains("cnn_fallback"), "{e}");
+        assert_eq!(Config::parse(&shipped(), p).unwrap().startup_cnn_conflict(StartupStrategy::RepeatFirst), None, "no hand-over, nothing to contradict");
+        let e = Config::parse(&shipped().replace("fallback_s = 0.0", "fallback_s = 10.0").replace("kind = \"cnn_lstm\"", "kind = \"cnn\""), p).unwrap_err().to_string();
+        assert!(e.contains("recovery.fallback_s") && e.contains("kind \"cnn_lstm\""), "{e}");
         // A config written before the key: off.
         let c = Config::parse(&shipped().replace("fallback_s = 0.0", ""), p).unwrap();
         assert_eq!(c.recovery.fallback_ticks, 0);
