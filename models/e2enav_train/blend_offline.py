@@ -5,8 +5,9 @@ Why: two networks trained on the same labels err partly independently, so the me
 commands can err less than either. This measures it offline on frames the expert labelled —
 best on DAgger rollouts of the deployed CNN-LSTM, which hold the states it drives itself into.
 Deployment semantics: the CNN-LSTM's window is the last 8 frames of the episode (first frame
-repeated before the start), and the first 7 frames of each episode are left out (the runtime's
+repeated before the start, `predict.predict_onnx`), and the first 7 frames of each episode are left out (the runtime's
 start-up CNN drives them, blend or not). onnxruntime on the ONNX exports, one thread.
+The closest return is `data.closest_return` (beams outside the lidar's range do not count).
 
     cd models
     python -m e2enav_train.blend_offline --cnn ../models/cnn.json --cnn-lstm ../models/cnn_lstm.json \\
@@ -21,48 +22,30 @@ from pathlib import Path
 
 import numpy as np
 
-from .data import all_windows, load_split_dir
-from .near_offline import closest_return
+from .data import closest_return, load_split_dir, prepare
 from .nets import SEQ_LEN
-from .preprocess import denormalize_cmd, preprocess_goal, preprocess_lidar
+from .predict import predict_onnx
+from .preprocess import denormalize_cmd
 
 BINS = [(0.12, 0.15), (0.15, 0.2), (0.2, 0.3), (0.3, 0.5), (0.5, np.inf)]
 WEIGHTS = (0.0, 0.25, 0.5, 0.75, 1.0)
 
 
-def _session(path: Path):
-    import onnxruntime as ort
-    so = ort.SessionOptions()
-    so.intra_op_num_threads = 1
-    return ort.InferenceSession(str(path), so)
-
-
-def _batched(sess, feeds: dict, n: int, batch: int = 256) -> np.ndarray:
-    return np.concatenate([sess.run(None, {k: v[i:i + batch] for k, v in feeds.items()})[0] for i in range(0, n, batch)])
-
-
 def commands(cnn_json: Path, lstm_json: Path, split) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(CNN commands, CNN-LSTM commands, start-up mask) in m/s and rad/s for one split."""
-    cm, lm = (json.loads(Path(p).read_text()) for p in (cnn_json, lstm_json))
-    for m, want, p in ((cm, "cnn", cnn_json), (lm, "cnn_lstm", lstm_json)):
-        if m.get("kind") != want:
-            raise SystemExit(f"{p}: kind {m.get('kind')!r}, expected {want!r}")
-    n = cm["normalization"]
-    x, g = preprocess_lidar(split.lidar_raw, n["lidar_mean"], n["lidar_std"]), preprocess_goal(split.goal, n["goal_mean"], n["goal_std"])
-    c = denormalize_cmd(_batched(_session(Path(cnn_json).parent / cm["onnx"]["model"]["file"]), {"lidar": x, "goal": g}, len(x)),
-                        n["cmd_mean"], n["cmd_std"])
-    n = lm["normalization"]
-    x, g = preprocess_lidar(split.lidar_raw, n["lidar_mean"], n["lidar_std"]), preprocess_goal(split.goal, n["goal_mean"], n["goal_std"])
-    feats = _batched(_session(Path(lstm_json).parent / lm["onnx"]["extractor"]["file"]), {"lidar": x, "goal": g}, len(x))
-    bounds = split.episode_bounds()
-    win = all_windows(bounds, SEQ_LEN)
-    head = _session(Path(lstm_json).parent / lm["onnx"]["head"]["file"])
-    l = denormalize_cmd(np.concatenate([head.run(None, {"features": feats[win[i:i + 256]]})[0] for i in range(0, len(x), 256)]),
-                        n["cmd_mean"], n["cmd_std"])
-    startup = np.zeros(len(x), bool)
-    for a, b in bounds:
+    """(CNN commands, CNN-LSTM commands, start-up mask) in m/s and rad/s for one split, each model
+    on its own normalisation (predict.predict_onnx: the deployment windows)."""
+    out = []
+    for p, kind, roles in ((cnn_json, "cnn", ("model",)), (lstm_json, "cnn_lstm", ("extractor", "head"))):
+        meta = json.loads(Path(p).read_text())
+        if meta.get("kind") != kind:
+            raise SystemExit(f"{p}: kind {meta.get('kind')!r}, expected {kind!r}")
+        n = meta["normalization"]
+        files = {r: Path(p).parent / meta["onnx"][r]["file"] for r in roles}
+        out.append(denormalize_cmd(predict_onnx(kind, files, prepare(split, n)), n["cmd_mean"], n["cmd_std"]))
+    startup = np.zeros(split.n, bool)
+    for a, b in split.episode_bounds():
         startup[a:min(a + SEQ_LEN - 1, b)] = True
-    return c, l, startup
+    return out[0], out[1], startup
 
 
 def table(closest: np.ndarray, expert: np.ndarray, cnn: np.ndarray, lstm: np.ndarray, weights=WEIGHTS) -> list[dict]:
@@ -96,7 +79,7 @@ def main(argv=None):
     for d in dirs:
         s = load_split_dir(d)
         c, l, st = commands(Path(a.cnn), Path(a.cnn_lstm), s)
-        parts.append((closest_return(s.lidar_raw), s.cmd, c, l, st))
+        parts.append((closest_return(s.lidar_raw, s.range_min, s.range_max), s.cmd, c, l, st))
     closest, expert, cnn, lstm, startup = (np.concatenate(x) for x in zip(*parts))
     keep = ~startup
     rows = table(closest[keep], expert[keep], cnn[keep], lstm[keep])
