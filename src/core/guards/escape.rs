@@ -1,15 +1,22 @@
 //! Stage `escape` (a nav2-style spin recovery): when an earlier stage (`collision_stop`,
-//! `ttc`) blocked translation this tick and the policy barely turns (|ω| below half the escape
-//! rate), turn in place at the escape rate (capped at the base's `w_max`), so the robot cannot
+//! `ttc`) blocked translation this tick and the policy barely turns (the ω it asked for, before
+//! the acceleration limit, below half the escape rate), turn in place at the escape rate (capped at the base's `w_max`), so the robot cannot
 //! stall facing an obstacle (`Escape`, its own status so evaluations show how often the guard,
 //! not the policy, steered). Which way (`side`): towards the freer side (shipped), or towards
 //! the goal the policy steers to (the route layer's subgoal, else the goal; the freer side
 //! when that is nearly straight ahead) — built because in a door the open room behind the robot
 //! is the freer side and the turn faced it away from the door; on the tune sets it lost
 //! worlds (README), so it ships off. The
-//! side is chosen once and kept while translation stays blocked, so the turn does not dither;
-//! it is forgotten as soon as translation is free again (and on a new goal). `w = 0` switches
-//! it off.
+//! side is chosen once and kept while translation stays blocked, so the turn does not dither:
+//! a policy turning the other way does not take the wheel back until translation is free (one
+//! turning the escape's way at least half as fast does). The side is forgotten as soon as
+//! translation is free again (and on a new goal). `w = 0` switches it off.
+//!
+//! Until stop 36 that hold came about by accident, through the acceleration limit: the stage
+//! judged the limited ω, which an escape turn as the previous command holds near zero for any
+//! turn the other way. It now judges the ω the policy asked for and holds the side on purpose
+//! (measured: judging the asked ω without the hold solved 280 of the 300 BARN-like tune worlds
+//! against 283; README, the escape turn).
 //!
 //! **Clear-out** (`contact_m > 0`): a turn in place does not help a robot pressed against an
 //! obstacle (a return nearer than `contact_m` to its centre, a couple of centimetres from the
@@ -85,7 +92,11 @@ impl Escape {
             self.side = 0.0;
             return;
         }
-        if !(cfg.w > 0.0 && t.w.abs() < cfg.w / 2.0) {
+        // The policy keeps the wheel while it turns at least half the escape rate (the ω it
+        // asked for: the acceleration limit must not decide); once an escape turn has started,
+        // only while it turns the escape's way, so the turn holds until translation is free.
+        let policy_turns = if self.side == 0.0 { t.asked_w.abs() >= cfg.w / 2.0 } else { t.asked_w * self.side >= cfg.w / 2.0 };
+        if !(cfg.w > 0.0) || policy_turns {
             return;
         }
         if self.side == 0.0 {
@@ -219,7 +230,8 @@ mod tests {
         let mut both = one_return(-130, 0.125);
         both[0] = 0.15;
         let out = p.apply(0.2, 1.0, &input(goal, &both));
-        assert_eq!((out.v, out.w, out.status), (0.0, 0.6, STATUS), "{out:?}");
+        let step = cfg.velocity_limiter.limits.acc_w * cfg.velocity_limiter.dt;
+        assert!(out.v == 0.0 && (out.w - (-0.6 + step)).abs() < 1e-9 && out.status == STATUS, "left, from the right turn as fast as the acceleration limit allows: {out:?}");
         // Stuck where nothing releases it: at most MAX_CLEAR_TICKS ticks of clear-out.
         let mut p = GuardPipeline::new(cfg.clone());
         let ticks = (0..3 * MAX_CLEAR_TICKS).take_while(|_| p.apply(0.2, 1.0, &input(goal, &one_return(130, 0.125))).status == STATUS).count();
@@ -250,10 +262,13 @@ mod tests {
         // Still blocked: the side is kept even though now the left is busier.
         let t = stage(&mut e, &cfg, 2.84, true, 0.0, &left_busy);
         assert_eq!(t.w, 0.6);
-        // Blocked but the policy turns (|ω| ≥ 0.3): its turn is kept, and so is the side.
-        let t = stage(&mut e, &cfg, 2.84, true, -0.3, &left_busy);
-        assert_eq!((t.w, t.status), (-0.3, CommandStatus::Policy));
+        // Blocked, the policy turns the escape's way (ω ≥ 0.3): its turn is kept, and so is the
+        // side; turning the other way, however fast, it does not get the wheel back.
+        let t = stage(&mut e, &cfg, 2.84, true, 0.3, &left_busy);
+        assert_eq!((t.w, t.status), (0.3, CommandStatus::Policy));
         assert_eq!(stage(&mut e, &cfg, 2.84, true, 0.0, &left_busy).w, 0.6);
+        let t = stage(&mut e, &cfg, 2.84, true, -1.5, &left_busy);
+        assert_eq!((t.w, t.status), (0.6, STATUS));
         // Free again: the side is forgotten, the next escape chooses anew.
         stage(&mut e, &cfg, 2.84, false, 0.0, &left_busy);
         assert_eq!(stage(&mut e, &cfg, 2.84, true, 0.0, &left_busy).w, -0.6);
@@ -333,6 +348,53 @@ mod tests {
         // Turning fast enough: a plain TTC stop.
         let out = g.apply(0.22, 0.35, &input([2.0, 0.0, 0.0], &r));
         assert_eq!((out.v, out.w, out.status), (0.0, 0.35, CommandStatus::TtcStop));
+    }
+
+    /// The stage judges the turn the policy asked for, not the acceleration-limited one: a
+    /// policy turning hard one way, then the other, before any escape, keeps its turn (limited),
+    /// where the limited ω alone (near zero) would have started an escape.
+    #[test]
+    fn a_policy_reversing_its_turn_is_judged_by_the_turn_it_asked_for() {
+        let cfg = wide();
+        let step = cfg.velocity_limiter.limits.acc_w * cfg.velocity_limiter.dt;
+        let mut r = free();
+        r[0] = 0.15;
+        r[300..340].fill(0.5); // the right is busier: an escape turns left
+        let mut g = GuardPipeline::new(cfg.clone());
+        g.set_previous(0.0, 0.6);
+        let out = g.apply(0.2, -0.69, &input([2.0, 0.0, 0.0], &r));
+        assert_eq!((out.v, out.status), (0.0, CommandStatus::CollisionStop), "{out:?}");
+        assert!((out.w - (0.6 - step)).abs() < 1e-9, "the policy's turn, acceleration-limited: {out:?}");
+        assert_eq!(out.changed_by & GuardStage::Escape.bit(), 0, "{out:?}");
+        let out = g.apply(0.2, -0.69, &input([2.0, 0.0, 0.0], &r));
+        assert!((out.w - (0.6 - 2.0 * step).max(-0.69)).abs() < 1e-9 && out.status == CommandStatus::CollisionStop, "{out:?}");
+        // A policy that barely turns gets the escape turn, and then keeps it while blocked
+        // even when it turns the other way.
+        let out = g.apply(0.2, 0.1, &input([2.0, 0.0, 0.0], &r));
+        assert_eq!(out.status, CommandStatus::Escape, "{out:?}");
+        for _ in 0..4 {
+            let out = g.apply(0.2, -1.0, &input([2.0, 0.0, 0.0], &r));
+            assert!(out.status == CommandStatus::Escape && out.w > 0.0, "{out:?}");
+        }
+    }
+
+    /// The escape turn runs after the velocity limiter, and still no faster a change from the
+    /// last command than the acceleration limit allows: from a turn the other way it ramps.
+    #[test]
+    fn an_escape_turn_keeps_the_acceleration_limit() {
+        let cfg = wide();
+        let step = cfg.velocity_limiter.limits.acc_w * cfg.velocity_limiter.dt;
+        let mut r = free();
+        r[0] = 0.15;
+        r[300..340].fill(0.5);
+        let mut g = GuardPipeline::new(cfg.clone());
+        g.set_previous(0.0, -0.5);
+        let out = g.apply(0.2, 0.0, &input([2.0, 0.0, 0.0], &r));
+        assert_eq!((out.v, out.status), (0.0, CommandStatus::Escape), "{out:?}");
+        assert!((out.w - (-0.5 + step)).abs() < 1e-9, "limited from -0.5 towards +{}: {out:?}", cfg.escape.w);
+        assert_ne!(out.changed_by & GuardStage::VelocityLimiter.bit(), 0, "{out:?}");
+        let out = g.apply(0.2, 0.0, &input([2.0, 0.0, 0.0], &r));
+        assert_eq!((out.w, out.status), (cfg.escape.w, CommandStatus::Escape), "{out:?}");
     }
 
     /// Ported from the single-function guards (the escape part of the collision-stop test),

@@ -8,13 +8,14 @@
 //! | [`velocity_limiter`] | `Limited` (only over `Policy`) | velocity clamp and acceleration limit (braking exempt) |
 //! | [`collision_stop`] | `CollisionStop` | a return in the swept corridor ahead → no translation |
 //! | [`ttc`] | `TtcStop` | the commanded arc reaches a return within the time-to-collision bound → no translation |
-//! | [`escape`] | `Escape` | translation blocked and the policy barely turns → turn in place to the freer side (or towards the goal's side) |
+//! | [`escape`] | `Escape` | translation blocked and the policy barely turns (the ω asked for, before the acceleration limit) → turn in place to the freer side (or towards the goal's side) |
 //!
 //! [`GuardsConfig::order`] says which stages run and in which order (validated: `non_finite`
 //! first, `velocity_limiter` present, `escape` after the stages that block translation).
 //! With `enabled = false` only `non_finite` and `velocity_limiter` run ("guards off").
-//! After the last stage a final invariant always holds: the command is finite and inside the
-//! limits. [`Guarded::changed_by`] has the [`GuardStage::bit`] of each stage that changed
+//! After the last stage a final invariant always holds: the command is finite, inside the
+//! limits, and within the acceleration limits of the last command (braking exempt) — also
+//! when a stage after the limiter (escape) set it. [`Guarded::changed_by`] has the [`GuardStage::bit`] of each stage that changed
 //! (v, ω); the status names the last stage that acted, with the precedence the statuses had
 //! when the guards were one function (the limiter's `Limited` never hides another status).
 //!
@@ -136,17 +137,25 @@ pub(crate) struct Tick {
     pub changed_by: u32,
     /// A stage (collision_stop, ttc) stopped translation this tick: escape may turn.
     pub blocked: bool,
+    /// The turn asked for: the last ω set by the policy or a stage other than the velocity
+    /// limiter. Escape judges "the policy barely turns" by this, not by the limited ω: while an
+    /// escape turn is the previous command, the acceleration limit holds a policy turning the
+    /// other way near zero for a tick, and judged by that the escape would latch itself.
+    pub asked_w: f64,
 }
 
 impl Tick {
     pub(crate) fn new(v: f64, w: f64) -> Self {
-        Self { v, w, status: CommandStatus::Policy, changed_by: 0, blocked: false }
+        Self { v, w, status: CommandStatus::Policy, changed_by: 0, blocked: false, asked_w: w }
     }
 
     /// `stage` sets the command to (v, ω) with `status`; its bit is set if that changed v or ω.
     pub(crate) fn set(&mut self, stage: GuardStage, v: f64, w: f64, status: CommandStatus) {
         if differs(self.v, v) || differs(self.w, w) {
             self.changed_by |= stage.bit();
+        }
+        if stage != GuardStage::VelocityLimiter && differs(self.w, w) {
+            self.asked_w = w;
         }
         self.v = v;
         self.w = w;
@@ -277,12 +286,19 @@ impl GuardPipeline {
                 GuardStage::Escape => escape.apply(&cfg.escape, limits.w_max, &mut t, &scan, &|| collision_stop::obstacle_ahead(&cfg.collision_stop, cfg.footprint_radius, &scan, true)),
             }
         }
-        // Final invariant: finite and inside the limits, whatever the stages did.
+        // Final invariant, whatever the stages did: finite, inside the limits, and no larger a
+        // change from the last command than the acceleration limits allow (braking excepted),
+        // so a stage after the velocity limiter (escape's turn, clear-out) is limited too.
         if !(t.v.is_finite() && t.w.is_finite()) {
             t.set(GuardStage::NonFinite, 0.0, 0.0, CommandStatus::NonFinite);
         }
-        t.v = t.v.clamp(limits.v_min.min(0.0), limits.v_max);
-        t.w = t.w.clamp(-limits.w_max, limits.w_max);
+        let (pv, pw) = velocity_limiter.prev;
+        let dt = cfg.velocity_limiter.dt;
+        let v = velocity_limiter::accel_limit(t.v.clamp(limits.v_min.min(0.0), limits.v_max), pv, limits.acc_v * dt);
+        let w = velocity_limiter::accel_limit(t.w.clamp(-limits.w_max, limits.w_max), pw, limits.acc_w * dt);
+        if differs(t.v, v) || differs(t.w, w) {
+            t.set(GuardStage::VelocityLimiter, v, w, t.status);
+        }
         velocity_limiter.prev = (t.v, t.w);
         Guarded { v: t.v, w: t.w, status: t.status, changed_by: t.changed_by }
     }
@@ -595,11 +611,12 @@ mod tests {
         assert_eq!(out.status, CommandStatus::Escape);
         let out = GuardPipeline::new(without(GuardStage::Escape)).apply(0.2, 0.0, &input(GOAL_FAR, &blocked));
         assert_eq!((out.v, out.w, out.status), (0.0, 0.0, CommandStatus::CollisionStop));
-        // Limiter before the goal checker: the goal checker's in-place turn is then not
-        // acceleration-limited (only the final clamp applies) — the order is what runs.
+        // Limiter before the goal checker: the goal checker sees the limited command, and its
+        // in-place turn is acceleration-limited all the same by the final invariant.
         let cfg = GuardsConfig { order: [GuardStage::NonFinite, GuardStage::VelocityLimiter, GuardStage::GoalChecker].into_iter().collect(), ..GuardsConfig::default() };
         let out = GuardPipeline::new(cfg).apply(0.0, 0.0, &input([0.05, 0.0, 1.0], &free()));
-        assert_eq!((out.v, out.w, out.status), (0.0, 1.2, CommandStatus::AligningToGoal));
+        assert_eq!((out.v, out.status), (0.0, CommandStatus::AligningToGoal));
+        assert!((out.w - 0.64).abs() < 1e-12, "the final invariant limits the turn: {out:?}");
         let out = pipeline().apply(0.0, 0.0, &input([0.05, 0.0, 1.0], &free()));
         assert_eq!((out.v, out.status), (0.0, CommandStatus::AligningToGoal));
         assert!((out.w - 0.64).abs() < 1e-12, "default order: the turn is acceleration-limited: {out:?}");
