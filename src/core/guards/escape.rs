@@ -350,16 +350,23 @@ mod tests {
         assert_eq!((out.v, out.w, out.status), (0.0, 0.35, CommandStatus::TtcStop));
     }
 
+    /// The test config, its ω step per tick (acc_w · dt), and a scan that blocks translation
+    /// (a return 0.15 m ahead) with the right busier, so an escape turns left.
+    fn blocked_left_freer() -> (GuardsConfig, f64, [f32; BEAMS]) {
+        let cfg = wide();
+        let step = cfg.velocity_limiter.limits.acc_w * cfg.velocity_limiter.dt;
+        let mut r = free();
+        r[0] = 0.15;
+        r[300..340].fill(0.5);
+        (cfg, step, r)
+    }
+
     /// The stage judges the turn the policy asked for, not the acceleration-limited one: a
     /// policy turning hard one way, then the other, before any escape, keeps its turn (limited),
     /// where the limited ω alone (near zero) would have started an escape.
     #[test]
     fn a_policy_reversing_its_turn_is_judged_by_the_turn_it_asked_for() {
-        let cfg = wide();
-        let step = cfg.velocity_limiter.limits.acc_w * cfg.velocity_limiter.dt;
-        let mut r = free();
-        r[0] = 0.15;
-        r[300..340].fill(0.5); // the right is busier: an escape turns left
+        let (cfg, step, r) = blocked_left_freer();
         let mut g = GuardPipeline::new(cfg.clone());
         g.set_previous(0.0, 0.6);
         let out = g.apply(0.2, -0.69, &input([2.0, 0.0, 0.0], &r));
@@ -382,11 +389,7 @@ mod tests {
     /// last command than the acceleration limit allows: from a turn the other way it ramps.
     #[test]
     fn an_escape_turn_keeps_the_acceleration_limit() {
-        let cfg = wide();
-        let step = cfg.velocity_limiter.limits.acc_w * cfg.velocity_limiter.dt;
-        let mut r = free();
-        r[0] = 0.15;
-        r[300..340].fill(0.5);
+        let (cfg, step, r) = blocked_left_freer();
         let mut g = GuardPipeline::new(cfg.clone());
         g.set_previous(0.0, -0.5);
         let out = g.apply(0.2, 0.0, &input([2.0, 0.0, 0.0], &r));
