@@ -1,8 +1,8 @@
 //! Stage `escape` (a nav2-style spin recovery): when an earlier stage (`collision_stop`,
 //! `ttc`) blocked translation this tick and the policy barely turns (the ω it asked for, before
-//! the acceleration limit, below half the escape rate), turn in place at the escape rate (capped at the base's `w_max`), so the robot cannot
-//! stall facing an obstacle (`Escape`, its own status so evaluations show how often the guard,
-//! not the policy, steered). Which way (`side`): towards the freer side (shipped), or towards
+//! the acceleration limit, below half the escape rate), turn in place at the escape rate (capped
+//! at the base's `w_max`), so the robot cannot stall facing an obstacle (`Escape`, its own
+//! status so evaluations show how often the guard, not the policy, steered). Which way (`side`): towards the freer side (shipped), or towards
 //! the goal the policy steers to (the route layer's subgoal, else the goal; the freer side
 //! when that is nearly straight ahead) — built because in a door the open room behind the robot
 //! is the freer side and the turn faced it away from the door; on the tune sets it lost
@@ -16,7 +16,7 @@
 //! judged the limited ω, which an escape turn as the previous command holds near zero for any
 //! turn the other way. It now judges the ω the policy asked for and holds the side on purpose
 //! (measured: judging the asked ω without the hold solved 280 of the 300 BARN-like tune worlds
-//! against 283; README, the escape turn).
+//! against 283; docs/experiments.md, the escape turn's hold).
 //!
 //! **Clear-out** (`contact_m > 0`): a turn in place does not help a robot pressed against an
 //! obstacle (a return nearer than `contact_m` to its centre, a couple of centimetres from the

@@ -15,8 +15,8 @@
 //! With `enabled = false` only `non_finite` and `velocity_limiter` run ("guards off").
 //! After the last stage a final invariant always holds: the command is finite, inside the
 //! limits, and within the acceleration limits of the last command (braking exempt) — also
-//! when a stage after the limiter (escape) set it. [`Guarded::changed_by`] has the [`GuardStage::bit`] of each stage that changed
-//! (v, ω); the status names the last stage that acted, with the precedence the statuses had
+//! when a stage after the limiter (escape) set it. [`Guarded::changed_by`] has the
+//! [`GuardStage::bit`] of each stage that changed (v, ω); the status names the last stage that acted, with the precedence the statuses had
 //! when the guards were one function (the limiter's `Limited` never hides another status).
 //!
 //! The stages that look for obstacles (`collision_stop`, `ttc`, and a recovery's reverse) also
@@ -292,10 +292,7 @@ impl GuardPipeline {
         if !(t.v.is_finite() && t.w.is_finite()) {
             t.set(GuardStage::NonFinite, 0.0, 0.0, CommandStatus::NonFinite);
         }
-        let (pv, pw) = velocity_limiter.prev;
-        let dt = cfg.velocity_limiter.dt;
-        let v = velocity_limiter::accel_limit(t.v.clamp(limits.v_min.min(0.0), limits.v_max), pv, limits.acc_v * dt);
-        let w = velocity_limiter::accel_limit(t.w.clamp(-limits.w_max, limits.w_max), pw, limits.acc_w * dt);
+        let (v, w) = velocity_limiter.limited(&cfg.velocity_limiter, limits.v_min.min(0.0), t.v, t.w);
         if differs(t.v, v) || differs(t.w, w) {
             t.set(GuardStage::VelocityLimiter, v, w, t.status);
         }

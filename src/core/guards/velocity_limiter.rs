@@ -26,14 +26,21 @@ pub(crate) struct VelocityLimiter {
 
 impl VelocityLimiter {
     pub(crate) fn apply(&self, cfg: &Config, t: &mut Tick) {
-        let l = &cfg.limits;
-        let (pv, pw) = self.prev;
-        let v = accel_limit(t.v.clamp(l.v_min, l.v_max), pv, l.acc_v * cfg.dt);
-        let w = accel_limit(t.w.clamp(-l.w_max, l.w_max), pw, l.acc_w * cfg.dt);
+        let (v, w) = self.limited(cfg, cfg.limits.v_min, t.v, t.w);
         if (v - t.v).abs() > EPS || (w - t.w).abs() > EPS {
             let status = if t.status == CommandStatus::Policy { STATUS } else { t.status };
             t.set(GuardStage::VelocityLimiter, v, w, status);
         }
+    }
+}
+
+impl VelocityLimiter {
+    /// (v, ω) clamped to [v_min, v_max] and ±w_max, then limited in their change from the
+    /// last command to the acceleration limits (braking exempt).
+    pub(crate) fn limited(&self, cfg: &Config, v_min: f64, v: f64, w: f64) -> (f64, f64) {
+        let l = &cfg.limits;
+        let (pv, pw) = self.prev;
+        (accel_limit(v.clamp(v_min, l.v_max), pv, l.acc_v * cfg.dt), accel_limit(w.clamp(-l.w_max, l.w_max), pw, l.acc_w * cfg.dt))
     }
 }
 
