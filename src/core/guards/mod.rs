@@ -154,6 +154,7 @@ impl Tick {
         if differs(self.v, v) || differs(self.w, w) {
             self.changed_by |= stage.bit();
         }
+        // Only a changed ω is an ask: collision_stop and ttc pass the limited ω on unchanged.
         if stage != GuardStage::VelocityLimiter && differs(self.w, w) {
             self.asked_w = w;
         }
