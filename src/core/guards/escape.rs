@@ -2,12 +2,12 @@
 //! `ttc`) blocked translation this tick and the policy barely turns (the ω it asked for, before
 //! the acceleration limit, below half the escape rate), turn in place at the escape rate (capped
 //! at the base's `w_max`), so the robot cannot stall facing an obstacle (`Escape`, its own
-//! status so evaluations show how often the guard, not the policy, steered). Which way (`side`): towards the freer side (shipped), or towards
-//! the goal the policy steers to (the route layer's subgoal, else the goal; the freer side
-//! when that is nearly straight ahead) — built because in a door the open room behind the robot
-//! is the freer side and the turn faced it away from the door; on the tune sets it lost
-//! worlds (README), so it ships off. The
-//! side is chosen once and kept while translation stays blocked, so the turn does not dither:
+//! status so evaluations show how often the guard, not the policy, steered). Which way
+//! (`side`): towards the freer side (shipped), or towards the goal the policy steers to (the
+//! route layer's subgoal, else the goal; the freer side when that is nearly straight ahead) —
+//! built because in a door the open room behind the robot is the freer side and the turn faced
+//! it away from the door; on the tune sets it lost worlds (README), so it ships off. The side
+//! is chosen once and kept while translation stays blocked, so the turn does not dither:
 //! a policy turning the other way does not take the wheel back until translation is free (one
 //! turning the escape's way at least half as fast does). The side is forgotten as soon as
 //! translation is free again (and on a new goal). `w = 0` switches it off.

@@ -32,9 +32,7 @@ impl VelocityLimiter {
             t.set(GuardStage::VelocityLimiter, v, w, status);
         }
     }
-}
 
-impl VelocityLimiter {
     /// (v, ω) clamped to [v_min, v_max] and ±w_max, then limited in their change from the
     /// last command to the acceleration limits (braking exempt).
     pub(crate) fn limited(&self, cfg: &Config, v_min: f64, v: f64, w: f64) -> (f64, f64) {
