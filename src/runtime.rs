@@ -8,7 +8,7 @@ use crate::core::clock::{Clock, Ticker};
 use crate::ports::ipc::IpcPorts;
 use crate::ports::realtime::MonotonicClock;
 use crate::ports::config::{ClockKind, Config, Trigger};
-use crate::core::control::{Controller, Inputs};
+use crate::core::control::{Controller, Inputs, TickResult};
 use crate::ports::model::ModelError;
 use crate::ports::telemetry::{Summary, TelemetrySink, TickRecord};
 use e2enav_msgs::wire::{self, CommandStatus, PolicyGoal, VelocityCommand, WireError};
@@ -204,7 +204,19 @@ fn control_loop(cfg: &Config, controller: &mut Controller, ports: &mut dyn LoopP
             ClockKind::Realtime => wake,
             ClockKind::Lockstep => inputs.scan.map_or(0, |s| s.stamp_ns) + wake.saturating_sub(last_scan_wall),
         };
-        let r = controller.tick(now, &inputs, wall);
+        let r = if cfg.clock == ClockKind::Lockstep && !new_scan {
+            // The simulator's time stands still between its scans. A tick without a new one
+            // would feed the policy the same frame twice (its window, the limiter's reference and
+            // the progress checker would move on) and make a run depend on the machine's load,
+            // so it runs nothing: once the simulator has been silent for the stale timeout of
+            // wall time, it only says so (a zero command that answers no scan).
+            if wake.saturating_sub(last_scan_wall) <= cfg.stale_timeout_ns {
+                continue;
+            }
+            TickResult::zero(now, &inputs, CommandStatus::Stale)
+        } else {
+            controller.tick(now, &inputs, wall)
+        };
         state.cmd_seq += 1;
         // A command answers the scan that triggered its tick, whatever its status (a client
         // waiting for that seq gets its answer); a watchdog's stale command answers none.
@@ -394,14 +406,22 @@ mod tests {
     use std::cell::RefCell;
     use std::rc::Rc;
 
-    /// Ports on a manual clock: a scan every 200 ms (the first at 200 ms); waiting moves the
-    /// clock to the next scan or to the timeout, whichever comes first. Stops after `scans`.
+    /// Ports on a manual clock: a scan every `gap_ns` (the first at `gap_ns`); waiting moves
+    /// the clock to the next scan or to the timeout, whichever comes first. Stops after `scans`;
+    /// keeps what was published.
     struct Timed {
         clock: Rc<ManualClock>,
+        gap_ns: u64,
         next_scan: u64,
         seq: u64,
         scans: u64,
         stop: Rc<AtomicBool>,
+        published: Vec<VelocityCommand>,
+    }
+    impl Timed {
+        fn new(clock: Rc<ManualClock>, gap_ns: u64, scans: u64, stop: Rc<AtomicBool>) -> Self {
+            Self { clock, gap_ns, next_scan: gap_ns, seq: 0, scans, stop, published: Vec::new() }
+        }
     }
     impl LoopPorts for Timed {
         fn wait_scan(&mut self, timeout: Duration) -> Result<bool, RuntimeError> {
@@ -416,14 +436,15 @@ mod tests {
                 inputs.scan = Some(LaserScan { seq: self.seq, stamp_ns: self.next_scan, ranges: [2.0; BEAMS], ..LaserScan::default() });
                 inputs.odom = Some(Odometry { stamp_ns: self.next_scan, seq: self.seq, ..Odometry::default() });
                 inputs.goal = Some(Goal { stamp_ns: 0, id: 1, x: 2.0, y: 0.0, theta: 0.0 });
-                self.next_scan += 200_000_000;
+                self.next_scan += self.gap_ns;
                 if self.seq >= self.scans {
                     self.stop.store(true, Ordering::Relaxed);
                 }
             }
             Ok(())
         }
-        fn publish(&mut self, _: VelocityCommand, _: Option<PolicyGoal>) -> Result<(), RuntimeError> {
+        fn publish(&mut self, cmd: VelocityCommand, _: Option<PolicyGoal>) -> Result<(), RuntimeError> {
+            self.published.push(cmd);
             Ok(())
         }
     }
@@ -456,7 +477,7 @@ mod tests {
         let geometry = ScanGeometry { angle_min: 0.0, angle_increment: core::f32::consts::TAU / BEAMS as f32 };
         let mut controller = Controller::new(Box::new(Warmed(clock.clone(), seen.clone())), cfg.guards.clone(), cfg.stale_timeout_ns, cfg.max_goal_distance_m, geometry);
         let stop = Rc::new(AtomicBool::new(false));
-        let mut ports = Timed { clock: clock.clone(), next_scan: 200_000_000, seq: 0, scans: 6, stop: stop.clone() };
+        let mut ports = Timed::new(clock.clone(), 200_000_000, 6, stop.clone());
         run_with_ports(&cfg, &mut controller, &mut ports, &*clock, &stop, TelemetrySink::start(None, None).unwrap(), None).unwrap();
         let v = seen.borrow().clone();
         v
@@ -470,5 +491,60 @@ mod tests {
         // Off, and never in lockstep (the simulator waits for the command anyway).
         assert!(warm_times(ClockKind::Realtime, 0).is_empty());
         assert!(warm_times(ClockKind::Lockstep, 10).is_empty());
+    }
+
+    /// A constant policy that counts the frames it was given.
+    struct Counting(Rc<RefCell<u64>>);
+    impl Policy for Counting {
+        fn name(&self) -> &'static str {
+            "counting"
+        }
+        fn reset(&mut self) {}
+        fn prepare(&mut self, _: &[f32; BEAMS], _: [f64; 3]) {
+            *self.0.borrow_mut() += 1;
+        }
+        fn infer(&mut self) -> Result<PolicyOutput, InferenceError> {
+            Ok(PolicyOutput { v: 0.1, w: 0.0, source: Source::Cnn })
+        }
+    }
+
+    /// Frames the policy was given and the commands published over 6 scans `gap_ms` apart.
+    fn frames_and_commands(clock_kind: ClockKind, gap_ms: u64) -> (u64, Vec<VelocityCommand>) {
+        let mut cfg = Config::load(&crate::ports::config::default_config_path().unwrap()).unwrap();
+        cfg.clock = clock_kind;
+        cfg.trigger = Trigger::Scan;
+        cfg.prewarm_lead_ns = 0;
+        let clock = Rc::new(ManualClock::new(1));
+        let frames = Rc::new(RefCell::new(0));
+        let geometry = ScanGeometry { angle_min: 0.0, angle_increment: core::f32::consts::TAU / BEAMS as f32 };
+        let mut controller = Controller::new(Box::new(Counting(frames.clone())), cfg.guards.clone(), cfg.stale_timeout_ns, cfg.max_goal_distance_m, geometry);
+        let stop = Rc::new(AtomicBool::new(false));
+        let mut ports = Timed::new(clock.clone(), gap_ms * 1_000_000, 6, stop.clone());
+        run_with_ports(&cfg, &mut controller, &mut ports, &*clock, &stop, TelemetrySink::start(None, None).unwrap(), None).unwrap();
+        let n = *frames.borrow();
+        (n, ports.published)
+    }
+
+    #[test]
+    fn a_slow_lockstep_simulator_gets_one_tick_per_scan_and_only_a_stale_word_when_silent() {
+        let answers = |cmds: &[VelocityCommand]| cmds.iter().filter(|c| c.scan_seq != 0).map(|c| c.scan_seq).collect::<Vec<_>>();
+        // Real time, scans 450 ms apart: the watchdog (1.5 periods after a scan) ticks again
+        // with the newest inputs, so the policy gets some frames twice.
+        let (frames, _) = frames_and_commands(ClockKind::Realtime, 450);
+        assert!(frames > 6, "{frames}");
+        // Lockstep, same gaps (under the 0.5 s stale timeout): one frame and one command per
+        // scan, each answering its scan, then the shutdown command.
+        let (frames, cmds) = frames_and_commands(ClockKind::Lockstep, 450);
+        assert_eq!(frames, 6);
+        assert_eq!(answers(&cmds), (1..=6).collect::<Vec<u64>>());
+        assert_eq!(cmds.len(), 7, "{cmds:?}");
+        // Lockstep, 900 ms gaps: still one frame per scan; between scans, once silent for the
+        // stale timeout, zero stale commands that answer no scan.
+        let (frames, cmds) = frames_and_commands(ClockKind::Lockstep, 900);
+        assert_eq!(frames, 6);
+        assert_eq!(answers(&cmds), (1..=6).collect::<Vec<u64>>());
+        let silent: Vec<_> = cmds.iter().filter(|c| c.scan_seq == 0 && c.status == CommandStatus::Stale as u32).collect();
+        assert!(!silent.is_empty() && silent.iter().all(|c| c.v == 0.0 && c.w == 0.0), "{cmds:?}");
+        assert!(cmds.iter().filter(|c| c.scan_seq != 0).all(|c| c.status == CommandStatus::Policy as u32), "{cmds:?}");
     }
 }

@@ -79,6 +79,54 @@ fn whole_episodes_between_real_processes_then_clean_shutdown() {
     assert_eq!(summary["ticks"].as_u64().unwrap(), records.len() as u64);
 }
 
+/// A lockstep simulator that stalls (here: frozen with SIGSTOP for 450 ms, past the runtime's
+/// watchdog 300 ms after a scan, again and again mid-run) must not change the run: the
+/// simulator's time stood still, so the runtime ticks once per scan and the episodes equal
+/// an unstalled run's. (Before, each stall gave the policy the same frame again; the runs
+/// then differed, and a side-by-side evaluation on a loaded machine differed from a serial one.)
+#[test]
+fn a_stalled_lockstep_simulator_does_not_change_the_episodes() {
+    let mut runs = Vec::new();
+    for stall in [false, true] {
+        let ns = unique_namespace(if stall { "stalled" } else { "unstalled" });
+        let dir = temp_dir(if stall { "stalled" } else { "unstalled" });
+        let mut rt = runtime(&ns, &dir, &[]);
+        let mut sim = bridge(&ns, &dir, 4);
+        let report = dir.join("episodes.jsonl");
+        let mut stalls = 0;
+        let until = std::time::Instant::now() + Duration::from_secs(240);
+        let status = loop {
+            if let Some(st) = sim.child().try_wait().unwrap() {
+                break st;
+            }
+            assert!(std::time::Instant::now() < until, "sim_bridge finishes its episodes");
+            std::thread::sleep(Duration::from_millis(150));
+            // From the end of the first episode on: the runtime is up and the episodes run.
+            let started = std::fs::read_to_string(&report).is_ok_and(|s| s.lines().count() >= 1);
+            if stall && started {
+                sim.pause();
+                std::thread::sleep(Duration::from_millis(450));
+                sim.resume();
+                stalls += 1;
+            }
+        };
+        assert!(status.success(), "sim_bridge failed");
+        rt.interrupt();
+        assert!(rt.wait_for(Duration::from_secs(10)).is_some_and(|st| st.success()), "runtime exits cleanly");
+        if stall {
+            assert!(stalls >= 2, "the simulator was stalled mid-run only {stalls} times");
+        }
+        let episodes = read_lines(&report);
+        assert_eq!(episodes.len(), 4);
+        // Every tick after the first scan answered a scan (no watchdog re-ran the policy).
+        let records = read_lines(&dir.join("telemetry.jsonl"));
+        let reruns: Vec<_> = records.iter().filter(|r| r["scan_seq"] != 0 && r["trigger"] != "scan" && r["status"] != "stale").collect();
+        assert!(reruns.is_empty(), "ticks without a new scan ran the controller: {reruns:?}");
+        runs.push(episodes);
+    }
+    assert_eq!(runs[0], runs[1], "a stalled simulator changed the episodes");
+}
+
 #[test]
 fn sigterm_also_stops_cleanly() {
     let ns = unique_namespace("term");

@@ -541,12 +541,26 @@ pub fn run_job(job: &EvalJob, sim_bin: &Path, on_episode: &(dyn Fn(u64) + Sync))
         }
     }
     rows.sort_by_key(|r| r.episode);
+    every_step_commanded(&tag, &rows)?;
     if shards > 1 {
         write_jsonl(&report, &rows)?;
         write_jsonl(&trace, &steps)?;
     }
     attach_startup_errors(&mut rows, &steps);
     Ok(metrics(job.policy.name(), job.guards, &world, rows, status_counts(&steps), wall))
+}
+
+/// Lockstep waits for every command. A step without one (the runtime answered none within the
+/// lockstep timeout) is not what the policy would have done, and the figures would depend on
+/// the machine's load: an error rather than a figure.
+pub fn every_step_commanded(tag: &str, rows: &[EpisodeReport]) -> Result<(), EvalError> {
+    match rows.iter().find(|r| r.missed_commands > 0) {
+        None => Ok(()),
+        Some(r) => Err(EvalError::Failed {
+            what: format!("{tag} episode {}", r.episode),
+            detail: format!("{} simulator steps went without the runtime's command (none came within the lockstep timeout, {LOCKSTEP_TIMEOUT_S} s); the machine was too loaded for a faithful lockstep run", r.missed_commands),
+        }),
+    }
 }
 
 /// How many jobs run at once: a job uses `min(parallel, episodes)` sim + runtime pairs, and
@@ -609,6 +623,11 @@ fn write_jsonl<T: Serialize>(path: &Path, items: &[T]) -> Result<(), EvalError> 
     std::io::Write::flush(&mut w).map_err(|e| err(e.to_string()))
 }
 
+/// How long the simulator waits for each command before it steps without one. Long: the job
+/// watches the runtime process (one that exits fails the job at once), so this only bounds a
+/// stall, and a stall fails the job (see [`run_job`]).
+pub const LOCKSTEP_TIMEOUT_S: f64 = 30.0;
+
 /// Episodes `first .. first + count` of `job` through one sim_bridge + e2enav pair; returns
 /// the report and trace files it wrote.
 fn run_shard(job: &EvalJob, sim_bin: &Path, name: &str, first: u64, count: u64, on_episode: &(dyn Fn(u64) + Sync)) -> Result<(PathBuf, PathBuf), EvalError> {
@@ -659,6 +678,7 @@ fn run_shard(job: &EvalJob, sim_bin: &Path, name: &str, first: u64, count: u64, 
     }
     sim.args(["serve", "--world", &job.world, "--clock", "lockstep", "--namespace", &ns, "--seed", &job.seed.to_string(), "--first-episode", &first.to_string(), "--episodes", &count.to_string()]);
     sim.args(["--controller", if job.policy == EvalPolicy::Expert { "expert" } else { "external" }]);
+    sim.args(["--lockstep-timeout-s", &LOCKSTEP_TIMEOUT_S.to_string()]);
     sim.args(job.task.args(name, job.seed));
     sim.arg("--report").arg(&report).arg("--trace").arg(&trace);
     sim.args(["--trace-expert-episodes", &e2enav_msgs::files::TRACE_EXPERT_EPISODES.to_string(), "--trace-expert-steps", &STARTUP_STEPS.to_string()]);
@@ -761,6 +781,16 @@ pub(crate) mod tests {
             startup_errors: 0,
             startup_w_error: 0.0,
         }
+    }
+
+    #[test]
+    fn an_episode_stepped_without_a_command_fails_the_job() {
+        let mut rows = vec![row("success", 10.0, 5.0, 5.0), row("success", 12.0, 5.0, 5.0)];
+        assert!(every_step_commanded("cnn_guarded_eval1", &rows).is_ok());
+        rows[1].episode = 7;
+        rows[1].missed_commands = 3;
+        let e = every_step_commanded("cnn_guarded_eval1", &rows).unwrap_err().to_string();
+        assert!(e.contains("cnn_guarded_eval1 episode 7") && e.contains("3 simulator steps"), "{e}");
     }
 
     #[test]

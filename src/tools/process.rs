@@ -69,6 +69,16 @@ impl Reaped {
         self.signal(Signal::TERM);
     }
 
+    /// SIGSTOP: freeze the process where it stands (a stalled peer, in tests).
+    pub fn pause(&mut self) {
+        self.signal(Signal::STOP);
+    }
+
+    /// SIGCONT: let a paused process go on.
+    pub fn resume(&mut self) {
+        self.signal(Signal::CONT);
+    }
+
     fn signal(&mut self, sig: Signal) {
         // A child that already exited (and was not reaped yet) still has its pid: no error.
         // One that was reaped cannot be signalled and needs none.
