@@ -8,7 +8,7 @@ use crate::core::clock::{Clock, Ticker};
 use crate::ports::ipc::IpcPorts;
 use crate::ports::realtime::MonotonicClock;
 use crate::ports::config::{ClockKind, Config, Trigger};
-use crate::core::control::{Controller, Inputs, TickResult};
+use crate::core::control::{Controller, Inputs};
 use crate::ports::model::ModelError;
 use crate::ports::telemetry::{Summary, TelemetrySink, TickRecord};
 use e2enav_msgs::wire::{self, CommandStatus, PolicyGoal, VelocityCommand, WireError};
@@ -204,19 +204,16 @@ fn control_loop(cfg: &Config, controller: &mut Controller, ports: &mut dyn LoopP
             ClockKind::Realtime => wake,
             ClockKind::Lockstep => inputs.scan.map_or(0, |s| s.stamp_ns) + wake.saturating_sub(last_scan_wall),
         };
-        let r = if cfg.clock == ClockKind::Lockstep && !new_scan {
-            // The simulator's time stands still between its scans. A tick without a new one
+        if cfg.clock == ClockKind::Lockstep && !new_scan {
+            // The simulator's time stands still between its scans: a tick without a new one
             // would feed the policy the same frame twice (its window, the limiter's reference and
-            // the progress checker would move on) and make a run depend on the machine's load,
-            // so it runs nothing: once the simulator has been silent for the stale timeout of
-            // wall time, it only says so (a zero command that answers no scan).
-            if wake.saturating_sub(last_scan_wall) <= cfg.stale_timeout_ns {
-                continue;
-            }
-            TickResult::zero(now, &inputs, CommandStatus::Stale)
-        } else {
-            controller.tick(now, &inputs, wall)
-        };
+            // the progress checker would move on), and any extra command could displace the
+            // answer to the last scan on the latest-only cmd_vel before the simulator reads it.
+            // Either would make a run depend on the machine's load. So nothing: one command per
+            // scan, answering it.
+            continue;
+        }
+        let r = controller.tick(now, &inputs, wall);
         state.cmd_seq += 1;
         // A command answers the scan that triggered its tick, whatever its status (a client
         // waiting for that seq gets its answer); a watchdog's stale command answers none.
@@ -526,25 +523,21 @@ mod tests {
     }
 
     #[test]
-    fn a_slow_lockstep_simulator_gets_one_tick_per_scan_and_only_a_stale_word_when_silent() {
+    fn a_slow_lockstep_simulator_gets_one_tick_and_one_command_per_scan() {
         let answers = |cmds: &[VelocityCommand]| cmds.iter().filter(|c| c.scan_seq != 0).map(|c| c.scan_seq).collect::<Vec<_>>();
         // Real time, scans 450 ms apart: the watchdog (1.5 periods after a scan) ticks again
         // with the newest inputs, so the policy gets some frames twice.
         let (frames, _) = frames_and_commands(ClockKind::Realtime, 450);
         assert!(frames > 6, "{frames}");
-        // Lockstep, same gaps (under the 0.5 s stale timeout): one frame and one command per
-        // scan, each answering its scan, then the shutdown command.
-        let (frames, cmds) = frames_and_commands(ClockKind::Lockstep, 450);
-        assert_eq!(frames, 6);
-        assert_eq!(answers(&cmds), (1..=6).collect::<Vec<u64>>());
-        assert_eq!(cmds.len(), 7, "{cmds:?}");
-        // Lockstep, 900 ms gaps: still one frame per scan; between scans, once silent for the
-        // stale timeout, zero stale commands that answer no scan.
-        let (frames, cmds) = frames_and_commands(ClockKind::Lockstep, 900);
-        assert_eq!(frames, 6);
-        assert_eq!(answers(&cmds), (1..=6).collect::<Vec<u64>>());
-        let silent: Vec<_> = cmds.iter().filter(|c| c.scan_seq == 0 && c.status == CommandStatus::Stale as u32).collect();
-        assert!(!silent.is_empty() && silent.iter().all(|c| c.v == 0.0 && c.w == 0.0), "{cmds:?}");
-        assert!(cmds.iter().filter(|c| c.scan_seq != 0).all(|c| c.status == CommandStatus::Policy as u32), "{cmds:?}");
+        // Lockstep, gaps under and over the 0.5 s stale timeout: one frame and one command per
+        // scan, each answering its scan with the policy's command, then the shutdown command.
+        for gap_ms in [450, 900] {
+            let (frames, cmds) = frames_and_commands(ClockKind::Lockstep, gap_ms);
+            assert_eq!(frames, 6, "gap {gap_ms} ms");
+            assert_eq!(answers(&cmds), (1..=6).collect::<Vec<u64>>(), "gap {gap_ms} ms");
+            assert_eq!(cmds.len(), 7, "gap {gap_ms} ms: {cmds:?}");
+            assert!(cmds[..6].iter().all(|c| c.status == CommandStatus::Policy as u32), "gap {gap_ms} ms: {cmds:?}");
+            assert_eq!(cmds[6].status, CommandStatus::Shutdown as u32);
+        }
     }
 }

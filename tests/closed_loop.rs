@@ -79,11 +79,13 @@ fn whole_episodes_between_real_processes_then_clean_shutdown() {
     assert_eq!(summary["ticks"].as_u64().unwrap(), records.len() as u64);
 }
 
-/// A lockstep simulator that stalls (here: frozen with SIGSTOP for 450 ms, past the runtime's
-/// watchdog 300 ms after a scan, again and again mid-run) must not change the run: the
-/// simulator's time stood still, so the runtime ticks once per scan and the episodes equal
-/// an unstalled run's. (Before, each stall gave the policy the same frame again; the runs
-/// then differed, and a side-by-side evaluation on a loaded machine differed from a serial one.)
+/// A lockstep simulator that stalls (here: frozen with SIGSTOP for 700 ms, past the runtime's
+/// watchdog 300 ms after a scan and the 0.5 s stale timeout, again and again mid-run) must not change the run: the
+/// simulator's time stood still, so the runtime ticks and commands once per scan and the
+/// episodes equal an unstalled run's. (Before, each stall gave the policy the same frame again;
+/// the runs then differed, and a side-by-side evaluation on a loaded machine differed from a
+/// serial one. A stale command sent during a stall could also displace the answer on the
+/// latest-only cmd_vel, so the simulator stepped without it.)
 #[test]
 fn a_stalled_lockstep_simulator_does_not_change_the_episodes() {
     let mut runs = Vec::new();
@@ -105,7 +107,7 @@ fn a_stalled_lockstep_simulator_does_not_change_the_episodes() {
             let started = std::fs::read_to_string(&report).is_ok_and(|s| s.lines().count() >= 1);
             if stall && started {
                 sim.pause();
-                std::thread::sleep(Duration::from_millis(450));
+                std::thread::sleep(Duration::from_millis(700));
                 sim.resume();
                 stalls += 1;
             }
@@ -118,13 +120,15 @@ fn a_stalled_lockstep_simulator_does_not_change_the_episodes() {
         }
         let episodes = read_lines(&report);
         assert_eq!(episodes.len(), 4);
-        // Every tick after the first scan answered a scan (no watchdog re-ran the policy).
+        // Every tick was a scan's (no watchdog re-ran the policy or sent a command of its own).
         let records = read_lines(&dir.join("telemetry.jsonl"));
-        let reruns: Vec<_> = records.iter().filter(|r| r["scan_seq"] != 0 && r["trigger"] != "scan" && r["status"] != "stale").collect();
-        assert!(reruns.is_empty(), "ticks without a new scan ran the controller: {reruns:?}");
+        let others: Vec<_> = records.iter().filter(|r| r["trigger"] != "scan").collect();
+        assert!(others.is_empty(), "ticks without a new scan: {others:?}");
+        assert!(episodes.iter().all(|e| e["missed_commands"] == 0), "a step went without its command: {episodes:?}");
         runs.push(episodes);
     }
-    assert_eq!(runs[0], runs[1], "a stalled simulator changed the episodes");
+    let changed: Vec<String> = runs[0].iter().zip(&runs[1]).filter(|(a, b)| a != b).map(|(a, b)| format!("episode {}: unstalled {a}\nstalled {b}", a["episode"])).collect();
+    assert!(changed.is_empty(), "a stalled simulator changed the episodes:\n{}", changed.join("\n"));
 }
 
 #[test]

@@ -56,8 +56,8 @@ pub struct TickResult {
 }
 
 impl TickResult {
-    /// A zero command with `status` for these inputs at `now_ns`, nothing run: the start of
-    /// every tick, and the runtime's answer when it must not tick (a silent lockstep simulator).
+    /// A zero command with `status` for these inputs at `now_ns`, nothing run yet: where
+    /// every tick starts.
     pub fn zero(now_ns: u64, inputs: &Inputs, status: CommandStatus) -> Self {
         let age = |stamp: u64| now_ns.saturating_sub(stamp);
         TickResult {
