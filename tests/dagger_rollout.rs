@@ -67,9 +67,11 @@ fn policy_goal_labels_record_the_goal_the_policy_was_fed() {
         let want: Vec<f32> = t["policy_goal"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap() as f32).collect();
         assert!(max_abs_diff(&goal[3 * k..3 * k + 3], &want) < 1e-5, "frame {k}: goal.npy {:?}, telemetry {want:?}", &goal[3 * k..3 * k + 3]);
     }
-    // … a subgoal inside the look-ahead (1 m), though the goal starts 3.3 m away behind the wall.
+    // … a subgoal inside the shipped config's look-ahead, though the goal starts 3.3 m away
+    // behind the wall.
+    let lookahead = e2enav::ports::config::Config::load(&repo().join("config/runtime.toml")).unwrap().route.lookahead_m as f32;
     let far = (0..frames as usize).map(|k| goal[3 * k].hypot(goal[3 * k + 1])).fold(0.0f32, f32::max);
-    assert!(far <= 1.0 + 1e-3, "farthest goal input {far} m");
+    assert!(far <= lookahead + 1e-3, "farthest goal input {far} m (look-ahead {lookahead} m)");
 
     // The labels are the commands the trace names as the expert's, and the policy's goal was
     // reached: the label stops the robot at the end.
