@@ -197,13 +197,6 @@ fn control_loop(cfg: &Config, controller: &mut Controller, ports: &mut dyn LoopP
             last_scan_wall = wake;
             warmed = false;
         }
-        let prewarmed = std::mem::take(&mut prewarmed_tick);
-        // The control time base: wall clock, or the simulator's time in lockstep (the newest
-        // scan's stamp, advanced by the wall time since it arrived so a dead sim goes stale).
-        let now = match cfg.clock {
-            ClockKind::Realtime => wake,
-            ClockKind::Lockstep => inputs.scan.map_or(0, |s| s.stamp_ns) + wake.saturating_sub(last_scan_wall),
-        };
         if cfg.clock == ClockKind::Lockstep && !new_scan {
             // The simulator's time stands still between its scans: a tick without a new one
             // would feed the policy the same frame twice (its window, the limiter's reference and
@@ -213,6 +206,13 @@ fn control_loop(cfg: &Config, controller: &mut Controller, ports: &mut dyn LoopP
             // scan, answering it.
             continue;
         }
+        let prewarmed = std::mem::take(&mut prewarmed_tick);
+        // The control time base: wall clock, or the simulator's time in lockstep (the stamp of
+        // the scan this tick answers).
+        let now = match cfg.clock {
+            ClockKind::Realtime => wake,
+            ClockKind::Lockstep => inputs.scan.map_or(0, |s| s.stamp_ns),
+        };
         let r = controller.tick(now, &inputs, wall);
         state.cmd_seq += 1;
         // A command answers the scan that triggered its tick, whatever its status (a client
