@@ -55,34 +55,6 @@ pub struct TickResult {
     pub subgoal: bool,
 }
 
-impl TickResult {
-    /// A zero command with `status` for these inputs at `now_ns`, nothing run yet: where
-    /// every tick starts.
-    pub fn zero(now_ns: u64, inputs: &Inputs, status: CommandStatus) -> Self {
-        let age = |stamp: u64| now_ns.saturating_sub(stamp);
-        TickResult {
-            v: 0.0,
-            w: 0.0,
-            status,
-            changed_by: 0,
-            policy: None,
-            source: None,
-            scan_seq: inputs.scan.map_or(0, |s| s.seq),
-            goal_id: inputs.goal.map_or(0, |g| g.id),
-            scan_age_ns: inputs.scan.map_or(u64::MAX, |s| age(s.stamp_ns)),
-            odom_age_ns: inputs.odom.map_or(u64::MAX, |o| age(o.stamp_ns)),
-            invalid_beams: 0,
-            preprocess_ns: 0,
-            inference_ns: 0,
-            guard_ns: 0,
-            plan_ns: 0,
-            policy_goal: [0.0; 3],
-            policy_goal_odom: [0.0; 3],
-            subgoal: false,
-        }
-    }
-}
-
 pub struct Controller {
     pub policy: Box<dyn Policy>,
     guards: GuardPipeline,
@@ -118,7 +90,27 @@ impl Controller {
 
     /// One tick at time `now_ns` (same time base as the stamps). `clock` only times the phases.
     pub fn tick(&mut self, now_ns: u64, inputs: &Inputs, clock: &dyn Clock) -> TickResult {
-        let mut r = TickResult::zero(now_ns, inputs, CommandStatus::NoGoal);
+        let age = |stamp: u64| now_ns.saturating_sub(stamp);
+        let mut r = TickResult {
+            v: 0.0,
+            w: 0.0,
+            status: CommandStatus::NoGoal,
+            changed_by: 0,
+            policy: None,
+            source: None,
+            scan_seq: inputs.scan.map_or(0, |s| s.seq),
+            goal_id: inputs.goal.map_or(0, |g| g.id),
+            scan_age_ns: inputs.scan.map_or(u64::MAX, |s| age(s.stamp_ns)),
+            odom_age_ns: inputs.odom.map_or(u64::MAX, |o| age(o.stamp_ns)),
+            invalid_beams: 0,
+            preprocess_ns: 0,
+            inference_ns: 0,
+            guard_ns: 0,
+            plan_ns: 0,
+            policy_goal: [0.0; 3],
+            policy_goal_odom: [0.0; 3],
+            subgoal: false,
+        };
         // A new goal (or none) resets the sequence and the goal checker.
         let new_goal = r.goal_id != self.goal_id;
         if new_goal {
