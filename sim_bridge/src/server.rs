@@ -157,7 +157,7 @@ pub fn serve(sim: &mut Sim, cfg: &ServeConfig, stop: &AtomicBool) -> Result<Vec<
     let mut seq: u64 = 0;
     let mut reports = Vec::new();
     let mut peer_seen = cfg.controller == Controller::Expert;
-    let mut peer_has_goal = peer_seen;
+    let mut peer_ready = peer_seen;
     let mut ep = cfg.first_episode;
     let mut dagger = cfg.dagger.as_ref().map(|_| DaggerRecording::default());
     let mut policy_goal_expert = crate::expert::MovingGoalExpert::default();
@@ -210,19 +210,21 @@ pub fn serve(sim: &mut Sim, cfg: &ServeConfig, stop: &AtomicBool) -> Result<Vec<
                     ClockMode::Lockstep => {
                         let timeout = if peer_seen { cfg.lockstep_timeout } else { cfg.startup_timeout };
                         let mut c = wait_for_answer(&ports, seq, &obs, now_stamp, timeout, !peer_seen, stop)?;
-                        // Start-up handshake: a controller that answers before it has the goal
-                        // (its goal subscription connects on its first receive) gets this step
-                        // again, same state and stamp, so a run's first step is like any other
-                        // and a sharded evaluation equals a serial one.
+                        // Start-up handshake: a controller that answers before it has all its
+                        // inputs (the goal, or odometry: each subscription connects on this
+                        // side's next send, so a scan can reach a controller whose odometry or
+                        // goal subscription came a moment later) gets this step again, same
+                        // state and stamp, so a run's first step is like any other and a
+                        // sharded evaluation equals a serial one whatever the machine's load.
                         let mut repeats = 0;
-                        while !peer_has_goal && repeats < 50 && c.is_some_and(|c| c.2 == CommandStatus::NoGoal as u32) {
+                        while !peer_ready && repeats < 50 && c.is_some_and(|c| answered_without_inputs(c.2)) {
                             repeats += 1;
                             seq += 1;
                             wire::send(&ports.goal, Goal { stamp_ns: now_stamp, id: goal_id, x: sim.goal.0, y: sim.goal.1, theta: sim.goal.2 })?;
                             publish_observation(&ports, &obs, seq, now_stamp)?;
                             c = wait_for_answer(&ports, seq, &obs, now_stamp, timeout, false, stop)?;
                         }
-                        peer_has_goal |= c.is_some_and(|c| c.2 != CommandStatus::NoGoal as u32);
+                        peer_ready |= c.is_some_and(|c| !answered_without_inputs(c.2));
                         cmd_status = c.map(|c| c.2);
                         let c = c.map(|c| (c.0, c.1));
                         if c.is_none() && !peer_seen {
@@ -385,6 +387,12 @@ fn publish_status(ports: &Ports, sim: &Sim, state: EpisodeState, stamp_ns: u64) 
             sim_time: sim.sim_time,
         },
     )
+}
+
+/// A command status that says its controller lacked an input (no goal yet, or no scan or
+/// odometry): at start-up that is a subscription still connecting, not a decision.
+fn answered_without_inputs(status: u32) -> bool {
+    status == CommandStatus::NoGoal as u32 || status == CommandStatus::Stale as u32
 }
 
 /// Lockstep: wait for the command that answers scan `seq`. While waiting for the very first

@@ -79,3 +79,57 @@ fn lockstep_peer_drives_the_simulated_robot() {
     assert_eq!(lines[0]["missed_commands"], 0, "{}", lines[0]);
     let _ = std::fs::remove_file(&report);
 }
+
+/// One lockstep episode driven by this test as the controller: a constant arc, except that
+/// with `first_answer_stale` the very first scan is answered `Stale` (what a runtime sends
+/// when the scan reached it before its odometry subscription had connected). Returns the
+/// simulator's trace, a line per executed step.
+fn drive_one_episode(tag: &str, first_answer_stale: bool) -> Vec<serde_json::Value> {
+    let ns = format!("hs{tag}{}", std::process::id());
+    let trace = std::env::temp_dir().join(format!("sim_handshake_{tag}_{}.jsonl", std::process::id()));
+    let _ = std::fs::remove_file(&trace);
+    let node = wire::create_node("ipc_peer_handshake").unwrap();
+    let scan_sub = wire::subscriber::<LaserScan>(&node, &ns, wire::SCAN).unwrap();
+    let cmd_pub = wire::publisher::<VelocityCommand>(&node, &ns, wire::CMD_VEL).unwrap();
+    let scan_ready = wire::listener(&node, &ns, wire::SCAN_EVENT).unwrap();
+    let cmd_ready = wire::notifier(&node, &ns, wire::CMD_EVENT).unwrap();
+    let mut child = Reaped(
+        Command::new(env!("CARGO_BIN_EXE_sim_bridge"))
+            .args(["serve", "--world", "eval1", "--clock", "lockstep", "--namespace", &ns, "--episodes", "1", "--time-limit", "2", "--seed", "3", "--trace"])
+            .arg(&trace)
+            .stdout(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let mut answers = 0u64;
+    let mut last_seq = 0;
+    let until = Instant::now() + Duration::from_secs(60);
+    while Instant::now() < until && child.0.try_wait().unwrap().is_none() {
+        wire::wait_event(&scan_ready, Duration::from_millis(50)).unwrap();
+        let Some(scan) = wire::receive_latest(&scan_sub).unwrap().filter(|s| s.seq != last_seq) else { continue };
+        last_seq = scan.seq;
+        let stale = first_answer_stale && answers == 0;
+        let (v, w, status) = if stale { (0.0, 0.0, CommandStatus::Stale) } else { (0.15, 0.2, CommandStatus::Policy) };
+        wire::send(&cmd_pub, VelocityCommand { stamp_ns: scan.stamp_ns, seq: scan.seq, scan_seq: scan.seq, v, w, status: status as u32, changed_by: 0 }).unwrap();
+        cmd_ready.notify().unwrap();
+        answers += 1;
+    }
+    assert!(child.0.wait().unwrap().success());
+    let steps = std::fs::read_to_string(&trace).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let _ = std::fs::remove_file(&trace);
+    steps
+}
+
+/// The start-up handshake repeats the first step for an answer given without all inputs, not
+/// only without the goal: the episode is then the one a controller that had everything at
+/// once would drive (before, the robot stood still for its first step, and whether it did
+/// depended on how the two processes were scheduled).
+#[test]
+fn a_first_answer_without_odometry_gets_the_step_again() {
+    let plain = drive_one_episode("plain", false);
+    let stale_first = drive_one_episode("stale", true);
+    assert!(plain.len() >= 9, "2 s of lockstep is 10 steps: {}", plain.len());
+    assert_eq!(stale_first[0]["status"], CommandStatus::Policy as u32, "the stale answer was not executed: {}", stale_first[0]);
+    assert_eq!(stale_first[0]["v"], 0.15, "{}", stale_first[0]);
+    assert_eq!(plain, stale_first, "the episode after a stale first answer differs from a plain one");
+}
