@@ -28,13 +28,17 @@ pub struct IpcPorts {
 
 impl IpcPorts {
     pub fn open(node: &Node<Ipc>, ns: &str) -> Result<Self, WireError> {
-        // The goal first: a peer that re-sends its goal with every scan then never meets a
-        // runtime that already sees scans but not yet the goal.
+        // The scan last, after the inputs a peer sends before each scan (goal, odometry): that
+        // narrows, but cannot close, the moment in which a scan arrives without them (each
+        // subscription connects on the peer's next send of its own service). The runtime then
+        // answers NoGoal or Stale, and a lockstep simulator repeats its first step for that
+        // answer (sim_bridge's start-up handshake).
         let goal = wire::subscriber(node, ns, wire::GOAL)?;
+        let odom = wire::subscriber(node, ns, wire::ODOM)?;
         Ok(Self {
             ns: ns.to_string(),
             scan: wire::subscriber(node, ns, wire::SCAN)?,
-            odom: wire::subscriber(node, ns, wire::ODOM)?,
+            odom,
             goal,
             cmd: wire::publisher(node, ns, wire::CMD_VEL)?,
             policy_goal: wire::publisher(node, ns, wire::POLICY_GOAL)?,
