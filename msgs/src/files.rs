@@ -92,6 +92,10 @@ pub struct EpisodeReport {
     pub rotation_in_goal_rad: f64,
     pub sum_abs_dw: f64,
     pub missed_commands: u32,
+    /// Steps driven by a command whose controller said it lacked an input (`NoGoal`, `Stale`):
+    /// in lockstep that is plumbing (a subscription not connected), not a decision.
+    #[serde(default)]
+    pub unready_commands: u32,
     /// Start-up steps (first 8) whose command differs from the expert's in the same state by
     /// more than 0.1 m/s or 0.8 rad/s (filled from the trace).
     #[serde(default)]

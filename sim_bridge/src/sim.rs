@@ -155,6 +155,8 @@ pub struct Sim {
     sum_abs_dw: f64,
     prev_w: f64,
     pub missed_commands: u32,
+    /// Steps driven by a command that said its controller lacked an input (see the report's field).
+    pub unready_commands: u32,
 }
 
 pub(crate) fn mix(a: u64, b: u64) -> u64 {
@@ -210,6 +212,7 @@ impl Sim {
             sum_abs_dw: 0.0,
             prev_w: 0.0,
             missed_commands: 0,
+            unready_commands: 0,
         }
     }
 
@@ -254,6 +257,7 @@ impl Sim {
         self.sum_abs_dw = 0.0;
         self.prev_w = 0.0;
         self.missed_commands = 0;
+        self.unready_commands = 0;
         Ok(())
     }
 
@@ -436,6 +440,7 @@ impl Sim {
             rotation_in_goal_rad: self.rotation_in_goal,
             sum_abs_dw: self.sum_abs_dw,
             missed_commands: self.missed_commands,
+            unready_commands: self.unready_commands,
             startup_errors: 0,
             startup_w_error: 0.0,
         }

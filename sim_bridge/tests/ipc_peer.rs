@@ -81,13 +81,16 @@ fn lockstep_peer_drives_the_simulated_robot() {
 }
 
 /// One lockstep episode driven by this test as the controller: a constant arc, except that
-/// with `first_answer_stale` the very first scan is answered `Stale` (what a runtime sends
-/// when the scan reached it before its odometry subscription had connected). Returns the
-/// simulator's trace, a line per executed step.
-fn drive_one_episode(tag: &str, first_answer_stale: bool) -> Vec<serde_json::Value> {
+/// the answer number `stale_at` (0: the first) is `Stale`, what a runtime sends when a scan
+/// reached it before its odometry subscription had connected. Returns the simulator's trace
+/// (a line per executed step) and its episode report.
+fn drive_one_episode(tag: &str, stale_at: Option<u64>) -> (Vec<serde_json::Value>, serde_json::Value) {
     let ns = format!("hs{tag}{}", std::process::id());
-    let trace = std::env::temp_dir().join(format!("sim_handshake_{tag}_{}.jsonl", std::process::id()));
-    let _ = std::fs::remove_file(&trace);
+    let file = |what: &str| std::env::temp_dir().join(format!("sim_handshake_{tag}_{what}_{}.jsonl", std::process::id()));
+    let (trace, report) = (file("trace"), file("report"));
+    for p in [&trace, &report] {
+        let _ = std::fs::remove_file(p);
+    }
     let node = wire::create_node("ipc_peer_handshake").unwrap();
     let scan_sub = wire::subscriber::<LaserScan>(&node, &ns, wire::SCAN).unwrap();
     let cmd_pub = wire::publisher::<VelocityCommand>(&node, &ns, wire::CMD_VEL).unwrap();
@@ -97,6 +100,8 @@ fn drive_one_episode(tag: &str, first_answer_stale: bool) -> Vec<serde_json::Val
         Command::new(env!("CARGO_BIN_EXE_sim_bridge"))
             .args(["serve", "--world", "eval1", "--clock", "lockstep", "--namespace", &ns, "--episodes", "1", "--time-limit", "2", "--seed", "3", "--trace"])
             .arg(&trace)
+            .arg("--report")
+            .arg(&report)
             .stdout(Stdio::null())
             .spawn()
             .unwrap(),
@@ -108,28 +113,37 @@ fn drive_one_episode(tag: &str, first_answer_stale: bool) -> Vec<serde_json::Val
         wire::wait_event(&scan_ready, Duration::from_millis(50)).unwrap();
         let Some(scan) = wire::receive_latest(&scan_sub).unwrap().filter(|s| s.seq != last_seq) else { continue };
         last_seq = scan.seq;
-        let stale = first_answer_stale && answers == 0;
-        let (v, w, status) = if stale { (0.0, 0.0, CommandStatus::Stale) } else { (0.15, 0.2, CommandStatus::Policy) };
+        let (v, w, status) = if stale_at == Some(answers) { (0.0, 0.0, CommandStatus::Stale) } else { (0.15, 0.2, CommandStatus::Policy) };
         wire::send(&cmd_pub, VelocityCommand { stamp_ns: scan.stamp_ns, seq: scan.seq, scan_seq: scan.seq, v, w, status: status as u32, changed_by: 0 }).unwrap();
         cmd_ready.notify().unwrap();
         answers += 1;
     }
     assert!(child.0.wait().unwrap().success());
-    let steps = std::fs::read_to_string(&trace).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
-    let _ = std::fs::remove_file(&trace);
-    steps
+    let read = |p: &std::path::Path| -> Vec<serde_json::Value> { std::fs::read_to_string(p).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect() };
+    let (steps, mut reports) = (read(&trace), read(&report));
+    for p in [&trace, &report] {
+        let _ = std::fs::remove_file(p);
+    }
+    assert_eq!(reports.len(), 1);
+    (steps, reports.remove(0))
 }
 
 /// The start-up handshake repeats the first step for an answer given without all inputs, not
 /// only without the goal: the episode is then the one a controller that had everything at
 /// once would drive (before, the robot stood still for its first step, and whether it did
-/// depended on how the two processes were scheduled).
+/// depended on how the two processes were scheduled). Later in the run such an answer is
+/// driven, and counted in the report (`e2enav eval` fails a job that has any).
 #[test]
 fn a_first_answer_without_odometry_gets_the_step_again() {
-    let plain = drive_one_episode("plain", false);
-    let stale_first = drive_one_episode("stale", true);
+    let (plain, plain_report) = drive_one_episode("plain", None);
+    let (stale_first, stale_first_report) = drive_one_episode("first", Some(0));
     assert!(plain.len() >= 9, "2 s of lockstep is 10 steps: {}", plain.len());
     assert_eq!(stale_first[0]["status"], CommandStatus::Policy as u32, "the stale answer was not executed: {}", stale_first[0]);
     assert_eq!(stale_first[0]["v"], 0.15, "{}", stale_first[0]);
     assert_eq!(plain, stale_first, "the episode after a stale first answer differs from a plain one");
+    assert_eq!(plain_report["unready_commands"], 0, "{plain_report}");
+    assert_eq!(stale_first_report["unready_commands"], 0, "{stale_first_report}");
+    let (later, later_report) = drive_one_episode("later", Some(3));
+    assert_eq!(later[3]["status"], CommandStatus::Stale as u32, "{}", later[3]);
+    assert_eq!(later_report["unready_commands"], 1, "{later_report}");
 }

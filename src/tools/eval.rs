@@ -551,16 +551,21 @@ pub fn run_job(job: &EvalJob, sim_bin: &Path, on_episode: &(dyn Fn(u64) + Sync))
 }
 
 /// Lockstep waits for every command. A step without one (the runtime answered none within the
-/// lockstep timeout) is not what the policy would have done, and the figures would depend on
+/// lockstep timeout) is not what the policy would have done, nor is a step driven by a command
+/// that says the runtime lacked an input (in lockstep every scan comes with its odometry and
+/// goal, so that is a subscription not yet connected); either would make the figures depend on
 /// the machine's load: an error rather than a figure.
 pub fn every_step_commanded(tag: &str, rows: &[EpisodeReport]) -> Result<(), EvalError> {
-    match rows.iter().find(|r| r.missed_commands > 0) {
-        None => Ok(()),
-        Some(r) => Err(EvalError::Failed {
-            what: format!("{tag} episode {}", r.episode),
-            detail: format!("{} simulator steps went without the runtime's command (none came within the lockstep timeout, {LOCKSTEP_TIMEOUT_S} s); the machine was too loaded for a faithful lockstep run", r.missed_commands),
-        }),
+    let what = |r: &EpisodeReport| format!("{tag} episode {}", r.episode);
+    if let Some(r) = rows.iter().find(|r| r.missed_commands > 0) {
+        let detail = format!("{} simulator steps went without the runtime's command (none came within the lockstep timeout, {LOCKSTEP_TIMEOUT_S} s); the machine was too loaded for a faithful lockstep run", r.missed_commands);
+        return Err(EvalError::Failed { what: what(r), detail });
     }
+    if let Some(r) = rows.iter().find(|r| r.unready_commands > 0) {
+        let detail = format!("{} simulator steps were driven by a command sent without all inputs (status no_goal or stale: the runtime's subscriptions were not all connected)", r.unready_commands);
+        return Err(EvalError::Failed { what: what(r), detail });
+    }
+    Ok(())
 }
 
 /// How many jobs run at once: a job uses `min(parallel, episodes)` sim + runtime pairs, and
@@ -778,6 +783,7 @@ pub(crate) mod tests {
             rotation_in_goal_rad: 0.0,
             sum_abs_dw: 1.0,
             missed_commands: 0,
+            unready_commands: 0,
             startup_errors: 0,
             startup_w_error: 0.0,
         }
@@ -791,6 +797,15 @@ pub(crate) mod tests {
         rows[1].missed_commands = 3;
         let e = every_step_commanded("cnn_guarded_eval1", &rows).unwrap_err().to_string();
         assert!(e.contains("cnn_guarded_eval1 episode 7") && e.contains("3 simulator steps"), "{e}");
+    }
+
+    #[test]
+    fn an_episode_driven_by_an_unready_command_fails_the_job() {
+        let mut rows = vec![row("success", 10.0, 5.0, 5.0), row("success", 12.0, 5.0, 5.0)];
+        rows[0].episode = 4;
+        rows[0].unready_commands = 1;
+        let e = every_step_commanded("cnn_lstm_guarded_barn_like_2000_108", &rows).unwrap_err().to_string();
+        assert!(e.contains("cnn_lstm_guarded_barn_like_2000_108 episode 4") && e.contains("1 simulator steps were driven by a command sent without all inputs"), "{e}");
     }
 
     #[test]
