@@ -555,7 +555,7 @@ pub fn run_job(job: &EvalJob, sim_bin: &Path, on_episode: &(dyn Fn(u64) + Sync))
 /// that says the runtime lacked an input (in lockstep every scan comes with its odometry and
 /// goal, so that is a subscription not yet connected); either would make the figures depend on
 /// the machine's load: an error rather than a figure.
-pub fn every_step_commanded(tag: &str, rows: &[EpisodeReport]) -> Result<(), EvalError> {
+fn every_step_commanded(tag: &str, rows: &[EpisodeReport]) -> Result<(), EvalError> {
     let what = |r: &EpisodeReport| format!("{tag} episode {}", r.episode);
     if let Some(r) = rows.iter().find(|r| r.missed_commands > 0) {
         let detail = format!("{} simulator steps went without the runtime's command (none came within the lockstep timeout, {LOCKSTEP_TIMEOUT_S} s); the machine was too loaded for a faithful lockstep run", r.missed_commands);
