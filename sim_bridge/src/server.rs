@@ -224,11 +224,10 @@ pub fn serve(sim: &mut Sim, cfg: &ServeConfig, stop: &AtomicBool) -> Result<Vec<
                             publish_observation(&ports, &obs, seq, now_stamp)?;
                             c = wait_for_answer(&ports, seq, &obs, now_stamp, timeout, false, stop)?;
                         }
-                        peer_ready |= c.is_some_and(|c| !answered_without_inputs(c.2));
+                        let unready = c.is_some_and(|c| answered_without_inputs(c.2));
+                        peer_ready |= c.is_some() && !unready;
+                        sim.unready_commands += u32::from(unready);
                         cmd_status = c.map(|c| c.2);
-                        if c.is_some_and(|c| answered_without_inputs(c.2)) {
-                            sim.unready_commands += 1;
-                        }
                         let c = c.map(|c| (c.0, c.1));
                         if c.is_none() && !peer_seen {
                             return Err(ServeError::NoPeer { service: wire::service_name(ns, wire::CMD_VEL.suffix), secs: timeout.as_secs_f64() });

@@ -2,10 +2,13 @@
 //! scans, odometry and goals, answers each scan with a command in lockstep, and sees the
 //! robot move and the episode end on the status stream.
 
+use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use e2enav_msgs::wire::{self, CommandStatus, EpisodeState, Goal, LaserScan, Odometry, SimStatus, VelocityCommand, BEAMS};
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
 
 struct Reaped(std::process::Child);
 impl Drop for Reaped {
@@ -15,11 +18,36 @@ impl Drop for Reaped {
     }
 }
 
+/// `sim_bridge serve` for one lockstep episode of `time_limit_s` on eval1 (seed 3), writing the
+/// files `files` names (e.g. `[("--report", path)]`).
+fn serve_one_lockstep_episode(ns: &str, time_limit_s: &str, files: &[(&str, &Path)]) -> Reaped {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_sim_bridge"));
+    c.args(["serve", "--world", "eval1", "--clock", "lockstep", "--namespace", ns, "--episodes", "1", "--time-limit", time_limit_s, "--seed", "3"]);
+    for (flag, path) in files {
+        c.arg(flag).arg(path);
+    }
+    Reaped(c.stdout(Stdio::null()).spawn().unwrap())
+}
+
+/// Answer `scan` with (v, ω, status) and wake the simulator.
+fn answer(cmd_pub: &Publisher<wire::Ipc, VelocityCommand, ()>, cmd_ready: &Notifier<wire::Ipc>, scan: &LaserScan, (v, w, status): (f64, f64, CommandStatus)) {
+    wire::send(cmd_pub, VelocityCommand { stamp_ns: scan.stamp_ns, seq: scan.seq, scan_seq: scan.seq, v, w, status: status as u32, changed_by: 0 }).unwrap();
+    cmd_ready.notify().unwrap();
+}
+
+/// Remove a file a test writes; one that is not there is fine, any other error is not.
+fn remove_if_present(p: &Path) {
+    match std::fs::remove_file(p) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => panic!("removing {}: {e}", p.display()),
+        _ => {}
+    }
+}
+
 #[test]
 fn lockstep_peer_drives_the_simulated_robot() {
     let ns = format!("ipc{}", std::process::id());
     let report = std::env::temp_dir().join(format!("sim_ipc_{}.jsonl", std::process::id()));
-    let _ = std::fs::remove_file(&report);
+    remove_if_present(&report);
     let node = wire::create_node("ipc_peer_test").unwrap();
     let scan_sub = wire::subscriber::<LaserScan>(&node, &ns, wire::SCAN).unwrap();
     let odom_sub = wire::subscriber::<Odometry>(&node, &ns, wire::ODOM).unwrap();
@@ -29,14 +57,7 @@ fn lockstep_peer_drives_the_simulated_robot() {
     let scan_ready = wire::listener(&node, &ns, wire::SCAN_EVENT).unwrap();
     let cmd_ready = wire::notifier(&node, &ns, wire::CMD_EVENT).unwrap();
 
-    let mut child = Reaped(
-        Command::new(env!("CARGO_BIN_EXE_sim_bridge"))
-            .args(["serve", "--world", "eval1", "--clock", "lockstep", "--namespace", &ns, "--episodes", "1", "--time-limit", "4", "--seed", "3", "--report"])
-            .arg(&report)
-            .stdout(Stdio::null())
-            .spawn()
-            .unwrap(),
-    );
+    let mut child = serve_one_lockstep_episode(&ns, "4", &[("--report", &report)]);
     let mut answered = 0u64;
     let mut first_odom: Option<Odometry> = None;
     let mut last_odom = None;
@@ -62,9 +83,7 @@ fn lockstep_peer_drives_the_simulated_robot() {
         first_odom.get_or_insert(odom);
         last_odom = Some(odom);
         // Drive a gentle arc.
-        let cmd = VelocityCommand { stamp_ns: scan.stamp_ns, seq: scan.seq, scan_seq: scan.seq, v: 0.1, w: 0.3, status: CommandStatus::Policy as u32, changed_by: 0 };
-        wire::send(&cmd_pub, cmd).unwrap();
-        cmd_ready.notify().unwrap();
+        answer(&cmd_pub, &cmd_ready, &scan, (0.1, 0.3, CommandStatus::Policy));
         answered += 1;
     }
     let st = child.0.wait().unwrap();
@@ -77,7 +96,7 @@ fn lockstep_peer_drives_the_simulated_robot() {
     let lines: Vec<serde_json::Value> = std::fs::read_to_string(&report).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
     assert_eq!(lines.len(), 1);
     assert_eq!(lines[0]["missed_commands"], 0, "{}", lines[0]);
-    let _ = std::fs::remove_file(&report);
+    remove_if_present(&report);
 }
 
 /// One lockstep episode driven by this test as the controller: a constant arc, except that
@@ -89,23 +108,14 @@ fn drive_one_episode(tag: &str, stale_at: Option<u64>) -> (Vec<serde_json::Value
     let file = |what: &str| std::env::temp_dir().join(format!("sim_handshake_{tag}_{what}_{}.jsonl", std::process::id()));
     let (trace, report) = (file("trace"), file("report"));
     for p in [&trace, &report] {
-        let _ = std::fs::remove_file(p);
+        remove_if_present(p);
     }
     let node = wire::create_node("ipc_peer_handshake").unwrap();
     let scan_sub = wire::subscriber::<LaserScan>(&node, &ns, wire::SCAN).unwrap();
     let cmd_pub = wire::publisher::<VelocityCommand>(&node, &ns, wire::CMD_VEL).unwrap();
     let scan_ready = wire::listener(&node, &ns, wire::SCAN_EVENT).unwrap();
     let cmd_ready = wire::notifier(&node, &ns, wire::CMD_EVENT).unwrap();
-    let mut child = Reaped(
-        Command::new(env!("CARGO_BIN_EXE_sim_bridge"))
-            .args(["serve", "--world", "eval1", "--clock", "lockstep", "--namespace", &ns, "--episodes", "1", "--time-limit", "2", "--seed", "3", "--trace"])
-            .arg(&trace)
-            .arg("--report")
-            .arg(&report)
-            .stdout(Stdio::null())
-            .spawn()
-            .unwrap(),
-    );
+    let mut child = serve_one_lockstep_episode(&ns, "2", &[("--trace", &trace), ("--report", &report)]);
     let mut answers = 0u64;
     let mut last_seq = 0;
     let until = Instant::now() + Duration::from_secs(60);
@@ -113,16 +123,15 @@ fn drive_one_episode(tag: &str, stale_at: Option<u64>) -> (Vec<serde_json::Value
         wire::wait_event(&scan_ready, Duration::from_millis(50)).unwrap();
         let Some(scan) = wire::receive_latest(&scan_sub).unwrap().filter(|s| s.seq != last_seq) else { continue };
         last_seq = scan.seq;
-        let (v, w, status) = if stale_at == Some(answers) { (0.0, 0.0, CommandStatus::Stale) } else { (0.15, 0.2, CommandStatus::Policy) };
-        wire::send(&cmd_pub, VelocityCommand { stamp_ns: scan.stamp_ns, seq: scan.seq, scan_seq: scan.seq, v, w, status: status as u32, changed_by: 0 }).unwrap();
-        cmd_ready.notify().unwrap();
+        let cmd = if stale_at == Some(answers) { (0.0, 0.0, CommandStatus::Stale) } else { (0.15, 0.2, CommandStatus::Policy) };
+        answer(&cmd_pub, &cmd_ready, &scan, cmd);
         answers += 1;
     }
     assert!(child.0.wait().unwrap().success());
-    let read = |p: &std::path::Path| -> Vec<serde_json::Value> { std::fs::read_to_string(p).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect() };
+    let read = |p: &Path| -> Vec<serde_json::Value> { std::fs::read_to_string(p).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect() };
     let (steps, mut reports) = (read(&trace), read(&report));
     for p in [&trace, &report] {
-        let _ = std::fs::remove_file(p);
+        remove_if_present(p);
     }
     assert_eq!(reports.len(), 1);
     (steps, reports.remove(0))
