@@ -197,6 +197,9 @@ def main(argv=None):
     ap.add_argument("--close-weight", type=float, default=1.0, help="train.py --close-weight (loss weight of frames with a return closer than --close-range)")
     ap.add_argument("--close-range", type=float, default=0.2, help="train.py --close-range (metres)")
     ap.add_argument("--mirror", type=float, default=0.0, help="train.py --mirror (left-right mirror augmentation probability)")
+    ap.add_argument("--velocity-input", action="store_true",
+                    help="CNN: train.py --velocity-input (the measured (v, ω) as a third input; every part of the "
+                         "aggregate needs velocity.npy)")
     ap.add_argument("--freeze-extractor", action="store_true",
                     help="CNN-LSTM: train.py --freeze-extractor (the previous model's extractor kept, its head trained on cached features)")
     ap.add_argument("--features-from", default=None, metavar="DIR",
@@ -329,6 +332,8 @@ def main(argv=None):
             cmd += ["--freeze-extractor"]
             if a.features_from:
                 cmd += ["--features-from", Path(a.features_from).resolve()]
+    if a.velocity_input:
+        cmd.append("--velocity-input")
     if a.max_batches:
         cmd += ["--max-batches", a.max_batches]
     if a.max_frames:
@@ -363,7 +368,7 @@ def main(argv=None):
             shutil.copy(train_dir / f, report_dir / f)
     result = {"model": a.model, "iteration": k, "beta": beta, "previous_model": str(prev.relative_to(REPO) if prev.is_relative_to(REPO) else prev),
               "route": a.route, "rollout": rollout, "aggregate_train_frames": summary.get("train_frames"),
-              "training": {k2: summary.get(k2) for k2 in ("epochs", "best_epoch", "best_val_loss", "init_val", "wall_time_s", "lr", "loss_steps", "near_weight", "startup_weight", "close_weight", "close_range", "mirror", "bf16", "machine")},
+              "training": {k2: summary.get(k2) for k2 in ("epochs", "best_epoch", "best_val_loss", "init_val", "wall_time_s", "lr", "loss_steps", "near_weight", "startup_weight", "close_weight", "close_range", "mirror", "bf16", "machine", "model_config")},
               "offline_eval1": offline, "offline_eval1_previous": prev_offline, "closed_loop_tune": cells, "timings_s": timings}
     (report_dir / "metrics.json").write_text(json.dumps(result, indent=1))
     print(json.dumps(result, indent=1), flush=True)

@@ -160,6 +160,8 @@ class Prepared:
     lidar: np.ndarray  # [N,360]
     goal: np.ndarray  # [N,3]
     target: np.ndarray  # [N,2]
+    # [N,2] the measured (v, ω), normalised with the command's statistics; None without velocity.npy
+    velocity: np.ndarray | None = None
 
 
 def prepare(s: Split, stats: dict) -> Prepared:
@@ -168,6 +170,7 @@ def prepare(s: Split, stats: dict) -> Prepared:
         lidar=preprocess_lidar(s.lidar_raw, stats["lidar_mean"], stats["lidar_std"], s.range_min, s.range_max),
         goal=preprocess_goal(s.goal, stats["goal_mean"], stats["goal_std"]),
         target=normalize_cmd(s.cmd, stats["cmd_mean"], stats["cmd_std"]),
+        velocity=None if s.velocity is None else normalize_cmd(s.velocity, stats["cmd_mean"], stats["cmd_std"]),
     )
 
 

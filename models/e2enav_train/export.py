@@ -23,7 +23,7 @@ import torch.nn as nn
 from . import FORMAT
 from .common import MODELS_DIR, f32list, set_threads, sha256_file, seed_all
 from .data import load_split, split_stats
-from .nets import FEATURE_SIZE, SEQ_LEN, DeployHead, HeadProjection, HeadRecurrence, build_model, default_config
+from .nets import FEATURE_SIZE, SEQ_LEN, DeployHead, HeadProjection, HeadRecurrence, VELOCITY_SIZE, build_model, default_config
 from .preprocess import (ANGLE_INCREMENT, ANGLE_MIN, BEAMS, NO_RETURN_SENTINEL, RANGE_MAX, RANGE_MIN, V_MAX, W_MAX,
                          denormalize_cmd, identity_stats, normalize_cmd, preprocess_goal, preprocess_lidar)
 
@@ -162,12 +162,38 @@ FIXTURE_NOTE = ("raw_lidar: finite ranges are JSON numbers, non-finite ones the 
                 "range limits compared as float32); outputs from PyTorch eval mode, float32.")
 
 
-def cnn_outputs(model, raw, goal, stats):
-    """(lidar_norm, goal_norm, cmd_norm, cmd) of the CNN on raw frames, PyTorch eval mode, float32."""
+# Measured (v, ω) for the fixture frames of a CNN with the velocity input: a fixed cycle from rest
+# through cruising and hard turns of both signs (any valid values check the arithmetic).
+FIXTURE_VELOCITIES = np.array([[0.0, 0.0], [0.07, 0.64], [0.22, 1.92], [0.15, -1.1], [0.22, 0.0], [0.0, -2.5]],
+                              np.float32)
+
+
+def fixture_velocity(model, n: int) -> np.ndarray | None:
+    """The raw velocity fed with n fixture frames (None for a model without the input)."""
+    if not getattr(model, "velocity_input", False):
+        return None
+    return FIXTURE_VELOCITIES[np.arange(n) % len(FIXTURE_VELOCITIES)]
+
+
+def velocity_fields(velocity, stats) -> dict:
+    """The fixture's velocity fields: raw, and normalised as the runtime does (command statistics)."""
+    if velocity is None:
+        return {}
+    return {"velocity": f32list(velocity), "velocity_norm": f32list(normalize_cmd(velocity, stats["cmd_mean"], stats["cmd_std"]))}
+
+
+def cnn_outputs(model, raw, goal, stats, velocity=None):
+    """(lidar_norm, goal_norm, cmd_norm, cmd) of the CNN on raw frames, PyTorch eval mode, float32;
+    `velocity` [F,2] raw (m/s, rad/s) for a model with the velocity input."""
     lidar_n, goal_n = frames_block(raw, goal, stats)
     model.eval()
+    extra = ()
+    if getattr(model, "velocity_input", False):
+        if velocity is None:
+            raise ValueError("cnn_outputs: the model takes the measured velocity, none given")
+        extra = (torch.from_numpy(normalize_cmd(velocity, stats["cmd_mean"], stats["cmd_std"])),)
     with torch.no_grad():
-        out = model(torch.from_numpy(lidar_n), torch.from_numpy(goal_n)).numpy().astype(np.float32)
+        out = model(torch.from_numpy(lidar_n), torch.from_numpy(goal_n), *extra).numpy().astype(np.float32)
     return lidar_n, goal_n, out, denormalize_cmd(out, stats["cmd_mean"], stats["cmd_std"])
 
 
@@ -176,10 +202,12 @@ def write_cnn_fixture(model, stats, path: Path, data_root, seed):
     raw = _special_values(raw)
     goal = goal.copy()
     goal[-1] = [0.0, 0.0, 0.0]
-    lidar_n, goal_n, out, cmd = cnn_outputs(model, raw, goal, stats)
+    vel = fixture_velocity(model, len(raw))
+    lidar_n, goal_n, out, cmd = cnn_outputs(model, raw, goal, stats, vel)
     write_json(path, {"note": FIXTURE_NOTE, "raw_lidar_encoding": "inline-strings", "normalization": stats,
                       "raw_lidar": _encode_raw(raw), "goal_robot": f32list(goal), "lidar_norm": f32list(lidar_n),
-                      "goal_norm": f32list(goal_n), "cmd_norm": f32list(out), "cmd": f32list(cmd)})
+                      "goal_norm": f32list(goal_n), **velocity_fields(vel, stats), "cmd_norm": f32list(out),
+                      "cmd": f32list(cmd)})
 
 
 def write_cnn_lstm_fixture(model, deploy, stats, path: Path, data_root, seed, n_frames=12):
@@ -227,10 +255,12 @@ def write_cnn_parity(model, stats, path: Path, data_root, seed, n_frames=PARITY_
     """``cnn_parity.json``: n_frames frames with PyTorch's outputs (normalised and in robot units),
     for the runtime's tract-vs-PyTorch parity test over at least 100 frames (issue 13)."""
     raw, goal, step = parity_source(data_root, n_frames, seed)
-    _, _, out, cmd = cnn_outputs(model, raw, goal, stats)
+    vel = fixture_velocity(model, len(raw))
+    _, _, out, cmd = cnn_outputs(model, raw, goal, stats, vel)
     write_json(path, {"note": FIXTURE_NOTE, "raw_lidar_encoding": "inline-strings", "normalization": stats,
                       "frames": int(len(raw)), "step": [int(v) for v in step], "raw_lidar": _encode_raw(raw),
-                      "goal_robot": f32list(goal), "cmd_norm": f32list(out), "cmd": f32list(cmd)})
+                      "goal_robot": f32list(goal), **velocity_fields(vel, stats), "cmd_norm": f32list(out),
+                      "cmd": f32list(cmd)})
 
 
 def write_cnn_lstm_parity(model, stats, path: Path, data_root, seed, n_frames=PARITY_FRAMES):
@@ -270,19 +300,31 @@ def write_parity_for_export(json_path, data_root, fixtures: Path, seed: int = 0)
 def ort_vs_torch_cnn(path, model, n=8, seed=0):
     g = torch.Generator().manual_seed(seed)
     lid, gl = torch.randn(n, BEAMS, generator=g), torch.randn(n, 3, generator=g)
+    feed = {"lidar": lid.numpy(), "goal": gl.numpy()}
+    args = (lid, gl)
+    if getattr(model, "velocity_input", False):
+        vel = torch.randn(n, VELOCITY_SIZE, generator=g)
+        feed["velocity"], args = vel.numpy(), (lid, gl, vel)
     with torch.no_grad():
-        ref = model(lid, gl).numpy()
-    out = ort_session(path).run(None, {"lidar": lid.numpy(), "goal": gl.numpy()})[0]
+        ref = model(*args).numpy()
+    out = ort_session(path).run(None, feed)[0]
     return float(np.abs(out - ref).max())
+
+
+def cnn_inputs(model) -> list:
+    """The CNN's ONNX inputs, in order: lidar, goal, and the measured velocity for a model that takes it."""
+    ins = [("lidar", [1, BEAMS]), ("goal", [1, 3])]
+    return ins + [("velocity", [1, VELOCITY_SIZE])] if getattr(model, "velocity_input", False) else ins
 
 
 def export_cnn(model, stats, out: Path, fixtures: Path, training, data_root, seed):
     model.eval()
     p = out / "cnn.onnx"
-    onnx_export(model, (torch.zeros(1, BEAMS), torch.zeros(1, 3)), p, ["lidar", "goal"], ["cmd"])
+    ins = cnn_inputs(model)
+    onnx_export(model, tuple(torch.zeros(*s) for _, s in ins), p, [n for n, _ in ins], ["cmd"])
     err = ort_vs_torch_cnn(p, model)
     meta = {"format": FORMAT, "kind": "cnn", "trained": training is not None,
-            "onnx": {"model": io_entry(p, [("lidar", [1, BEAMS]), ("goal", [1, 3])], [("cmd", [1, 2])])},
+            "onnx": {"model": io_entry(p, ins, [("cmd", [1, 2])])},
             "lidar": lidar_meta(), "normalization": stats, "robot_limits": {"v_max": V_MAX, "w_max": W_MAX},
             "training": training}
     write_json(out / "cnn.json", meta)

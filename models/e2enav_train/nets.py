@@ -19,6 +19,7 @@ POOL_AFTER = (2, 4, 6, 8)  # 0-based conv index followed by MaxPool1d(2)
 LIDAR_FLAT = 22 * 256
 SEQ_LEN = 8
 FEATURE_SIZE = 512
+VELOCITY_SIZE = 2  # (v, ω), CNN(velocity_input=True)
 
 
 def _act(name: str) -> nn.Module:
@@ -49,20 +50,31 @@ class LidarTrunk(nn.Module):
 
 class CNN(nn.Module):
     """Thesis ch. 2.5: lidar CNN + goal up-sampling dense layers (3->64->256->512), concat (6144),
-    dense 6144->512->128->2. Leaky ReLU, dropout on conv blocks and dense layers."""
+    dense 6144->512->128->2. Leaky ReLU, dropout on conv blocks and dense layers.
+
+    ``velocity_input`` (not in the thesis): the robot's measured (v, ω) [B,2], normalised with the
+    command's statistics (the same quantity), joins the goal at the first dense layer (5->64). The
+    expert (DWA) picks its command inside the window its current velocity allows, which a
+    scan and a goal alone cannot show: at rest and at cruising speed the same frame asks for
+    different commands (the start-up collisions of stop 30)."""
 
     kind = "cnn"
 
-    def __init__(self, conv_dropout: float = 0.1, dense_dropout: float = 0.3):
+    def __init__(self, conv_dropout: float = 0.1, dense_dropout: float = 0.3, velocity_input: bool = False):
         super().__init__()
+        self.velocity_input = velocity_input
         self.trunk = LidarTrunk("leaky_relu", conv_dropout)
-        self.goal = nn.Sequential(nn.Linear(3, 64), _act("leaky_relu"), nn.Linear(64, 256), _act("leaky_relu"),
-                                  nn.Linear(256, 512), _act("leaky_relu"))
+        self.goal = nn.Sequential(nn.Linear(3 + (VELOCITY_SIZE if velocity_input else 0), 64), _act("leaky_relu"),
+                                  nn.Linear(64, 256), _act("leaky_relu"), nn.Linear(256, 512), _act("leaky_relu"))
         self.head = nn.Sequential(nn.Dropout(dense_dropout), nn.Linear(LIDAR_FLAT + 512, 512), _act("leaky_relu"),
                                   nn.Dropout(dense_dropout), nn.Linear(512, 128), _act("leaky_relu"),
                                   nn.Linear(128, 2))
 
-    def forward(self, lidar: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+    def forward(self, lidar: torch.Tensor, goal: torch.Tensor, velocity: torch.Tensor | None = None) -> torch.Tensor:
+        if self.velocity_input:
+            if velocity is None:
+                raise ValueError("CNN(velocity_input=True): forward needs the measured velocity [B,2]")
+            goal = torch.cat([goal, velocity], dim=1)
         return self.head(torch.cat([self.trunk(lidar), self.goal(goal)], dim=1))
 
 
@@ -319,7 +331,7 @@ class HeadRecurrence(nn.Module):
 def build_model(config: dict) -> nn.Module:
     kind = config["kind"]
     if kind == "cnn":
-        return CNN(config.get("conv_dropout", 0.1), config.get("dense_dropout", 0.3))
+        return CNN(config.get("conv_dropout", 0.1), config.get("dense_dropout", 0.3), config.get("velocity_input", False))
     if kind == "cnn_lstm":
         return CNNLSTM(config.get("hidden", 256), config.get("extractor_dropout", 0.2),
                        config.get("head_dropout", 0.3), config.get("head_modes", 1))

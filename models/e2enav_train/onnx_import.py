@@ -126,9 +126,13 @@ def check(json_path, n: int = 16, seed: int = 0) -> float:
     so.intra_op_num_threads = 1
     if meta["kind"] == "cnn":
         s = ort.InferenceSession(str(jp.parent / meta["onnx"]["model"]["file"]), so, providers=["CPUExecutionProvider"])
-        ref = s.run(None, {"lidar": lid.numpy(), "goal": gl.numpy()})[0]
+        feed, args = {"lidar": lid.numpy(), "goal": gl.numpy()}, (lid, gl)
+        if getattr(model, "velocity_input", False):
+            vel = torch.randn(n, 2, generator=g)
+            feed["velocity"], args = vel.numpy(), (lid, gl, vel)
+        ref = s.run(None, feed)[0]
         with torch.no_grad():
-            out = model(lid, gl).numpy()
+            out = model(*args).numpy()
         return float(np.abs(out - ref).max())
     se = ort.InferenceSession(str(jp.parent / meta["onnx"]["extractor"]["file"]), so, providers=["CPUExecutionProvider"])
     sh = ort.InferenceSession(str(jp.parent / meta["onnx"]["head"]["file"]), so, providers=["CPUExecutionProvider"])

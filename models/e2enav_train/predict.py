@@ -11,6 +11,15 @@ from .data import Prepared, all_windows, chunk_batch, make_chunks
 from .nets import SEQ_LEN
 
 
+def velocity_tensor(model, prep: Prepared):
+    """The normalised measured velocity for a CNN that takes it (None for one that does not)."""
+    if not getattr(model, "velocity_input", False):
+        return None
+    if prep.velocity is None:
+        raise ValueError(f"the model takes the measured velocity, but split {prep.split.name!r} has no velocity.npy")
+    return torch.from_numpy(prep.velocity)
+
+
 @torch.no_grad()
 def predict_torch(model, prep: Prepared, batch: int = 1024, device="cpu", all_steps: bool = False,
                   chunk: int = 256):
@@ -22,9 +31,11 @@ def predict_torch(model, prep: Prepared, batch: int = 1024, device="cpu", all_st
     goal = torch.from_numpy(prep.goal)
     n = lid.shape[0]
     if model.kind == "cnn":
+        vel = velocity_tensor(model, prep)
         out = torch.empty(n, 2)
         for i in range(0, n, batch):
-            out[i:i + batch] = model(lid[i:i + batch].to(dev), goal[i:i + batch].to(dev)).float().cpu()
+            extra = () if vel is None else (vel[i:i + batch].to(dev),)
+            out[i:i + batch] = model(lid[i:i + batch].to(dev), goal[i:i + batch].to(dev), *extra).float().cpu()
         return out.numpy()
     chunks = make_chunks(prep.split.episode_bounds(), chunk)
     out = np.empty((n, 2), np.float32)
@@ -47,7 +58,11 @@ def predict_onnx(kind: str, files: dict, prep: Prepared, batch: int = 256):
     n = prep.lidar.shape[0]
     if kind == "cnn":
         s = ort_session(files["model"])
-        outs = [s.run(None, {"lidar": prep.lidar[i:i + batch], "goal": prep.goal[i:i + batch]})[0]
+        takes_velocity = any(i.name == "velocity" for i in s.get_inputs())
+        if takes_velocity and prep.velocity is None:
+            raise ValueError(f"{files['model']} takes the measured velocity, but split {prep.split.name!r} has no velocity.npy")
+        feed = lambda i: ({"velocity": prep.velocity[i:i + batch]} if takes_velocity else {})
+        outs = [s.run(None, {"lidar": prep.lidar[i:i + batch], "goal": prep.goal[i:i + batch], **feed(i)})[0]
                 for i in range(0, n, batch)]
         return np.concatenate(outs).astype(np.float32)
     se, sh = ort_session(files["extractor"]), ort_session(files["head"])

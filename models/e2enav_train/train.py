@@ -100,6 +100,10 @@ def parse_args(argv=None):
                          "(nets.MixtureOut), trained by negative log-likelihood, the command its most probable "
                          "component's mean; eval1's NLL picks the best epoch. From a plain --init-from model the "
                          "components start at its output (MixtureOut.init_from_plain). 1 = the thesis's output")
+    ap.add_argument("--velocity-input", action="store_true",
+                    help="CNN: the measured (v, ω) as a third input (nets.CNN velocity_input; every split needs "
+                         "velocity.npy); with --init-from a CNN without it, its weights carry over and the velocity "
+                         "columns start at zero, so training starts from that model's outputs")
     ap.add_argument("--no-progress", action="store_true", help="no tqdm bar (log files)")
     ap.add_argument("--stop-after-batches", type=int, default=None, help=argparse.SUPPRESS)  # tests: simulated kill
     a = ap.parse_args(argv)
@@ -141,6 +145,25 @@ def _lidar_checksum(lidar: np.ndarray) -> float:
 
 def epoch_order(n: int, seed: int, epoch: int) -> np.ndarray:
     return np.random.default_rng([seed, epoch]).permutation(n)
+
+
+def widen_goal_input(src: dict, dst: dict) -> dict:
+    """A CNN's weights into a CNN with the velocity input: every tensor as it was, the first goal
+    layer's weight widened by zero columns for (v, ω), so the new model's outputs equal the old
+    one's whatever the velocity (checked in tests/test_velocity_input.py)."""
+    out = {}
+    for k, v in dst.items():
+        if k not in src:
+            raise SystemExit(f"--init-from: the model has no weight {k!r}")
+        s = src[k]
+        if k == "goal.0.weight" and s.shape != v.shape:
+            w = torch.zeros_like(v)
+            w[:, :s.shape[1]] = s
+            s = w
+        if s.shape != v.shape:
+            raise SystemExit(f"--init-from: weight {k!r} is {tuple(s.shape)}, expected {tuple(v.shape)}")
+        out[k] = s
+    return out
 
 
 class Trainer:
@@ -185,6 +208,21 @@ class Trainer:
         self.w = torch.from_numpy(w).to(self.dev)
         self.mirror = Mirror(self.stats, self.dev) if a.mirror > 0 else None
         self.config = default_config(a.model)
+        self.vel = None
+        if getattr(self.init_model, "velocity_input", False) and not a.velocity_input:
+            raise SystemExit(f"--init-from {a.init_from}: the model takes the measured velocity; add --velocity-input")
+        if a.velocity_input:
+            if a.model != "cnn":
+                raise SystemExit("--velocity-input: only the CNN takes the measured velocity")
+            if self.train.velocity is None or self.val.velocity is None:
+                missing = [str(Path(a.data) / "eval1")] if self.val.velocity is None else []
+                for d in [Path(a.data) / "train", *map(Path, a.extra_train)]:
+                    if not (d / "velocity.npy").exists():
+                        missing.append(str(d))
+                raise SystemExit(f"--velocity-input: no velocity.npy in {', '.join(missing)} (data written before "
+                                 f"the simulator recorded it: collect again)")
+            self.config["velocity_input"] = True
+            self.vel = torch.from_numpy(self.ptrain.velocity).to(self.dev)
         if a.model == "cnn_lstm":
             self.config["hidden"] = a.hidden
             if a.head_modes > 1:
@@ -216,6 +254,9 @@ class Trainer:
     def _load_init(self):
         """--init-from's weights; a plain model's output into a mixture head's components."""
         src, modes = self.init_model, self.a.head_modes
+        if self.config.get("velocity_input") and not getattr(src, "velocity_input", False):
+            self.model.load_state_dict(widen_goal_input(src.state_dict(), self.model.state_dict()))
+            return
         src_modes = getattr(getattr(src, "head", None), "modes", 1)
         if src_modes == modes:
             self.model.load_state_dict(src.state_dict())
@@ -429,11 +470,14 @@ class Trainer:
         elif self.a.model == "cnn":
             idx = torch.from_numpy(order[b * self.a.batch:(b + 1) * self.a.batch]).to(self.dev)
             lid, goal, tgt = self.lid[idx], self.goal[idx], self.tgt[idx]
+            vel = None if self.vel is None else self.vel[idx]
             if self.mirror is not None:
                 flip = torch.from_numpy(self._mirror_draw(b, len(idx))).to(self.dev)
                 lid, goal, tgt = self.mirror.apply(flip, lid, goal, tgt)
+                if vel is not None:  # the measured (v, ω) mirrors as a command does
+                    vel = torch.where(flip[:, None], self.mirror.cmds(vel), vel)
             with self._autocast():
-                pred = self.model(lid, goal)
+                pred = self.model(lid, goal, vel) if vel is not None else self.model(lid, goal)
             se = (pred.float() - tgt) ** 2
             loss = (se * self.w[idx, None]).mean()
         else:

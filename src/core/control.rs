@@ -224,6 +224,14 @@ impl Controller {
                 None => self.backup.blocked(),
             }
         }
+        if self.policy.uses_velocity() {
+            // A network fed the measured velocity never gets a non-finite one (it would answer NaN).
+            if !(odom.v.is_finite() && odom.w.is_finite()) {
+                self.bad_goals += 1;
+                return self.stop(CommandStatus::BadInput, r);
+            }
+            self.policy.set_velocity(odom.v, odom.w);
+        }
         let t0 = clock.now_ns();
         self.policy.prepare(&scan.ranges, policy_goal);
         let t1 = clock.now_ns();
@@ -345,6 +353,48 @@ mod tests {
     }
 
     const S: u64 = 1_000_000_000;
+
+    /// Takes the measured velocity and commands it back (what it was fed, and how often).
+    struct EchoVelocity(Rc<Cell<(f64, f64)>>);
+    impl Policy for EchoVelocity {
+        fn name(&self) -> &'static str {
+            "echo_velocity"
+        }
+        fn reset(&mut self) {}
+        fn uses_velocity(&self) -> bool {
+            true
+        }
+        fn set_velocity(&mut self, v: f64, w: f64) {
+            self.0.set((v, w));
+        }
+        fn prepare(&mut self, _: &[f32; BEAMS], _: [f64; 3]) {}
+        fn infer(&mut self) -> Result<PolicyOutput, InferenceError> {
+            let (v, w) = self.0.get();
+            Ok(PolicyOutput { v: v + 0.01, w, source: Source::Cnn })
+        }
+    }
+
+    #[test]
+    fn a_policy_that_uses_velocity_gets_the_odometry_twist_and_a_non_finite_one_is_bad_input() {
+        let fed = Rc::new(Cell::new((f64::NAN, f64::NAN)));
+        let geometry = ScanGeometry { angle_min: 0.0, angle_increment: std::f32::consts::TAU / BEAMS as f32 };
+        let mut c = Controller::new(Box::new(EchoVelocity(fed.clone())), GuardsConfig::default(), S, 50.0, geometry);
+        let clock = ManualClock::new(0);
+        let mut i = inputs(0, 0.0);
+        i.odom.as_mut().unwrap().v = 0.05;
+        i.odom.as_mut().unwrap().w = -0.3;
+        let r = c.tick(0, &i, &clock);
+        assert_eq!(fed.get(), (0.05, -0.3));
+        assert!(r.v.is_finite() && r.w.is_finite() && r.status != CommandStatus::BadInput, "{r:?}");
+        for bad in [f64::NAN, f64::INFINITY] {
+            let mut j = inputs(S / 5, 0.01);
+            j.odom.as_mut().unwrap().w = bad;
+            let r = c.tick(S / 5, &j, &clock);
+            assert_eq!((r.status, r.v, r.w), (CommandStatus::BadInput, 0.0, 0.0), "twist ω = {bad}");
+            assert_eq!(fed.get(), (0.05, -0.3), "a non-finite twist never reaches the policy");
+        }
+        assert_eq!(c.bad_goals, 2);
+    }
 
     /// A controller on [`Forward`] (counting into `resets`), the default guards, 1 s stale bound.
     fn forward_controller(resets: &Rc<Cell<u32>>, progress: ProgressConfig) -> Controller {

@@ -105,6 +105,14 @@ pub trait Policy {
     /// network may find the way out of a place this one is stuck in). A policy without a
     /// fallback ignores it.
     fn hand_over(&mut self, _ticks: u32) {}
+    /// Whether a network of this policy takes the robot's measured velocity (a CNN exported with
+    /// the `velocity` input); the loop then feeds it with [`Policy::set_velocity`] every tick.
+    fn uses_velocity(&self) -> bool {
+        false
+    }
+    /// This tick's measured (v, ω) from odometry, finite, before [`Policy::prepare`]; ignored
+    /// by a policy that does not use it.
+    fn set_velocity(&mut self, _v: f64, _w: f64) {}
     /// Preprocess this tick's frame into the policy's own input buffers.
     fn prepare(&mut self, ranges: &[f32; BEAMS], goal_robot: [f64; 3]);
     /// Run the model(s) on the prepared frame.
@@ -117,17 +125,28 @@ pub trait Policy {
     }
 }
 
-/// The thesis's CNN: one network, lidar [1, 360] + goal [1, 3] → cmd [1, 2].
+/// The thesis's CNN: one network, lidar [1, 360] + goal [1, 3] → cmd [1, 2]; with
+/// [`CnnPolicy::with_velocity_input`] also the measured velocity [1, 2] (not in the thesis).
 pub struct CnnPolicy {
     model: Box<dyn Network>,
     pre: Preprocessor,
     lidar: [f32; BEAMS],
     goal: [f32; 3],
+    /// The normalised measured (v, ω), for a network with the `velocity` input.
+    velocity: Option<[f32; 2]>,
 }
 
 impl CnnPolicy {
     pub fn new(model: Box<dyn Network>, pre: Preprocessor) -> Self {
-        Self { model, pre, lidar: [0.0; BEAMS], goal: [0.0; 3] }
+        Self { model, pre, lidar: [0.0; BEAMS], goal: [0.0; 3], velocity: None }
+    }
+
+    /// The network takes a third input, the measured (v, ω), normalised as the command is.
+    pub fn with_velocity_input(mut self) -> Self {
+        let mut v = [0f32; 2];
+        self.pre.velocity(0.0, 0.0, &mut v);
+        self.velocity = Some(v);
+        self
     }
 
     pub fn preprocessor(&self) -> &Preprocessor {
@@ -137,7 +156,10 @@ impl CnnPolicy {
     /// The normalised network output for the prepared frame (tests compare it to PyTorch).
     pub fn infer_normalized(&mut self) -> Result<[f32; 2], InferenceError> {
         let mut out = [0f32; 2];
-        self.model.run(&[&self.lidar, &self.goal], &mut out)?;
+        match &self.velocity {
+            Some(v) => self.model.run(&[&self.lidar, &self.goal, v], &mut out)?,
+            None => self.model.run(&[&self.lidar, &self.goal], &mut out)?,
+        }
         Ok(out)
     }
 }
@@ -147,6 +169,14 @@ impl Policy for CnnPolicy {
         "cnn"
     }
     fn reset(&mut self) {}
+    fn uses_velocity(&self) -> bool {
+        self.velocity.is_some()
+    }
+    fn set_velocity(&mut self, v: f64, w: f64) {
+        if let Some(buf) = self.velocity.as_mut() {
+            self.pre.velocity(v, w, buf);
+        }
+    }
     fn prepare(&mut self, ranges: &[f32; BEAMS], goal_robot: [f64; 3]) {
         self.pre.lidar(ranges, &mut self.lidar);
         self.pre.goal(goal_robot, &mut self.goal);
@@ -338,6 +368,15 @@ impl Policy for CnnLstmPolicy {
     fn hand_over(&mut self, ticks: u32) {
         if self.fallback.is_some() {
             self.handover_ticks = ticks;
+        }
+    }
+    /// The head does not take the velocity; a fallback CNN with the input does.
+    fn uses_velocity(&self) -> bool {
+        self.fallback.as_ref().is_some_and(|c| c.uses_velocity())
+    }
+    fn set_velocity(&mut self, v: f64, w: f64) {
+        if let Some(cnn) = self.fallback.as_mut() {
+            cnn.set_velocity(v, w);
         }
     }
     fn prepare(&mut self, ranges: &[f32; BEAMS], goal_robot: [f64; 3]) {
@@ -599,6 +638,48 @@ mod tests {
         p.reset();
         p.prepare(&ranges, [50.0, 0.0, 0.0]);
         assert_eq!(p.infer().unwrap().v as f32, weighted(&[50.0; SEQ_LEN]));
+    }
+
+    #[test]
+    fn a_cnn_with_the_velocity_input_gets_the_normalised_measured_velocity() {
+        // cmd statistics (mean 0.1, 0.0; std 0.05, 2.0): the velocity is normalised with them.
+        let l = LidarSpec { beams: BEAMS, angle_min: 0.0, angle_increment: 0.0174533, range_min: 0.12, range_max: 3.5, no_return_sentinel: -1.0 };
+        let n = Normalization { lidar_mean: 0.0, lidar_std: 1.0, goal_mean: [0.0; 3], goal_std: [1.0; 3], cmd_mean: [0.1, 0.0], cmd_std: [0.05, 2.0] };
+        let pre = Preprocessor::new(&l, &n);
+        // cmd_norm = the third input as it arrives (identity denormalised back below)
+        let echo = |i: &[&[f32]], o: &mut [f32]| {
+            assert_eq!(i.len(), 3, "lidar, goal, velocity");
+            o.copy_from_slice(i[2]);
+        };
+        let runs = Rc::new(Cell::new(0));
+        let mut p = CnnPolicy::new(Box::new(FnNet(echo, runs.clone())), pre).with_velocity_input();
+        assert!(p.uses_velocity());
+        let ranges = [1.0f32; BEAMS];
+        p.prepare(&ranges, [1.0, 0.0, 0.0]);
+        // before any measurement: at rest
+        assert_eq!(p.infer_normalized().unwrap(), [(0.0 - 0.1) / 0.05, 0.0]);
+        p.set_velocity(0.2, -1.0);
+        p.prepare(&ranges, [1.0, 0.0, 0.0]);
+        assert_eq!(p.infer_normalized().unwrap(), [(0.2f32 - 0.1) / 0.05, -1.0 / 2.0]);
+        let o = p.infer().unwrap();
+        assert!(((o.v - 0.2).abs(), (o.w + 1.0).abs()) < (1e-6, 1e-6), "{o:?}");
+        // the CNN-LSTM passes it to its fallback CNN, which drives start-up
+        let (ext, _) = net(0.0, false);
+        let (head, _) = net(0.0, false);
+        let mut q = CnnLstmPolicy::new(ext, head, pre, StartupStrategy::CnnFallback, Some(p));
+        assert!(q.uses_velocity());
+        q.set_velocity(0.1, 2.0);
+        q.prepare(&ranges, [1.0, 0.0, 0.0]);
+        let o = q.infer().unwrap();
+        assert_eq!(o.source, Source::StartupCnn);
+        assert!(((o.v - 0.1).abs(), (o.w - 2.0).abs()) < (1e-6, 1e-6), "{o:?}");
+        // a plain CNN neither uses it nor passes a third input
+        let plain = CnnPolicy::new(Box::new(FnNet(|i: &[&[f32]], o: &mut [f32]| o.fill(i.len() as f32), Rc::new(Cell::new(0)))), pre);
+        assert!(!plain.uses_velocity());
+        let mut plain = plain;
+        plain.set_velocity(0.2, 1.0);
+        assert_eq!(plain.infer_normalized().unwrap(), [2.0, 2.0]);
+        assert_eq!(runs.get(), 4);
     }
 
     #[test]

@@ -87,6 +87,14 @@ impl Preprocessor {
         }
     }
 
+    /// Measured (v, ω) → normalised network input, with the command's statistics (the same
+    /// quantity; `models/e2enav_train/data.py` `prepare`).
+    pub fn velocity(&self, v: f64, w: f64, out: &mut [f32; 2]) {
+        for (k, x) in [v, w].into_iter().enumerate() {
+            out[k] = (x as f32 - self.cmd_mean[k]) / self.cmd_std[k];
+        }
+    }
+
     /// Network output → (v, ω) in m/s and rad/s.
     pub fn denormalize(&self, cmd_n: [f32; 2]) -> (f64, f64) {
         ((cmd_n[0] * self.cmd_std[0] + self.cmd_mean[0]) as f64, (cmd_n[1] * self.cmd_std[1] + self.cmd_mean[1]) as f64)

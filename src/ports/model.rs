@@ -541,10 +541,15 @@ fn load_cnn_with_meta(meta_path: &Path, engine: Engine) -> Result<(CnnPolicy, Mo
     if meta.kind != ModelKind::Cnn {
         return Err(ModelError::Meta { path: meta.path.clone(), message: format!("field `kind`: expected \"cnn\", found {:?}", meta.kind) });
     }
-    let model = load_network(&meta, "model", &[("lidar", &[1, BEAMS]), ("goal", &[1, 3])], ("cmd", &[1, 2]), backend)?;
+    // A third input named `velocity` is the measured (v, ω) (nets.CNN velocity_input).
+    let takes_velocity = meta.onnx.get("model").is_some_and(|m| m.inputs.len() == 3 && m.inputs[2].name == "velocity");
+    let plain: &[(&str, &[usize])] = &[("lidar", &[1, BEAMS]), ("goal", &[1, 3])];
+    let with_velocity: &[(&str, &[usize])] = &[("lidar", &[1, BEAMS]), ("goal", &[1, 3]), ("velocity", &[1, 2])];
+    let model = load_network(&meta, "model", if takes_velocity { with_velocity } else { plain }, ("cmd", &[1, 2]), backend)?;
     meta.refuse_int8_without_vnni()?;
     let pre = Preprocessor::new(&meta.lidar, &meta.normalization);
-    Ok((CnnPolicy::new(model, pre), meta))
+    let policy = CnnPolicy::new(model, pre);
+    Ok((if takes_velocity { policy.with_velocity_input() } else { policy }, meta))
 }
 
 /// The CNN-LSTM described by `meta_path` with the one-graph head; `cnn_meta` is required for
