@@ -412,6 +412,9 @@ class Trainer:
         for k in ("model", "batch", "chunk", "seed", "max_frames", "balance", "near_weight", "startup_weight", "close_weight", "close_range", "mirror", "lr", "weight_decay", "hidden", "head_modes"):
             if k in old and old[k] != getattr(self.a, k):
                 print(f"warning: --resume with {k}={getattr(self.a, k)!r}, the run used {old[k]!r}", flush=True)
+        if bool(ck["config"].get("velocity_input")) != bool(self.a.velocity_input):
+            raise SystemExit(f"--resume {p}: the run was {'with' if ck['config'].get('velocity_input') else 'without'} "
+                             f"--velocity-input; resume it the same way")
         self.config = ck["config"]
         self.model = build_model(self.config).to(self.dev)
         self.model.load_state_dict(ck["model"])

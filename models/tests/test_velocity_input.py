@@ -55,6 +55,9 @@ def test_train_export_import_with_the_velocity_input(tmp_path, synth_root):
     fx = json.loads((exp / "fixtures" / "cnn_parity.json").read_text())
     v = np.array(fx["velocity"], np.float32)
     assert v.shape == (fx["frames"], 2) and np.abs(v).max() > 0
+    # a run resumed without the flag it was started with is refused, not silently rebuilt
+    with pytest.raises(SystemExit, match="--velocity-input"):
+        train.main(base + ["--epochs", "2", "--resume", "--out", str(run)])
     # a velocity model fine-tunes again from its own export (no widening)
     train.main(["--model", "cnn", "--data", str(synth_root), "--batch", "16", "--no-progress", "--epochs", "0",
                 "--init-from", str(exp / "cnn.json"), "--velocity-input", "--out", str(tmp_path / "again")])
