@@ -354,7 +354,7 @@ mod tests {
 
     const S: u64 = 1_000_000_000;
 
-    /// Takes the measured velocity and commands it back (what it was fed, and how often).
+    /// Takes the measured velocity and commands it back (so the test sees what it was fed).
     struct EchoVelocity(Rc<Cell<(f64, f64)>>);
     impl Policy for EchoVelocity {
         fn name(&self) -> &'static str {
