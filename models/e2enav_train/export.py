@@ -23,7 +23,7 @@ import torch.nn as nn
 from . import FORMAT
 from .common import MODELS_DIR, f32list, set_threads, sha256_file, seed_all
 from .data import load_split, split_stats
-from .nets import FEATURE_SIZE, SEQ_LEN, DeployHead, HeadProjection, HeadRecurrence, VELOCITY_SIZE, build_model, default_config
+from .nets import FEATURE_SIZE, SEQ_LEN, DeployHead, HeadProjection, HeadRecurrence, VELOCITY_SIZE, build_model, default_config, random_cnn_inputs
 from .preprocess import (ANGLE_INCREMENT, ANGLE_MIN, BEAMS, NO_RETURN_SENTINEL, RANGE_MAX, RANGE_MIN, V_MAX, W_MAX,
                          denormalize_cmd, identity_stats, normalize_cmd, preprocess_goal, preprocess_lidar)
 
@@ -298,13 +298,7 @@ def write_parity_for_export(json_path, data_root, fixtures: Path, seed: int = 0)
 # ----------------------------------------------------------------------------- main export
 
 def ort_vs_torch_cnn(path, model, n=8, seed=0):
-    g = torch.Generator().manual_seed(seed)
-    lid, gl = torch.randn(n, BEAMS, generator=g), torch.randn(n, 3, generator=g)
-    feed = {"lidar": lid.numpy(), "goal": gl.numpy()}
-    args = (lid, gl)
-    if getattr(model, "velocity_input", False):
-        vel = torch.randn(n, VELOCITY_SIZE, generator=g)
-        feed["velocity"], args = vel.numpy(), (lid, gl, vel)
+    args, feed = random_cnn_inputs(model, n, torch.Generator().manual_seed(seed))
     with torch.no_grad():
         ref = model(*args).numpy()
     out = ort_session(path).run(None, feed)[0]

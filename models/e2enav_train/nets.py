@@ -328,6 +328,16 @@ class HeadRecurrence(nn.Module):
         return self.out(torch.cat([h_fw, h_bw], dim=1))
 
 
+def random_cnn_inputs(model: nn.Module, n: int, g: torch.Generator) -> tuple[tuple, dict]:
+    """Random normalised CNN inputs for an export check: (PyTorch args, onnxruntime feed), the
+    measured velocity included for a model that takes it."""
+    lid, gl = torch.randn(n, 360, generator=g), torch.randn(n, 3, generator=g)
+    args = (lid, gl)
+    if getattr(model, "velocity_input", False):
+        args += (torch.randn(n, VELOCITY_SIZE, generator=g),)
+    return args, dict(zip(("lidar", "goal", "velocity"), (a.numpy() for a in args)))
+
+
 def build_model(config: dict) -> nn.Module:
     kind = config["kind"]
     if kind == "cnn":

@@ -24,7 +24,7 @@ import onnx
 import torch
 from onnx import numpy_helper
 
-from .nets import build_model, default_config
+from .nets import build_model, default_config, random_cnn_inputs
 
 # ONNX LSTM gate blocks (i, o, f, c) -> PyTorch order (i, f, g=c, o)
 _ONNX_TO_TORCH_GATES = (0, 2, 3, 1)
@@ -126,10 +126,7 @@ def check(json_path, n: int = 16, seed: int = 0) -> float:
     so.intra_op_num_threads = 1
     if meta["kind"] == "cnn":
         s = ort.InferenceSession(str(jp.parent / meta["onnx"]["model"]["file"]), so, providers=["CPUExecutionProvider"])
-        feed, args = {"lidar": lid.numpy(), "goal": gl.numpy()}, (lid, gl)
-        if getattr(model, "velocity_input", False):
-            vel = torch.randn(n, 2, generator=g)
-            feed["velocity"], args = vel.numpy(), (lid, gl, vel)
+        args, feed = random_cnn_inputs(model, n, torch.Generator().manual_seed(seed))
         ref = s.run(None, feed)[0]
         with torch.no_grad():
             out = model(*args).numpy()
