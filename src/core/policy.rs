@@ -662,7 +662,7 @@ mod tests {
         p.prepare(&ranges, [1.0, 0.0, 0.0]);
         assert_eq!(p.infer_normalized().unwrap(), [(0.2f32 - 0.1) / 0.05, -1.0 / 2.0]);
         let o = p.infer().unwrap();
-        assert!(((o.v - 0.2).abs(), (o.w + 1.0).abs()) < (1e-6, 1e-6), "{o:?}");
+        assert!((o.v - 0.2).abs() < 1e-6 && (o.w + 1.0).abs() < 1e-6, "{o:?}");
         // the CNN-LSTM passes it to its fallback CNN, which drives start-up
         let (ext, _) = net(0.0, false);
         let (head, _) = net(0.0, false);
@@ -672,7 +672,7 @@ mod tests {
         q.prepare(&ranges, [1.0, 0.0, 0.0]);
         let o = q.infer().unwrap();
         assert_eq!(o.source, Source::StartupCnn);
-        assert!(((o.v - 0.1).abs(), (o.w - 2.0).abs()) < (1e-6, 1e-6), "{o:?}");
+        assert!((o.v - 0.1).abs() < 1e-6 && (o.w - 2.0).abs() < 1e-6, "{o:?}");
         // a plain CNN neither uses it nor passes a third input
         let plain = CnnPolicy::new(Box::new(FnNet(|i: &[&[f32]], o: &mut [f32]| o.fill(i.len() as f32), Rc::new(Cell::new(0)))), pre);
         assert!(!plain.uses_velocity());
