@@ -67,3 +67,41 @@ fn a_third_input_must_be_the_velocity() {
     std::fs::remove_dir_all(&dir).unwrap();
     assert!(e.contains("cnn.json") && e.contains("inputs"), "{e}");
 }
+
+/// `policy.startup_cnn_model` names the CNN-LSTM's start-up CNN apart from the CNN policy's
+/// model: with the probe there, the CNN-LSTM takes the twist (its start-up CNN does) while the
+/// CNN policy of the same config does not, and `e2enav check` lists the probe's file with its
+/// `velocity` input; `--startup-cnn-model` makes the same choice from the command line.
+#[test]
+fn the_start_up_cnn_has_its_own_key_and_flag() {
+    let dir = temp_dir("startup_cnn_key");
+    let probe = repo().join(PROBE);
+    let shipped = std::fs::read_to_string(repo().join("config/runtime.toml")).unwrap().replace("\"../models/", &format!("\"{}/", repo().join("models").display()));
+    let text: String = shipped
+        .lines()
+        .filter(|l| !l.trim_start().starts_with("startup_cnn_model"))
+        .flat_map(|l| {
+            let extra = l.trim_start().starts_with("cnn_lstm_model").then(|| format!("startup_cnn_model = {:?}\n", probe.display().to_string()));
+            [format!("{l}\n"), extra.unwrap_or_default()]
+        })
+        .collect();
+    let cfg_path = dir.join("runtime.toml");
+    std::fs::write(&cfg_path, &text).unwrap();
+    let mut cfg = e2enav::ports::config::Config::load(&cfg_path).unwrap();
+    assert_eq!(cfg.startup_cnn_model, probe);
+    cfg.allow_untrained = true; // the probe is marked untrained: it is not a policy
+    let (lstm, _) = e2enav::runtime::load_policy(&cfg).unwrap();
+    assert!(lstm.name() == "cnn_lstm" && lstm.uses_velocity(), "the CNN-LSTM's start-up CNN is the probe");
+    cfg.policy = e2enav::ports::config::PolicyKind::Cnn;
+    let (cnn, _) = e2enav::runtime::load_policy(&cfg).unwrap();
+    assert!(cnn.name() == "cnn" && !cnn.uses_velocity(), "the CNN policy stays policy.cnn_model");
+    let check = |args: &[&str]| {
+        let out = std::process::Command::new(workspace_bin("e2enav")).arg("check").args(args).arg("--allow-untrained").env_remove("E2ENAV_SIM_BRIDGE").env_remove("E2ENAV_WORLDS").output().unwrap();
+        (out.status.success(), String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr))
+    };
+    let (ok, out) = check(&["--config", cfg_path.to_str().unwrap()]);
+    assert!(ok && out.contains("velocity_probe/cnn.json") && out.contains("velocity [1, 2]"), "{out}");
+    let (ok, out) = check(&["--startup-cnn-model", probe.to_str().unwrap()]);
+    assert!(ok && out.contains("velocity_probe/cnn.json") && out.contains("velocity [1, 2]"), "{out}");
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -99,6 +99,9 @@ struct RawPolicy {
     /// Absent in configs older than the key: 0 (the CNN-LSTM alone).
     #[serde(default)]
     cnn_blend: f64,
+    /// The CNN-LSTM's start-up CNN; absent in configs older than the key, or "": `cnn_model`.
+    #[serde(default)]
+    startup_cnn_model: String,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -186,6 +189,10 @@ pub struct ModelChoice {
     /// models/cnn_lstm_dagger4.json, the model with an int8 variant).
     #[arg(long, value_name = "JSON")]
     pub cnn_lstm_model: Option<PathBuf>,
+    /// The CNN-LSTM's start-up CNN instead of the config's policy.startup_cnn_model (e.g.
+    /// models/cnn.json, the CNN policy, which was the start-up CNN before stop 41).
+    #[arg(long, value_name = "JSON")]
+    pub startup_cnn_model: Option<PathBuf>,
 }
 
 impl ModelChoice {
@@ -200,6 +207,9 @@ impl ModelChoice {
         if let Some(m) = &self.cnn_lstm_model {
             c.cnn_lstm_model = m.clone();
         }
+        if let Some(m) = &self.startup_cnn_model {
+            c.startup_cnn_model = m.clone();
+        }
     }
 
     /// The same choices as `e2enav run` arguments, for a runtime another process starts.
@@ -213,6 +223,9 @@ impl ModelChoice {
         }
         if let Some(m) = &self.cnn_lstm_model {
             a.extend(["--cnn-lstm-model".into(), m.clone().into_os_string()]);
+        }
+        if let Some(m) = &self.startup_cnn_model {
+            a.extend(["--startup-cnn-model".into(), m.clone().into_os_string()]);
         }
         a
     }
@@ -267,6 +280,10 @@ pub struct Config {
     pub policy: PolicyKind,
     pub cnn_model: PathBuf,
     pub cnn_lstm_model: PathBuf,
+    /// The CNN that drives the CNN-LSTM's start-up (its first 7 ticks), hand-over and blend
+    /// (`policy.startup_cnn_model`; `cnn_model` when unset). Its own key because the CNN that
+    /// serves best there need not be the best CNN policy (the velocity-input CNN, README).
+    pub startup_cnn_model: PathBuf,
     pub startup: StartupStrategy,
     /// How the CNN-LSTM runs its head (`policy.head`).
     pub head: HeadMode,
@@ -479,6 +496,7 @@ impl Config {
         let period_ns = (1e9 / rate).round() as u64;
         let prewarm_lead_ns = prewarm_lead_ns(r.prewarm_lead_ms, period_ns).map_err(|expected| ConfigError::Invalid { path: path.to_path_buf(), key: "realtime.prewarm_lead_ms".into(), value: r.prewarm_lead_ms.to_string(), expected })?;
         let opt_path = |s: &str| (!s.is_empty()).then(|| PathBuf::from(s));
+        let startup_cnn_model = opt_path(&raw.policy.startup_cnn_model).unwrap_or_else(|| PathBuf::from(&raw.policy.cnn_model));
         Ok(Self {
             namespace: raw.namespace,
             period_ns,
@@ -488,6 +506,7 @@ impl Config {
             max_goal_distance_m: max_goal,
             policy: raw.policy.kind,
             cnn_model: PathBuf::from(raw.policy.cnn_model),
+            startup_cnn_model,
             cnn_lstm_model: PathBuf::from(raw.policy.cnn_lstm_model),
             startup: raw.policy.startup,
             head: raw.policy.head,
@@ -515,11 +534,12 @@ impl Config {
 impl RawConfig {
     /// Every key that holds a path, as (table, key, value): the one list `Config::parse` resolves
     /// against the config file's folder and `snapshot` makes absolute. A new path key goes here.
-    fn paths_mut(&mut self) -> [(&'static str, &'static str, &mut String); 7] {
+    fn paths_mut(&mut self) -> [(&'static str, &'static str, &mut String); 8] {
         let (p, t) = (&mut self.policy, &mut self.telemetry);
         [
             ("policy", "cnn_model", &mut p.cnn_model),
             ("policy", "cnn_lstm_model", &mut p.cnn_lstm_model),
+            ("policy", "startup_cnn_model", &mut p.startup_cnn_model),
             ("route", "map", &mut self.route.map),
             ("telemetry", "records", &mut t.records),
             ("telemetry", "summary", &mut t.summary),
@@ -650,7 +670,7 @@ mod tests {
             model: ModelChoice,
         }
         use clap::Parser;
-        let choice = ModelChoice { backend: Some(crate::ports::model::Backend::Onnxruntime), precision: Some(crate::ports::model::Precision::Int8), cnn_lstm_model: Some(PathBuf::from("models/cnn_lstm_dagger4.json")) };
+        let choice = ModelChoice { backend: Some(crate::ports::model::Backend::Onnxruntime), precision: Some(crate::ports::model::Precision::Int8), cnn_lstm_model: Some(PathBuf::from("models/cnn_lstm_dagger4.json")), startup_cnn_model: Some(PathBuf::from("models/cnn.json")) };
         let args = std::iter::once(std::ffi::OsString::from("e2enav")).chain(choice.runtime_args());
         assert_eq!(Cli::try_parse_from(args).unwrap().model, choice);
         assert!(ModelChoice::default().runtime_args().is_empty());
@@ -660,6 +680,46 @@ mod tests {
         assert_eq!((c.backend, c.precision, &c.cnn_lstm_model), (before.backend, before.precision, &before.cnn_lstm_model));
         ModelChoice { cnn_lstm_model: Some(PathBuf::from("other.json")), ..ModelChoice::default() }.apply(&mut c);
         assert_eq!((c.backend, c.cnn_lstm_model.as_path()), (before.backend, Path::new("other.json")));
+        ModelChoice { startup_cnn_model: Some(PathBuf::from("start.json")), ..ModelChoice::default() }.apply(&mut c);
+        assert_eq!((c.startup_cnn_model.as_path(), &c.cnn_model), (Path::new("start.json"), &before.cnn_model), "the CNN policy's model stays");
+    }
+
+    /// `text` without its `policy.startup_cnn_model` line, and `line` put after `cnn_lstm_model`.
+    fn with_startup_cnn_line(text: &str, line: &str) -> String {
+        let mut out = String::new();
+        for l in text.lines().filter(|l| !l.trim_start().starts_with("startup_cnn_model")) {
+            out.push_str(l);
+            out.push('\n');
+            if l.trim_start().starts_with("cnn_lstm_model") && !line.is_empty() {
+                out.push_str(line);
+                out.push('\n');
+            }
+        }
+        out
+    }
+
+    /// `policy.startup_cnn_model`: unset or "" is the CNN policy's model (configs older than the
+    /// key load as before); set, it is resolved against the config's folder like every path, a
+    /// snapshot carries it absolute, and the CNN policy's model stays what `cnn_model` says.
+    #[test]
+    fn the_start_up_cnn_defaults_to_the_cnn_policy_and_resolves_like_every_path() {
+        let p = Path::new("/cfg/runtime.toml");
+        for unset in ["", "startup_cnn_model = \"\""] {
+            let c = Config::parse(&with_startup_cnn_line(&shipped(), unset), p).unwrap();
+            assert_eq!(c.startup_cnn_model, c.cnn_model, "{unset:?}");
+        }
+        let c = Config::parse(&with_startup_cnn_line(&shipped(), "startup_cnn_model = \"../models/other_cnn.json\""), p).unwrap();
+        assert_eq!(c.startup_cnn_model, Path::new("/cfg/../models/other_cnn.json"));
+        assert_eq!(c.cnn_model, Path::new("/cfg/../models/cnn.json"));
+        let dir = std::env::temp_dir().join(format!("e2enav_startup_cnn_{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("runtime.toml");
+        std::fs::write(&file, with_startup_cnn_line(&shipped(), "startup_cnn_model = \"m/s.json\"")).unwrap();
+        let (snap, _) = snapshot(&file).unwrap();
+        let want = toml::Value::String(dir.join("m/s.json").to_str().unwrap().to_owned());
+        let table: toml::Table = toml::from_str(&snap).unwrap();
+        assert_eq!(table["policy"]["startup_cnn_model"], want, "{snap}");
+        std::fs::remove_dir_all(&dir).ok();
     }
 
     /// The route flags round-trip too, refuse each other, and `--no-route` drops a prior map.

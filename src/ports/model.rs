@@ -673,7 +673,7 @@ fn load_cnn_lstm_with_meta(meta_path: &Path, startup: StartupStrategy, cnn_meta:
     let head = load_network(&meta, "head", &[("features", &[1, SEQ_LEN, FEATURES])], ("cmd", &[1, 2]), backend)?;
     let fallback = match (startup, cnn_meta) {
         (StartupStrategy::CnnFallback, Some(p)) => Some(load_cnn_on(p, engine)?),
-        (StartupStrategy::CnnFallback, None) => return Err(ModelError::Meta { path: meta.path.clone(), message: "start-up strategy `cnn_fallback` needs the CNN model (policy.cnn_model)".into() }),
+        (StartupStrategy::CnnFallback, None) => return Err(ModelError::Meta { path: meta.path.clone(), message: "start-up strategy `cnn_fallback` needs a CNN model (policy.startup_cnn_model, else policy.cnn_model)".into() }),
         (StartupStrategy::RepeatFirst, _) => None,
     };
     meta.refuse_int8_without_vnni()?;
@@ -687,12 +687,12 @@ fn load_cnn_lstm_with_meta(meta_path: &Path, startup: StartupStrategy, cnn_meta:
     Ok((policy, meta))
 }
 
-/// The model metadata files the config's policy loads (the CNN-LSTM's, and the CNN's for its
-/// start-up fallback).
+/// The model metadata files the config's policy loads (the CNN-LSTM's, and its start-up CNN's,
+/// `policy.startup_cnn_model`, which is `policy.cnn_model` unless set).
 pub fn configured_models(cfg: &Config) -> Vec<&Path> {
     match (cfg.policy, cfg.startup) {
         (PolicyKind::Cnn, _) => vec![&cfg.cnn_model],
-        (PolicyKind::CnnLstm, StartupStrategy::CnnFallback) => vec![&cfg.cnn_lstm_model, &cfg.cnn_model],
+        (PolicyKind::CnnLstm, StartupStrategy::CnnFallback) => vec![&cfg.cnn_lstm_model, &cfg.startup_cnn_model],
         (PolicyKind::CnnLstm, StartupStrategy::RepeatFirst) => vec![&cfg.cnn_lstm_model],
     }
 }
@@ -714,7 +714,7 @@ pub fn load_policy(cfg: &Config) -> Result<(Box<dyn Policy>, ScanGeometry), Mode
             Ok((Box::new(p), geometry(&meta)))
         }
         PolicyKind::CnnLstm => {
-            let (p, meta) = load_cnn_lstm_with_meta(&cfg.cnn_lstm_model, cfg.startup, Some(&cfg.cnn_model), cfg.head, cfg.engine())?;
+            let (p, meta) = load_cnn_lstm_with_meta(&cfg.cnn_lstm_model, cfg.startup, Some(&cfg.startup_cnn_model), cfg.head, cfg.engine())?;
             Ok((Box::new(p.with_cnn_blend(cfg.cnn_blend)), geometry(&meta)))
         }
     }
