@@ -234,6 +234,10 @@ struct EvalArgs {
     /// Random episodes (the task options' goal draws) even in worlds with fixed `[[task]]`s.
     #[arg(long)]
     random_episodes: bool,
+    /// Each world draws its own episodes (its name mixed into the seeds). Without it generated
+    /// worlds of one size (BARN-like) all get the same random starts and goals from one seed.
+    #[arg(long)]
+    distinct_world_episodes: bool,
 }
 
 #[cfg(feature = "tools")]
@@ -391,7 +395,7 @@ fn eval(a: EvalArgs) -> Result<()> {
         for &p in &a.policies {
             let settings: Vec<bool> = if p == EvalPolicy::Expert { vec![true] } else { a.guards.iter().map(|g| *g == GuardSetting::On).collect() };
             for guards in settings {
-                jobs.push(EvalJob { policy: p, guards, world: world.clone(), worlds_dir: a.worlds_dir.clone(), episodes: a.episodes, seed: a.seed, config: config.clone(), startup: a.startup, head: a.head, model: a.model.clone(), out_dir: a.out.clone(), parallel, route, route_map: route_map.clone(), task: e2enav::tools::eval::TaskOptions { goal_radius: a.goal_radius, min_goal_distance: a.min_goal_distance, time_limit: a.time_limit, progress_window: a.progress_window, random_episodes: a.random_episodes, dagger: a.dagger_beta.zip(a.dagger_out.clone()).map(|(beta, dir)| e2enav::tools::eval::DaggerOptions { beta, dir, label_goal: a.dagger_label_goal }) } });
+                jobs.push(EvalJob { policy: p, guards, world: world.clone(), worlds_dir: a.worlds_dir.clone(), episodes: a.episodes, seed: a.seed, config: config.clone(), startup: a.startup, head: a.head, model: a.model.clone(), out_dir: a.out.clone(), parallel, route, route_map: route_map.clone(), task: e2enav::tools::eval::TaskOptions { goal_radius: a.goal_radius, min_goal_distance: a.min_goal_distance, time_limit: a.time_limit, progress_window: a.progress_window, random_episodes: a.random_episodes, distinct_world_episodes: a.distinct_world_episodes, dagger: a.dagger_beta.zip(a.dagger_out.clone()).map(|(beta, dir)| e2enav::tools::eval::DaggerOptions { beta, dir, label_goal: a.dagger_label_goal }) } });
             }
         }
     }

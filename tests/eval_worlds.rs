@@ -79,3 +79,39 @@ fn startup_override_that_would_switch_off_the_hand_over_is_refused() {
     let out = Command::new(workspace_bin("e2enav")).args(["check", "--config"]).arg(&cfg).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
 }
+
+/// Random episodes on generated worlds of one size: one seed gives every world the same starts
+/// and goals (the default, so earlier runs keep their episodes), and `--distinct-world-episodes`
+/// gives each world its own, still seeded. Real processes: `sim_bridge barn-like` writes the
+/// worlds, `e2enav eval` runs the expert on them.
+#[test]
+fn distinct_world_episodes_give_generated_worlds_their_own_starts_and_goals() {
+    let dir = temp_dir("eval_distinct_world_episodes");
+    let worlds = dir.join("worlds");
+    let gen = Command::new(workspace_bin("sim_bridge")).args(["barn-like", "--count", "2", "--seed", "0", "--out"]).arg(&worlds).output().unwrap();
+    assert!(gen.status.success(), "{}", String::from_utf8_lossy(&gen.stderr));
+    let starts = |tag: &str, extra: &[&str]| {
+        let out_dir = dir.join(tag);
+        let out = Command::new(workspace_bin("e2enav"))
+            .args(["eval", "--config"])
+            .arg(repo().join("config/runtime.toml"))
+            .args(["--policies", "expert", "--episodes", "3", "--parallel", "1", "--seed", "106", "--time-limit", "5", "--random-episodes", "--worlds", "barn_like_0_0,barn_like_0_1", "--worlds-dir"])
+            .arg(&worlds)
+            .args(extra)
+            .arg("--out")
+            .arg(&out_dir)
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        ["barn_like_0_0", "barn_like_0_1"].map(|w| {
+            read_lines(&out_dir.join(format!("expert_guarded_{w}.episodes.jsonl"))).iter().map(|r| (r["start"].to_string(), r["goal"].to_string())).collect::<Vec<_>>()
+        })
+    };
+    let [a, b] = starts("plain", &[]);
+    assert_eq!((a.len(), b.len()), (3, 3));
+    assert_eq!(a, b, "without the flag both worlds draw the same tasks from one seed");
+    let [sa, sb] = starts("distinct", &["--distinct-world-episodes"]);
+    assert!(sa.iter().zip(&sb).all(|(x, y)| x != y), "with the flag a task repeats across worlds: {sa:?} vs {sb:?}");
+    assert_eq!(starts("distinct_again", &["--distinct-world-episodes"]), [sa, sb], "still seeded");
+    std::fs::remove_dir_all(&dir).ok();
+}

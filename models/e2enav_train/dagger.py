@@ -173,11 +173,15 @@ def main(argv=None):
                          "which a guards-off rollout visits once and ends on, are visited and labelled many times)")
     ap.add_argument("--random-episodes", action="store_true",
                     help="rollouts draw random short-goal episodes even in worlds with fixed tasks (BARN-like)")
+    ap.add_argument("--distinct-world-episodes", action="store_true",
+                    help="the random-episode rollouts of each world draw their own starts and goals (`e2enav eval "
+                         "--distinct-world-episodes`); without it generated worlds of one size (BARN-like) all get "
+                         "the same ones from the iteration's seed (iteration 6: 5 distinct tasks in 300 episodes)")
     ap.add_argument("--task-rollout-worlds", action="append", default=[], metavar="SPEC",
                     help="more guards-off rollouts, same syntax, on the worlds' own fixed tasks whatever "
                          "--random-episodes says (BARN-like: start at rest, the goal 10 m on through the field; the "
-                         "random short-goal episodes there stay in the open ends and never come within 0.35 m of a "
-                         "cylinder)")
+                         "random short-goal episodes there are the same few in every world unless "
+                         "--distinct-world-episodes, and with iteration 5's seed all stayed in the open ends)")
     ap.add_argument("--task-goal-input", choices=["recorded", "subgoal"], default="subgoal",
                     help="the goal input of the --task-rollout-worlds frames: the route layer's subgoal the policy "
                          "saw (from the runtime's telemetry, route_goals.py; needs --route) or the recorded real goal")
@@ -260,6 +264,8 @@ def main(argv=None):
                    "--dagger-beta", beta, "--dagger-out", rollouts, "--out", it / f"rollout_eval_{j}", route_flag]
             if random_episodes:
                 cmd.append("--random-episodes")
+                if a.distinct_world_episodes:
+                    cmd.append("--distinct-world-episodes")
             if a.label_goal == "policy":
                 cmd += ["--dagger-label-goal", "policy"]
             t += run(cmd, log)
@@ -295,6 +301,7 @@ def main(argv=None):
                "fallback_no_policy_goal": sum(m["dagger"].get("fallback_no_policy_goal", 0) for m in roll_meta),
                "fallback_unreachable": sum(m["dagger"].get("fallback_unreachable", 0) for m in roll_meta),
                "guarded_worlds": [repo_relative_text(w) for w in a.guarded_rollout_worlds], "random_episodes": a.random_episodes,
+               "distinct_world_episodes": a.distinct_world_episodes,
                "extra_demos": [repo_relative(d) for d in a.extra_demos], "history_dropout": a.history_dropout,
                "frames": sum(m["frames"] for m in roll_meta), "episodes": sum(m["episodes"] for m in roll_meta),
                "learner_steps": sum(m["dagger"]["learner_steps"] for m in roll_meta),

@@ -13,9 +13,8 @@ use crate::world::WorldSpec;
 /// The seed of one split's random stream: the run's seed mixed with a hash (FNV-1a) of the
 /// split's name, so every split draws its own episodes whatever the names' lengths.
 pub fn split_seed(seed: u64, split: &str) -> u64 {
-    let name = split.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3));
     // The same pair mixer that gives each (seed, episode) its own stream.
-    crate::sim::mix(seed, name)
+    crate::sim::mix_name(seed, split)
 }
 
 /// One dataset frame: the observation, the expert's command for it (the label) and the

@@ -56,6 +56,10 @@ struct SimArgs {
     /// Random starts and goals even in worlds that list `[[task]]`s.
     #[arg(long)]
     random_episodes: bool,
+    /// Mix each world's name into its episode seeds, so generated worlds of one size (BARN-like)
+    /// draw their own random starts and goals instead of the same ones.
+    #[arg(long)]
+    distinct_world_episodes: bool,
     /// Share of hard episodes: start near an obstacle facing it, goal behind.
     #[arg(long, default_value_t = 0.0)]
     hard_share: f64,
@@ -100,6 +104,7 @@ impl SimArgs {
         }
         c.episode.hard_share = self.hard_share;
         c.episode.use_tasks = !self.random_episodes;
+        c.episode.world_salted = self.distinct_world_episodes;
         Ok(c)
     }
 }

@@ -59,6 +59,12 @@ pub struct EpisodeConfig {
     pub world_time_limit: bool,
     /// Take the world's own `progress_window_s` when it sets one (off: `progress_window_s` always).
     pub world_progress_window: bool,
+    /// Mix the world's name into its episode seeds (`--distinct-world-episodes`). Why: the
+    /// stream otherwise depends on (seed, index) and `episode_salt` only, so generated worlds of
+    /// one size (the BARN-like ones) all draw the same random starts and goals — 100 worlds × 3
+    /// DAgger rollout episodes gave 5 distinct tasks. Off by default: every earlier run keeps its
+    /// episodes.
+    pub world_salted: bool,
 }
 
 impl Default for EpisodeConfig {
@@ -76,6 +82,7 @@ impl Default for EpisodeConfig {
             use_tasks: true,
             world_time_limit: true,
             world_progress_window: true,
+            world_salted: false,
         }
     }
 }
@@ -167,6 +174,13 @@ pub(crate) fn mix(a: u64, b: u64) -> u64 {
     z ^ (z >> 31)
 }
 
+/// `seed` mixed with a hash (FNV-1a) of `name`: a stream of its own per name, whatever the
+/// names' lengths.
+pub(crate) fn mix_name(seed: u64, name: &str) -> u64 {
+    let h = name.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3));
+    mix(seed, h)
+}
+
 impl Sim {
     pub fn new(spec: WorldSpec, mut cfg: SimConfig) -> Self {
         if cfg.episode.world_time_limit {
@@ -179,7 +193,10 @@ impl Sim {
                 cfg.episode.progress_window_s = t;
             }
         }
-        let stream_seed = spec.stream_seed(cfg.seed);
+        let stream_seed = match cfg.episode.world_salted {
+            true => mix_name(spec.stream_seed(cfg.seed), &spec.name),
+            false => spec.stream_seed(cfg.seed),
+        };
         let world = spec.instantiate(mix(stream_seed, u64::MAX));
         let grid = NavGrid::build(&world, 0.05);
         let static_grid = spec.random.is_empty();
@@ -514,6 +531,28 @@ mod tests {
         assert_ne!((a.1, a.2), (b.1, b.2), "the salted world drew the same start");
         assert_eq!(plain.stream_seed(1), 1, "no salt: the run seed itself, so existing worlds keep their episodes");
         assert_eq!(episode(&salted), episode(&salted.clone()), "a salted world is still seeded");
+    }
+
+    /// Two generated worlds of one size draw the same random tasks from one seed (the old
+    /// stream, kept by default), and their own with `world_salted`, still seeded.
+    #[test]
+    fn world_salted_episodes_differ_between_worlds_of_one_size() {
+        let text = |name: &str| format!("name = \"{name}\"\nsize = [8, 5]\n[[circle]]\ncenter = [4.0, 2.5]\nradius = 0.3\n");
+        let (a, b) = (WorldSpec::parse(&text("gen_a"), Path::new("a.toml")).unwrap(), WorldSpec::parse(&text("gen_b"), Path::new("b.toml")).unwrap());
+        let tasks = |spec: &WorldSpec, salted: bool| {
+            let mut cfg = SimConfig { seed: 106, ..Default::default() };
+            cfg.episode.world_salted = salted;
+            let mut sim = Sim::new(spec.clone(), cfg);
+            (0..6).map(|k| {
+                sim.reset(k).unwrap();
+                (sim.start.x, sim.start.y, sim.goal.0, sim.goal.1)
+            }).collect::<Vec<_>>()
+        };
+        assert_eq!(tasks(&a, false), tasks(&b, false), "unsalted, the stream ignores the world");
+        let (sa, sb) = (tasks(&a, true), tasks(&b, true));
+        assert!(sa.iter().zip(&sb).all(|(x, y)| x != y), "salted worlds drew a common task: {sa:?} {sb:?}");
+        assert_eq!(sa, tasks(&a, true), "a salted world is still seeded");
+        assert_ne!(sa, tasks(&a, false));
     }
 
     #[test]

@@ -21,7 +21,9 @@
 //! seed fixes the layout bit for bit. The episode stream depends on (seed, index) only, not on
 //! the world, so two worlds whose random obstacles cover the same region draw the same
 //! obstacles for the same seed; a tune look-alike of a test world sets `episode_salt` so that
-//! no seed gives it the test world's layouts, starts or goals.
+//! no seed gives it the test world's layouts, starts or goals. Generated worlds of one size
+//! (BARN-like) likewise draw the same random starts and goals; `--distinct-world-episodes`
+//! (`EpisodeConfig::world_salted`) mixes each world's name in.
 //!
 //! **Tasks.** A world may list fixed `[[task]]`s, each a start and a goal pose `[x, y, θ]`.
 //! Both are validated when the file is read: finite, inside the bounds and collision-free for

@@ -395,6 +395,8 @@ pub struct TaskOptions {
     pub progress_window: Option<f64>,
     /// Random episodes even in worlds with fixed tasks (`sim_bridge --random-episodes`).
     pub random_episodes: bool,
+    /// Each world's name mixed into its episode seeds (`sim_bridge --distinct-world-episodes`).
+    pub distinct_world_episodes: bool,
     /// DAgger rollouts: the simulator labels every visited state with the expert's command.
     pub dagger: Option<DaggerOptions>,
 }
@@ -418,6 +420,9 @@ impl TaskOptions {
         }
         if self.random_episodes {
             a.push("--random-episodes".to_string());
+        }
+        if self.distinct_world_episodes {
+            a.push("--distinct-world-episodes".to_string());
         }
         if let Some(d) = &self.dagger {
             a.extend(["--dagger-beta".to_string(), d.beta.to_string(), "--dagger-seed".to_string(), seed.to_string(), "--dagger-out".to_string()]);
