@@ -189,8 +189,8 @@ pub struct ModelChoice {
     /// models/cnn_lstm_dagger4.json, the model with an int8 variant).
     #[arg(long, value_name = "JSON")]
     pub cnn_lstm_model: Option<PathBuf>,
-    /// The CNN-LSTM's start-up CNN instead of the config's policy.startup_cnn_model (e.g.
-    /// models/cnn.json, the CNN policy, which was the start-up CNN before stop 41).
+    /// The CNN-LSTM's start-up CNN instead of the config's policy.startup_cnn_model (e.g. a CNN
+    /// exported with the velocity input; the config's, when unset, is policy.cnn_model).
     #[arg(long, value_name = "JSON")]
     pub startup_cnn_model: Option<PathBuf>,
 }
