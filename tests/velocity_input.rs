@@ -88,7 +88,7 @@ fn the_start_up_cnn_has_its_own_key_and_flag() {
     let cfg_path = dir.join("runtime.toml");
     std::fs::write(&cfg_path, &text).unwrap();
     let mut cfg = e2enav::ports::config::Config::load(&cfg_path).unwrap();
-    assert_eq!(cfg.startup_cnn_model, probe);
+    assert_eq!(cfg.startup_cnn(), probe);
     cfg.allow_untrained = true; // the probe is marked untrained: it is not a policy
     let (lstm, _) = e2enav::runtime::load_policy(&cfg).unwrap();
     assert!(lstm.name() == "cnn_lstm" && lstm.uses_velocity(), "the CNN-LSTM's start-up CNN is the probe");

@@ -208,7 +208,7 @@ impl ModelChoice {
             c.cnn_lstm_model = m.clone();
         }
         if let Some(m) = &self.startup_cnn_model {
-            c.startup_cnn_model = m.clone();
+            c.startup_cnn_model = Some(m.clone());
         }
     }
 
@@ -281,9 +281,10 @@ pub struct Config {
     pub cnn_model: PathBuf,
     pub cnn_lstm_model: PathBuf,
     /// The CNN that drives the CNN-LSTM's start-up (its first 7 ticks), hand-over and blend
-    /// (`policy.startup_cnn_model`; `cnn_model` when unset). Its own key because the CNN that
-    /// serves best there need not be the best CNN policy (the velocity-input CNN, README).
-    pub startup_cnn_model: PathBuf,
+    /// (`policy.startup_cnn_model`); `None`: `cnn_model`, whatever it is set to — use
+    /// [`Config::startup_cnn`]. Its own key because the CNN that serves best there need not be
+    /// the best CNN policy (the velocity-input CNN, README).
+    pub startup_cnn_model: Option<PathBuf>,
     pub startup: StartupStrategy,
     /// How the CNN-LSTM runs its head (`policy.head`).
     pub head: HeadMode,
@@ -373,6 +374,11 @@ impl Config {
     /// The engine the configured models run on (`policy.backend`, `policy.precision`).
     pub fn engine(&self) -> crate::ports::model::Engine {
         crate::ports::model::Engine { backend: self.backend, precision: self.precision }
+    }
+
+    /// The CNN-LSTM's start-up CNN: `policy.startup_cnn_model`, else `cnn_model`.
+    pub fn startup_cnn(&self) -> &Path {
+        self.startup_cnn_model.as_deref().unwrap_or(&self.cnn_model)
     }
 
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
@@ -496,7 +502,7 @@ impl Config {
         let period_ns = (1e9 / rate).round() as u64;
         let prewarm_lead_ns = prewarm_lead_ns(r.prewarm_lead_ms, period_ns).map_err(|expected| ConfigError::Invalid { path: path.to_path_buf(), key: "realtime.prewarm_lead_ms".into(), value: r.prewarm_lead_ms.to_string(), expected })?;
         let opt_path = |s: &str| (!s.is_empty()).then(|| PathBuf::from(s));
-        let startup_cnn_model = opt_path(&raw.policy.startup_cnn_model).unwrap_or_else(|| PathBuf::from(&raw.policy.cnn_model));
+        let startup_cnn_model = opt_path(&raw.policy.startup_cnn_model);
         Ok(Self {
             namespace: raw.namespace,
             period_ns,
@@ -681,7 +687,7 @@ mod tests {
         ModelChoice { cnn_lstm_model: Some(PathBuf::from("other.json")), ..ModelChoice::default() }.apply(&mut c);
         assert_eq!((c.backend, c.cnn_lstm_model.as_path()), (before.backend, Path::new("other.json")));
         ModelChoice { startup_cnn_model: Some(PathBuf::from("start.json")), ..ModelChoice::default() }.apply(&mut c);
-        assert_eq!((c.startup_cnn_model.as_path(), &c.cnn_model), (Path::new("start.json"), &before.cnn_model), "the CNN policy's model stays");
+        assert_eq!((c.startup_cnn(), &c.cnn_model), (Path::new("start.json"), &before.cnn_model), "the CNN policy's model stays");
     }
 
     /// `text` without its `policy.startup_cnn_model` line, and `line` put after `cnn_lstm_model`.
@@ -705,12 +711,16 @@ mod tests {
     fn the_start_up_cnn_defaults_to_the_cnn_policy_and_resolves_like_every_path() {
         let p = Path::new("/cfg/runtime.toml");
         for unset in ["", "startup_cnn_model = \"\""] {
-            let c = Config::parse(&with_startup_cnn_line(&shipped(), unset), p).unwrap();
-            assert_eq!(c.startup_cnn_model, c.cnn_model, "{unset:?}");
+            let mut c = Config::parse(&with_startup_cnn_line(&shipped(), unset), p).unwrap();
+            assert_eq!((c.startup_cnn_model.as_deref(), c.startup_cnn()), (None, c.cnn_model.as_path()), "{unset:?}");
+            c.cnn_model = PathBuf::from("changed.json");
+            assert_eq!(c.startup_cnn(), Path::new("changed.json"), "unset follows cnn_model");
         }
-        let c = Config::parse(&with_startup_cnn_line(&shipped(), "startup_cnn_model = \"../models/other_cnn.json\""), p).unwrap();
-        assert_eq!(c.startup_cnn_model, Path::new("/cfg/../models/other_cnn.json"));
+        let mut c = Config::parse(&with_startup_cnn_line(&shipped(), "startup_cnn_model = \"../models/other_cnn.json\""), p).unwrap();
+        assert_eq!(c.startup_cnn(), Path::new("/cfg/../models/other_cnn.json"));
         assert_eq!(c.cnn_model, Path::new("/cfg/../models/cnn.json"));
+        c.cnn_model = PathBuf::from("changed.json");
+        assert_eq!(c.startup_cnn(), Path::new("/cfg/../models/other_cnn.json"), "set, it stays");
         let dir = std::env::temp_dir().join(format!("e2enav_startup_cnn_{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let file = dir.join("runtime.toml");

@@ -692,7 +692,7 @@ fn load_cnn_lstm_with_meta(meta_path: &Path, startup: StartupStrategy, cnn_meta:
 pub fn configured_models(cfg: &Config) -> Vec<&Path> {
     match (cfg.policy, cfg.startup) {
         (PolicyKind::Cnn, _) => vec![&cfg.cnn_model],
-        (PolicyKind::CnnLstm, StartupStrategy::CnnFallback) => vec![&cfg.cnn_lstm_model, &cfg.startup_cnn_model],
+        (PolicyKind::CnnLstm, StartupStrategy::CnnFallback) => vec![&cfg.cnn_lstm_model, cfg.startup_cnn()],
         (PolicyKind::CnnLstm, StartupStrategy::RepeatFirst) => vec![&cfg.cnn_lstm_model],
     }
 }
@@ -714,7 +714,7 @@ pub fn load_policy(cfg: &Config) -> Result<(Box<dyn Policy>, ScanGeometry), Mode
             Ok((Box::new(p), geometry(&meta)))
         }
         PolicyKind::CnnLstm => {
-            let (p, meta) = load_cnn_lstm_with_meta(&cfg.cnn_lstm_model, cfg.startup, Some(&cfg.startup_cnn_model), cfg.head, cfg.engine())?;
+            let (p, meta) = load_cnn_lstm_with_meta(&cfg.cnn_lstm_model, cfg.startup, Some(cfg.startup_cnn()), cfg.head, cfg.engine())?;
             Ok((Box::new(p.with_cnn_blend(cfg.cnn_blend)), geometry(&meta)))
         }
     }
