@@ -77,14 +77,9 @@ fn the_start_up_cnn_has_its_own_key_and_flag() {
     let dir = temp_dir("startup_cnn_key");
     let probe = repo().join(PROBE);
     let shipped = std::fs::read_to_string(repo().join("config/runtime.toml")).unwrap().replace("\"../models/", &format!("\"{}/", repo().join("models").display()));
-    let text: String = shipped
-        .lines()
-        .filter(|l| !l.trim_start().starts_with("startup_cnn_model"))
-        .flat_map(|l| {
-            let extra = l.trim_start().starts_with("cnn_lstm_model").then(|| format!("startup_cnn_model = {:?}\n", probe.display().to_string()));
-            [format!("{l}\n"), extra.unwrap_or_default()]
-        })
-        .collect();
+    let unset = "startup_cnn_model = \"\"";
+    assert!(shipped.contains(unset), "the shipped config lists the key, unset");
+    let text = shipped.replacen(unset, &format!("startup_cnn_model = {:?}", probe.display().to_string()), 1);
     let cfg_path = dir.join("runtime.toml");
     std::fs::write(&cfg_path, &text).unwrap();
     let mut cfg = e2enav::ports::config::Config::load(&cfg_path).unwrap();

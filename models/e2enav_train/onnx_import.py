@@ -121,16 +121,16 @@ def check(json_path, n: int = 16, seed: int = 0) -> float:
     jp = Path(json_path)
     model, _, meta = import_model(jp)
     g = torch.Generator().manual_seed(seed)
-    lid, gl = torch.randn(n, 360, generator=g), torch.randn(n, 3, generator=g)
     so = ort.SessionOptions()
     so.intra_op_num_threads = 1
     if meta["kind"] == "cnn":
         s = ort.InferenceSession(str(jp.parent / meta["onnx"]["model"]["file"]), so, providers=["CPUExecutionProvider"])
-        args, feed = random_cnn_inputs(model, n, torch.Generator().manual_seed(seed))
+        args, feed = random_cnn_inputs(model, n, g)
         ref = s.run(None, feed)[0]
         with torch.no_grad():
             out = model(*args).numpy()
         return float(np.abs(out - ref).max())
+    lid, gl = torch.randn(n, 360, generator=g), torch.randn(n, 3, generator=g)
     se = ort.InferenceSession(str(jp.parent / meta["onnx"]["extractor"]["file"]), so, providers=["CPUExecutionProvider"])
     sh = ort.InferenceSession(str(jp.parent / meta["onnx"]["head"]["file"]), so, providers=["CPUExecutionProvider"])
     f_ref = se.run(None, {"lidar": lid.numpy(), "goal": gl.numpy()})[0]
