@@ -154,13 +154,19 @@ impl ObstacleGrid {
     }
 
     /// Whether the first 3 m of `path` ahead of the robot pass within `clearance` of a marked
-    /// cell (the path was planned before the lidar saw that obstacle).
+    /// cell (the path was planned before the lidar saw that obstacle). Measured as the planner
+    /// measures clearance ([`e2enav_planning::clearance_from_occupancy`]: from a cell's centre
+    /// to the nearest marked cell, centre distance less half a cell), so a path the planner
+    /// found with at least `clearance` is not blocked by the cells it was planned on.
     pub fn blocks(&self, path: &[[f64; 2]], pose: (f64, f64, f64), clearance: f64) -> bool {
         if path.is_empty() {
             return false;
         }
         let start = super::subgoal::nearest_index(path, pose);
-        let k = (clearance / self.resolution).ceil() as i64;
+        // Marked cells whose centre is nearer than `clearance` + half a cell, in cells.
+        let reach = clearance / self.resolution + 0.5;
+        let k = reach.ceil() as i64;
+        let n = self.cells as i64;
         let mut along = 0.0;
         for w in path[start..].windows(2) {
             along += ((w[1][0] - w[0][0]).powi(2) + (w[1][1] - w[0][1]).powi(2)).sqrt();
@@ -168,9 +174,15 @@ impl ObstacleGrid {
                 break;
             }
             let p = w[1];
+            let c0 = cell_coord(p[0] - self.origin[0], self.resolution, self.inv_resolution).floor() as i64;
+            let r0 = cell_coord(p[1] - self.origin[1], self.resolution, self.inv_resolution).floor() as i64;
             for dr in -k..=k {
                 for dc in -k..=k {
-                    if self.is_occupied(p[0] + dc as f64 * self.resolution, p[1] + dr as f64 * self.resolution) {
+                    let (r, c) = (r0 + dr, c0 + dc);
+                    if (dr * dr + dc * dc) as f64 >= reach * reach || !(0..n).contains(&r) || !(0..n).contains(&c) {
+                        continue;
+                    }
+                    if self.occupied[(r * n + c) as usize] {
                         return true;
                     }
                 }
@@ -314,6 +326,60 @@ mod tests {
         let long: Vec<[f64; 2]> = (0..=60).map(|k| [-1.5 + k as f64 * 0.1, 0.0]).collect();
         assert!(!g.blocks(&long, (-1.5, 0.0, 0.0), 0.06));
         assert!(g.blocks(&long, (-0.5, 0.0, 0.0), 0.06));
+    }
+
+    /// The check measures clearance as the planner does: a cell two cells off diagonally
+    /// (0.141 m between centres, 0.091 m of clearance) leaves a path at 0.06 m passable, one
+    /// cell off diagonally (0.046 m) blocks it. (It used to search the whole ±2-cell square, so
+    /// every plan the planner's half-clearance fallback found in a tight gap was "blocked" at
+    /// once and replanned every tick.)
+    #[test]
+    fn blocking_is_the_planners_clearance() {
+        let cfg = RouteConfig { enabled: true, resolution_m: 0.05, window_m: 8.0, ..RouteConfig::default() };
+        let mut g = ObstacleGrid::new(&cfg);
+        g.recentre(0.0, 0.0);
+        // Path points on cell centres along y = 0.025.
+        let path: Vec<[f64; 2]> = (0..=20).map(|k| [0.025 + k as f64 * 0.05, 0.025]).collect();
+        let mark = |g: &mut ObstacleGrid, x: f64, y: f64| {
+            let i = g.index(x, y).unwrap();
+            g.occupied[i] = true;
+        };
+        mark(&mut g, 0.525 + 0.10, 0.025 + 0.10);
+        assert!(!g.blocks(&path, (0.0, 0.0, 0.0), 0.06), "two cells off diagonally: 0.091 m clear");
+        assert!(g.blocks(&path, (0.0, 0.0, 0.0), 0.10), "but within 0.10 m");
+        mark(&mut g, 0.525 + 0.05, 0.025 - 0.05);
+        assert!(g.blocks(&path, (0.0, 0.0, 0.0), 0.06), "one cell off diagonally: 0.046 m");
+    }
+
+    /// Whatever the marks, a path the planner finds at some clearance is not blocked at that
+    /// clearance on the grid it was planned on (random clutter, the planner's own A*).
+    #[test]
+    fn a_fresh_plan_is_never_blocked_by_the_grid_it_was_planned_on() {
+        use e2enav_planning::{clearance_from_occupancy, NavGrid, Vec2};
+        let cfg = RouteConfig { enabled: true, resolution_m: 0.05, window_m: 6.0, ..RouteConfig::default() };
+        let mut rnd = lcg(5);
+        let mut planned = 0;
+        for _ in 0..40 {
+            let mut g = ObstacleGrid::new(&cfg);
+            g.recentre(0.0, 0.0);
+            for _ in 0..250 {
+                let (x, y) = ((rnd() - 0.5) * 5.0, (rnd() - 0.5) * 5.0);
+                if x.hypot(y) > 0.3 && (x - 2.0).hypot(y) > 0.3 {
+                    let i = g.index(x, y).unwrap();
+                    g.occupied[i] = true;
+                }
+            }
+            let n = g.cells;
+            let grid = NavGrid::from_clearance(Vec2::new(g.origin[0], g.origin[1]), g.resolution, n, n, clearance_from_occupancy(&g.occupied, n, n, g.resolution, NavGrid::CAP));
+            for clearance in [0.06, 0.12] {
+                if let Some(p) = grid.astar(Vec2::new(0.0, 0.0), Vec2::new(2.0, 0.0), clearance, 0.35, 3.0) {
+                    let path: Vec<[f64; 2]> = p.points.iter().map(|q| [q.x, q.y]).collect();
+                    assert!(!g.blocks(&path, (0.0, 0.0, 0.0), clearance), "a plan at {clearance} m blocked by its own grid");
+                    planned += 1;
+                }
+            }
+        }
+        assert!(planned > 20, "the clutter left paths to check ({planned})");
     }
 
     fn lcg(mut seed: u64) -> impl FnMut() -> f64 {
