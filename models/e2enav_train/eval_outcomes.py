@@ -9,6 +9,10 @@ For each guards setting it prints the outcome counts and, against each BASE, the
 and lost on the episodes both have (one episode per world, as the BARN-like runs have).
 `--contacts WORLDS_DIR`: where RUN's guards-off collisions hit (the struck cylinder's bearing from
 the heading, the last step's command against the expert's label).
+`--route`: the route layer's churn in RUN's guarded episodes, successes against the rest: plans per
+tick and how many came early (sooner than the replan period after the previous: the path was
+found blocked, or a stall), subgoal jumps (> 0.3 m between ticks) and how many landed behind the
+robot, the ticks whose subgoal lay more than 1.2 rad off the heading, and full turns driven.
 `--near M`: over RUN's guards-off traces, the steps whose closest return is under M metres —
 mean v of the policy and of the expert's label, the share of stops (v < 0.05 m/s), and on the
 steps where the expert turns (|ω| > 0.3 rad/s) the share where the policy turns the same way.
@@ -174,11 +178,58 @@ def contact_stats(d: Path, worlds_dir: Path, footprint_m: float = 0.105) -> dict
             "turn_as_expert": div(same_sign), "turn_toward_cylinder": div(into)}
 
 
+def route_stats(d: Path, period_ticks: int = 5, jump_m: float = 0.3) -> dict:
+    """The route layer's churn in the guarded episodes of `d` (`*.telemetry.jsonl`,
+    `*.plans.jsonl`, `*.trace.jsonl` beside each `*.episodes.jsonl`), summed over the episodes
+    that succeeded and over the rest. A plan is early when it came fewer than `period_ticks`
+    ticks after the one before (`replan_period_s` at 5 Hz: 1 s = 5 ticks); a jump is the
+    subgoal moving more than `jump_m` between two ticks, behind when it then lies more than 90°
+    off the heading; far-off ticks are policy ticks (a network drove) whose subgoal lay more than
+    1.2 rad off the heading; turns are the driven heading change over 2π."""
+    import math
+    groups: dict[str, dict] = {}
+    for p in sorted(Path(d).glob("*_guarded_*.episodes.jsonl")):
+        stem = p.name[: -len(".episodes.jsonl")]
+        eps = _jsonl(p)
+        if len(eps) != 1:
+            raise OutcomeError(f"{p}: {len(eps)} episodes; --route reads one-episode runs (a runtime per world)")
+        side = "success" if eps[0].get("outcome") == "success" else "other"
+        g = groups.setdefault(side, {"episodes": 0, "ticks": 0, "plans": 0, "early_plans": 0, "jumps": 0, "jumps_behind": 0, "far_off_ticks": 0, "policy_ticks": 0, "turns": 0.0})
+        plans = [r["tick"] for r in _jsonl(p.with_name(stem + ".plans.jsonl"))]
+        tel = [t for t in _jsonl(p.with_name(stem + ".telemetry.jsonl")) if t.get("goal_id", 0) > 0]
+        trace = _jsonl(p.with_name(stem + ".trace.jsonl"))
+        g["episodes"] += 1
+        g["ticks"] += len(tel)
+        g["plans"] += len(plans)
+        g["early_plans"] += sum(b - a < period_ticks for a, b in zip(plans, plans[1:]))
+        for a, b in zip(tel, tel[1:]):
+            (ax, ay), (bx, by) = a["policy_goal_odom"][:2], b["policy_goal_odom"][:2]
+            if math.hypot(bx - ax, by - ay) > jump_m:
+                g["jumps"] += 1
+                x, y = b["policy_goal"][:2]
+                g["jumps_behind"] += abs(math.atan2(y, x)) > math.pi / 2
+        for t in tel:
+            if t.get("source") in ("cnn_lstm", "startup_cnn", "cnn", "recovery_cnn"):
+                g["policy_ticks"] += 1
+                x, y = t["policy_goal"][:2]
+                g["far_off_ticks"] += abs(math.atan2(y, x)) > 1.2
+        g["turns"] += sum(abs((b["theta"] - a["theta"] + math.pi) % (2 * math.pi) - math.pi) for a, b in zip(trace, trace[1:])) / (2 * math.pi)
+    if not groups:
+        raise OutcomeError(f"{d}: no guarded episodes (*_guarded_*.episodes.jsonl)")
+    for g in groups.values():
+        g["early_share"] = g["early_plans"] / g["plans"] if g["plans"] else None
+        g["jumps_per_100_ticks"] = 100 * g["jumps"] / g["ticks"] if g["ticks"] else None
+        g["far_off_share"] = g["far_off_ticks"] / g["policy_ticks"] if g["policy_ticks"] else None
+        g["turns_per_episode"] = g["turns"] / g["episodes"]
+    return groups
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("run")
     ap.add_argument("--against", action="append", default=[], metavar="BASE")
     ap.add_argument("--near", type=float, default=None, metavar="M")
+    ap.add_argument("--route", action="store_true", help="the route layer's churn in RUN's guarded episodes (route_stats)")
     ap.add_argument("--contacts", default=None, metavar="WORLDS_DIR",
                     help="where RUN's guards-off collisions hit: the last step against the nearest cylinder of each "
                          "world file in WORLDS_DIR (contact_stats)")
@@ -195,6 +246,8 @@ def main(argv=None):
                     print(f"  against {b}, guards {guards}: {r['run']} vs {r['base']} of {r['common']}; fixed {len(r['fixed'])}, lost {len(r['lost'])}")
         if a.near is not None:
             print(json.dumps(near_stats(Path(a.run), a.near)))
+        if a.route:
+            print(json.dumps(route_stats(Path(a.run))))
         if a.contacts is not None:
             print(json.dumps(contact_stats(Path(a.run), Path(a.contacts))))
     except OutcomeError as e:

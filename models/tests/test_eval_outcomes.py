@@ -2,7 +2,7 @@ import json
 
 import pytest
 
-from e2enav_train.eval_outcomes import OutcomeError, compare, contact_stats, counts, from_dir, from_table, near_stats
+from e2enav_train.eval_outcomes import OutcomeError, compare, contact_stats, counts, from_dir, from_table, near_stats, route_stats
 
 
 def _run(tmp_path, name, outcomes):
@@ -75,3 +75,26 @@ def test_contacts_name_the_struck_cylinders_bearing_and_the_last_command(tmp_pat
     (run / "cnn_lstm_raw_w0.trace.jsonl").write_text("")
     with pytest.raises(OutcomeError, match="no steps"):
         contact_stats(run, worlds)
+
+
+def test_route_stats_count_early_plans_jumps_behind_and_turns_per_outcome(tmp_path):
+    d = _run(tmp_path, "r", {("on", "w0"): "success", ("on", "w1"): "timeout", ("off", "w0"): "collision"})
+    # w0: plans every 5 ticks, the subgoal steady ahead, a straight drive.
+    # w1: a plan 1 tick after another (early), the subgoal jumping 1 m to behind the robot, a full turn driven.
+    def tel(goals, src="cnn_lstm"):
+        return "".join(json.dumps({"goal_id": 1, "source": src, "policy_goal": g, "policy_goal_odom": o}) + "\n" for g, o in goals)
+    (d / "cnn_lstm_guarded_w0.plans.jsonl").write_text("".join(json.dumps({"tick": t}) + "\n" for t in (3, 8, 13)))
+    (d / "cnn_lstm_guarded_w0.telemetry.jsonl").write_text(json.dumps({"goal_id": 0, "source": "none"}) + "\n" + tel([([0.6, 0.0, 0.0], [1.0, 0.0, 0.0])] * 3))
+    (d / "cnn_lstm_guarded_w0.trace.jsonl").write_text("".join(json.dumps({"theta": 0.0}) + "\n" for _ in range(3)))
+    (d / "cnn_lstm_guarded_w1.plans.jsonl").write_text("".join(json.dumps({"tick": t}) + "\n" for t in (3, 8, 9)))
+    (d / "cnn_lstm_guarded_w1.telemetry.jsonl").write_text(tel([([0.6, 0.0, 0.0], [1.0, 0.0, 0.0]), ([-0.5, 0.1, 0.0], [0.0, 0.0, 0.0]), ([-0.5, 0.1, 0.0], [0.0, 0.0, 0.0])]))
+    (d / "cnn_lstm_guarded_w1.trace.jsonl").write_text("".join(json.dumps({"theta": th}) + "\n" for th in (0.0, 2.0, 4.0, 6.0, 6.2832)))
+    s = route_stats(d)
+    ok, bad = s["success"], s["other"]
+    assert (ok["episodes"], ok["ticks"], ok["plans"], ok["early_plans"], ok["jumps"], ok["far_off_ticks"]) == (1, 3, 3, 0, 0, 0)
+    assert ok["turns_per_episode"] == pytest.approx(0.0)
+    assert (bad["early_plans"], bad["jumps"], bad["jumps_behind"], bad["far_off_ticks"], bad["policy_ticks"]) == (1, 1, 1, 2, 3)
+    assert bad["turns_per_episode"] == pytest.approx(1.0, abs=1e-4) and bad["early_share"] == pytest.approx(1 / 3)
+    (d / "cnn_lstm_guarded_w1.episodes.jsonl").write_text('{"outcome": "timeout"}\n{"outcome": "success"}\n')
+    with pytest.raises(OutcomeError, match="one-episode runs"):
+        route_stats(d)
