@@ -798,10 +798,13 @@ mod tests {
         assert!(e.contains("realtime.fifo_priority") && e.contains("150") && e.contains("[1, 99]"), "{e}");
         let e = Config::parse(&shipped().replace("cpu = -1", "cpu = 4096"), p).unwrap_err().to_string();
         assert!(e.contains("realtime.cpu") && e.contains("4096"), "{e}");
-        let e = Config::parse(&shipped().replace("min_switch_saving = 0.0", "min_switch_saving = 1.5"), p).unwrap_err().to_string();
+        // The shipped hysteresis (0.2 since stop 41); the line must be there for the swaps to test anything.
+        assert!(shipped().contains("min_switch_saving = 0.2"), "the shipped config's route.min_switch_saving line");
+        let e = Config::parse(&shipped().replace("min_switch_saving = 0.2", "min_switch_saving = 1.5"), p).unwrap_err().to_string();
         assert!(e.contains("route.min_switch_saving") && e.contains("1.5") && e.contains("[0, 0.9]"), "{e}");
-        let c = Config::parse(&shipped().replace("min_switch_saving = 0.0", "min_switch_saving = 0.2"), p).unwrap();
-        assert_eq!(c.route.min_switch_saving, 0.2);
+        let c = Config::parse(&shipped().replace("min_switch_saving = 0.2", "min_switch_saving = 0.0"), p).unwrap();
+        assert_eq!(c.route.min_switch_saving, 0.0);
+        assert_eq!(Config::parse(&shipped(), p).unwrap().route.min_switch_saving, 0.2);
         let e = Config::parse(&shipped().replace("stall_mark_radius_m = 0.0", "stall_mark_radius_m = -0.1"), p).unwrap_err().to_string();
         assert!(e.contains("route.stall_mark_radius_m") && e.contains("-0.1") && e.contains("[0, 2]"), "{e}");
         let e = Config::parse(&shipped().replace("backup_speed = 0.1", "backup_speed = 0.5"), p).unwrap_err().to_string();
