@@ -209,7 +209,7 @@ def route_stats(d: Path, period_ticks: int = 5, jump_m: float = 0.3) -> dict:
                 x, y = b["policy_goal"][:2]
                 g["jumps_behind"] += abs(math.atan2(y, x)) > math.pi / 2
         for t in tel:
-            if t.get("source") in ("cnn_lstm", "startup_cnn", "cnn", "recovery_cnn"):
+            if t.get("source", "none") != "none":  # a network drove (any of the runtime's sources)
                 g["policy_ticks"] += 1
                 x, y = t["policy_goal"][:2]
                 g["far_off_ticks"] += abs(math.atan2(y, x)) > 1.2
