@@ -773,6 +773,8 @@ mod tests {
         assert_eq!(default_config_path().map(|p| p.canonicalize().unwrap()), Some(shipped_path().canonicalize().unwrap()));
         assert_eq!(c.period_ns, 200_000_000);
         assert!(c.cnn_lstm_model.ends_with("models/cnn_lstm.json"));
+        // `GuardsConfig::default()` (benches, unit tests) says it is the shipped guards: keep it so.
+        assert_eq!(c.guards, GuardsConfig::default());
     }
 
     #[test]

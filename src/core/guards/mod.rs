@@ -75,7 +75,7 @@ impl Default for GuardsConfig {
             enabled: true,
             order: GuardStage::ALL.into_iter().collect(),
             footprint_radius: e2enav_msgs::robot::BURGER_RADIUS,
-            goal_checker: goal_checker::Config { xy_tolerance: 0.15, yaw_tolerance: 0.15, align_gain: 1.5, align_w_max: 1.2 },
+            goal_checker: goal_checker::Config { xy_tolerance: 0.20, yaw_tolerance: 0.15, align_gain: 1.5, align_w_max: 1.2 },
             velocity_limiter: velocity_limiter::Config { limits: Limits::BURGER_FORWARD, dt: 0.2 },
             collision_stop: collision_stop::Config { stop_distance: 0.20, side_margin: 0.0, corridor: collision_stop::Corridor::Straight },
             ttc: ttc::Config { ttc: 1.0, margin: 0.0, step: 0.05 },
