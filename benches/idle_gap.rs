@@ -148,7 +148,7 @@ fn main() {
     if !engine_rows.is_empty() {
         // Does the after-idle penalty follow the work or the bytes? tract f32 and onnxruntime f32
         // read the same weight bytes and differ in work time; int8 reads 3.6× fewer bytes.
-        println!("\nCNN-LSTM ring step by engine and precision (models/cnn_lstm_dagger4.json, full head, interleaved), µs, default sched");
+        println!("\nCNN-LSTM ring step by engine and precision (models/cnn_lstm.json, full head, interleaved), µs, default sched");
         println!("| engine, precision | weights read per tick (MiB) | back to back median | after 200 ms median | p99 | after ÷ back to back | after − back to back |");
         println!("|---|---|---|---|---|---|---|");
         for (name, mib, warm, idle) in &engine_rows {
@@ -174,8 +174,8 @@ fn engines(repo: &std::path::Path, n: usize) -> Vec<(String, f64, Vec<f64>, Vec<
         eprintln!("engine rows skipped: onnxruntime not found (ORT_DYLIB_PATH or `pip install onnxruntime==1.32.0`)");
         return Vec::new();
     }
-    // The CNN-LSTM with an int8 variant (DAgger iteration 4; the shipped iteration 2 has the same graphs, no variant yet).
-    let meta = repo.join("models/cnn_lstm_dagger4.json");
+    // The shipped CNN-LSTM (DAgger iteration 2; its int8 variant since stop 42).
+    let meta = repo.join("models/cnn_lstm.json");
     let engines = [
         ("tract, f32", Engine::f32(Backend::Tract)),
         ("onnxruntime, f32", Engine::f32(Backend::Onnxruntime)),

@@ -301,11 +301,11 @@ fn precision_table(root: &Path, flops: &serde_json::Value, peak: f64, frame: &dy
     let int8 = Engine { backend: Backend::Onnxruntime, precision: Precision::Int8 };
     let graphs: [(&str, &str, &str, Vec<(&str, Vec<usize>, Vec<f32>)>, (&str, Vec<usize>)); 3] = [
         ("CNN", "cnn.json", "model", frame(1), ("cmd", vec![1, 2])),
-        // The CNN-LSTM with an int8 variant: DAgger iteration 4's (same graphs as the shipped one).
-        ("CNN-LSTM extractor", "cnn_lstm_dagger4.json", "extractor", frame(3), ("features", vec![1, FEATURES])),
-        ("CNN-LSTM head", "cnn_lstm_dagger4.json", "head", vec![("features", vec![1, SEQ_LEN, FEATURES], pseudo(SEQ_LEN * FEATURES, 5))], ("cmd", vec![1, 2])),
+        // The shipped CNN-LSTM (its int8 variant since stop 42; DAgger iteration 4's has the same graphs).
+        ("CNN-LSTM extractor", "cnn_lstm.json", "extractor", frame(3), ("features", vec![1, FEATURES])),
+        ("CNN-LSTM head", "cnn_lstm.json", "head", vec![("features", vec![1, SEQ_LEN, FEATURES], pseudo(SEQ_LEN * FEATURES, 5))], ("cmd", vec![1, 2])),
     ];
-    println!("\nf32 vs int8 (models' `variants.int8`, policy.precision = \"int8\"; CNN-LSTM: models/cnn_lstm_dagger4.json) and tract with f16 weights (policy.precision = \"f16\"), one thread, {} interleaved runs each", ROUNDS * PER_ROUND);
+    println!("\nf32 vs int8 (models' `variants.int8`, policy.precision = \"int8\"; CNN-LSTM: models/cnn_lstm.json) and tract with f16 weights (policy.precision = \"f16\"), one thread, {} interleaved runs each", ROUNDS * PER_ROUND);
     if !e2enav::ports::model::cpu_has_int8_dot_product() {
         println!("(this CPU has no VNNI: the runtime refuses the int8 variants here, and the last column shows why — measured for speed only)");
     }

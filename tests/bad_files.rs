@@ -147,7 +147,7 @@ fn int8_variant_refusals_name_the_file_and_what_to_do() {
     use e2enav::ports::model::{Backend, Engine, Precision};
     let int8 = |backend| Engine { backend, precision: Precision::Int8 };
     // tract cannot run the int8 graphs (onnxruntime's DynamicQuantizeLSTM): refused before any graph is read.
-    // (models/cnn_lstm_dagger4.json: the CNN-LSTM with an int8 variant.)
+    // (models/cnn_lstm_dagger4.json: the first CNN-LSTM with an int8 variant.)
     let with_int8 = repo().join("models/cnn_lstm_dagger4.json");
     let e = e2enav::ports::model::load_cnn_lstm_on(&with_int8, StartupStrategy::RepeatFirst, None, HeadMode::Full, int8(Backend::Tract)).err().expect("refused").to_string();
     assert!(e.contains("cnn_lstm_dagger4.json") && e.contains("int8 variant") && e.contains("tract") && e.contains("policy.backend = \"onnxruntime\""), "{e}");
@@ -155,9 +155,9 @@ fn int8_variant_refusals_name_the_file_and_what_to_do() {
     let e = e2enav::ports::model::load_cnn_lstm_on(&with_int8, StartupStrategy::RepeatFirst, None, HeadMode::Split, int8(Backend::Onnxruntime)).err().expect("refused").to_string();
     // (Every file check comes before the CPU's: these refusals read the same on any CPU.)
     assert!(e.contains("policy.head") && e.contains("\"full\""), "{e}");
-    // The shipped CNN-LSTM (DAgger iteration 2) has no int8 variant yet: refused, saying how to make one.
-    let e = e2enav::ports::model::load_cnn_lstm_on(&repo().join("models/cnn_lstm.json"), StartupStrategy::RepeatFirst, None, HeadMode::Full, int8(Backend::Onnxruntime)).err().expect("refused").to_string();
-    assert!(e.contains("cnn_lstm.json") && e.contains("variants.int8") && e.contains("e2enav_train.quantize"), "{e}");
+    // The shipped CNN-LSTM (DAgger iteration 2) has its variant too (stop 42): on tract, the same refusal.
+    let e = e2enav::ports::model::load_cnn_lstm_on(&repo().join("models/cnn_lstm.json"), StartupStrategy::RepeatFirst, None, HeadMode::Full, int8(Backend::Tract)).err().expect("refused").to_string();
+    assert!(e.contains("cnn_lstm.json") && e.contains("int8 variant") && e.contains("tract"), "{e}");
     // Metadata without the variant: says how to make it.
     let p = scratch("no_int8", |m| {
         m.as_object_mut().unwrap().remove("variants");

@@ -29,15 +29,27 @@ fn check_accepts_the_shipped_config_and_says_what_would_run() {
     assert!(!ok && stderr.contains("--no-route") && stderr.contains("--route"), "{stderr}");
 }
 
-/// `--cnn-lstm-model` swaps the CNN-LSTM file: the shipped one (DAgger iteration 2) has no int8
-/// variant, iteration 4's has, and the refusal says which field is missing.
+/// `--cnn-lstm-model` swaps the CNN-LSTM file, and `precision = "int8"` with a file that has no
+/// int8 variant (here the shipped CNN-LSTM's metadata with its `variants` removed, beside copies
+/// of its f32 graphs) is refused naming the file and the missing field.
 #[test]
 fn check_takes_another_cnn_lstm_file_and_refuses_int8_where_the_file_has_none() {
     let dagger4 = repo().join("models/cnn_lstm_dagger4.json").display().to_string();
     let (ok, stdout, stderr) = run(&workspace_bin("e2enav"), &["check", "--cnn-lstm-model", &dagger4]);
     assert!(ok && stdout.contains("models/cnn_lstm_dagger4.json") && !stdout.contains("models/cnn_lstm.json"), "{stdout}\n{stderr}");
-    let (ok, stdout, stderr) = run(&workspace_bin("e2enav"), &["check", "--backend", "onnxruntime", "--precision", "int8"]);
-    assert!(!ok && stderr.contains("cnn_lstm.json") && stderr.contains("variants.int8"), "{stdout}\n{stderr}");
+    let dir = temp_dir("check_no_int8");
+    let mut meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(repo().join("models/cnn_lstm.json")).unwrap()).unwrap();
+    assert!(meta.as_object_mut().unwrap().remove("variants").is_some(), "the shipped CNN-LSTM has an int8 variant");
+    let no_int8 = dir.join("cnn_lstm_f32_only.json");
+    std::fs::write(&no_int8, serde_json::to_string_pretty(&meta).unwrap()).unwrap();
+    for f in ["cnn_lstm_extractor.onnx", "cnn_lstm_head.onnx", "cnn_lstm_head_project.onnx", "cnn_lstm_head_recurrent.onnx"] {
+        std::fs::copy(repo().join("models").join(f), dir.join(f)).unwrap();
+    }
+    let no_int8 = no_int8.display().to_string();
+    let (ok, stdout, stderr) = run(&workspace_bin("e2enav"), &["check", "--cnn-lstm-model", &no_int8]);
+    assert!(ok, "the f32 copy loads: {stdout}\n{stderr}");
+    let (ok, stdout, stderr) = run(&workspace_bin("e2enav"), &["check", "--backend", "onnxruntime", "--precision", "int8", "--cnn-lstm-model", &no_int8]);
+    assert!(!ok && stderr.contains("cnn_lstm_f32_only.json") && stderr.contains("variants.int8"), "{stdout}\n{stderr}");
 }
 
 #[test]

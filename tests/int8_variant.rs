@@ -16,8 +16,9 @@ use e2enav::ports::model::{Backend, Engine, Precision};
 const LSTM_BOUND: (f32, f32) = (0.01, 0.06);
 const CNN_BOUND: (f32, f32) = (0.03, 0.30);
 
-/// The CNN-LSTM whose int8 variant was made and validated (DAgger iteration 4; README "int8 variants").
-const INT8_CNN_LSTM: &str = "models/cnn_lstm_dagger4.json";
+/// The CNN-LSTMs with int8 variants: the shipped one (DAgger iteration 2, its variant made and
+/// accepted at stop 42) and iteration 4's (the first validated; README "int8 variants").
+const INT8_CNN_LSTMS: [&str; 2] = ["models/cnn_lstm.json", "models/cnn_lstm_dagger4.json"];
 
 const INT8: Engine = Engine { backend: Backend::Onnxruntime, precision: Precision::Int8 };
 const F32: Engine = Engine { backend: Backend::Onnxruntime, precision: Precision::F32 };
@@ -43,13 +44,14 @@ fn int8_variants_stay_within_their_bound_of_f32_over_120_frames() {
         // Refused here (the test above); the bound holds where the variants load.
         return;
     }
-    // The CNN-LSTM with an int8 variant is DAgger iteration 4's (the shipped one, iteration 2, has none yet).
-    let lstm = |e| -> Box<dyn Policy> { Box::new(e2enav::ports::model::load_cnn_lstm_on(&repo().join(INT8_CNN_LSTM), StartupStrategy::RepeatFirst, None, HeadMode::Full, e).unwrap()) };
-    let CommandDistance { max_v: dv, max_w: dw, mean_w, .. } = command_distance(lstm(F32), lstm(INT8), "models/fixtures/cnn_lstm_parity.json");
-    eprintln!("cnn_lstm int8 vs f32 over 120 frames: max |Δv| {dv:.2e} m/s, max |Δω| {dw:.2e} rad/s, mean |Δω| {mean_w:.2e}");
-    assert!(dv <= LSTM_BOUND.0 && dw <= LSTM_BOUND.1, "cnn_lstm int8: |Δv| {dv}, |Δω| {dw} beyond {LSTM_BOUND:?}");
-    // Not equal to f32 either: the int8 graphs really ran.
-    assert!(mean_w > 1e-5, "int8 commands equal f32's (mean |Δω| {mean_w}): was the variant loaded?");
+    for model in INT8_CNN_LSTMS {
+        let lstm = |e| -> Box<dyn Policy> { Box::new(e2enav::ports::model::load_cnn_lstm_on(&repo().join(model), StartupStrategy::RepeatFirst, None, HeadMode::Full, e).unwrap()) };
+        let CommandDistance { max_v: dv, max_w: dw, mean_w, .. } = command_distance(lstm(F32), lstm(INT8), "models/fixtures/cnn_lstm_parity.json");
+        eprintln!("{model} int8 vs f32 over 120 frames: max |Δv| {dv:.2e} m/s, max |Δω| {dw:.2e} rad/s, mean |Δω| {mean_w:.2e}");
+        assert!(dv <= LSTM_BOUND.0 && dw <= LSTM_BOUND.1, "{model} int8: |Δv| {dv}, |Δω| {dw} beyond {LSTM_BOUND:?}");
+        // Not equal to f32 either: the int8 graphs really ran.
+        assert!(mean_w > 1e-5, "{model} int8 commands equal f32's (mean |Δω| {mean_w}): was the variant loaded?");
+    }
 
     let cnn = |e| -> Box<dyn Policy> { Box::new(e2enav::ports::model::load_cnn_on(&repo().join("models/cnn.json"), e).unwrap()) };
     let CommandDistance { max_v: dv, max_w: dw, mean_w, .. } = command_distance(cnn(F32), cnn(INT8), "models/fixtures/cnn_parity.json");
@@ -63,8 +65,8 @@ fn runtime_drives_closed_loop_episodes_with_the_int8_variant() {
     if !e2enav::ports::model::cpu_has_int8_dot_product() {
         return; // refused on this CPU: int8_variants_are_refused_on_cpus_they_were_not_validated_on
     }
-    let model = repo().join(INT8_CNN_LSTM).display().to_string();
-    let eps = eval2_lockstep_episodes("int8", &["--backend", "onnxruntime", "--precision", "int8", "--cnn-lstm-model", &model]);
+    // The shipped config's CNN-LSTM (iteration 2) and its start-up CNN, both on their int8 variants.
+    let eps = eval2_lockstep_episodes("int8", &["--backend", "onnxruntime", "--precision", "int8"]);
     let ok = successes(&eps);
     assert!(ok >= 2, "the int8 CNN-LSTM reaches the goals of these eval2 episodes (tract f32 does): {ok}/3");
 }
