@@ -670,7 +670,7 @@ order = ["non_finite", "goal_checker", "velocity_limiter", "collision_stop", "tt
 footprint_radius_m = 0.105
 blind_zone_memory_m = 0.3
 [guards.goal_checker]
-xy_tolerance_m = 0.15
+xy_tolerance_m = 0.20
 yaw_tolerance_rad = 0.15
 align_gain = 1.5
 align_w_max = 1.2
@@ -760,7 +760,7 @@ clear_v = 0.05
         assert!(e.contains("`guards.ttc.step_s`") && e.contains("[0.01, 0.5] s"), "{e}");
         let e = parse(&SNIPPET.replace("\nmargin_m = 0.0", "\nmargin_m = nan")).unwrap_err();
         assert!(e.contains("`guards.ttc.margin_m`") && e.contains("NaN"), "{e}");
-        let e = parse(&SNIPPET.replace("xy_tolerance_m = 0.15", "xy_tolerance_m = 2.0")).unwrap_err();
+        let e = parse(&SNIPPET.replace("xy_tolerance_m = 0.20", "xy_tolerance_m = 2.0")).unwrap_err();
         assert!(e.contains("`guards.goal_checker.xy_tolerance_m`") && e.contains("[0.01, 1] m"), "{e}");
         let e = parse(&SNIPPET.replace("align_w_max = 1.2", "align_w_max = 3.0")).unwrap_err();
         assert!(e.contains("`guards.goal_checker.align_w_max`") && e.contains("2.84") && e.contains("limits.w_max"), "{e}");
