@@ -88,6 +88,13 @@ def write_runtime_config(dst: Path, model: str, model_json: Path):
     dst.write_text(text)
 
 
+def dagger_lr_patience(patience: int) -> int:
+    """The fine-tune's ReduceLROnPlateau patience: the rate drops one epoch before early stopping
+    would end the run, so the lowered rate gets its epoch (before stop 42 this passed 1 with the
+    default --patience 2, and the drop came only when the run had already stopped)."""
+    return max(patience - 2, 0)
+
+
 def run(cmd: list, log: Path):
     print("$", " ".join(str(c) for c in cmd), flush=True)
     t0 = time.time()
@@ -325,7 +332,7 @@ def main(argv=None):
     train_dir = it / "train"
     lr = a.lr if a.lr is not None else DEFAULT_LR[a.model]
     cmd = [sys.executable, "-m", "e2enav_train.train", "--model", a.model, "--data", a.data, "--out", train_dir,
-           "--init-from", prev, "--epochs", a.epochs, "--patience", a.patience, "--lr-patience", 1,
+           "--init-from", prev, "--epochs", a.epochs, "--patience", a.patience, "--lr-patience", dagger_lr_patience(a.patience),
            "--lr", lr, "--batch", a.batch, "--balance", "omega", "--near-weight", a.near_weight,
            "--startup-weight", a.startup_weight, "--close-weight", a.close_weight, "--close-range", a.close_range,
            "--mirror", a.mirror,

@@ -69,7 +69,9 @@ def parse_args(argv=None):
     ap.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto")
     ap.add_argument("--bf16", action="store_true", help="autocast bfloat16 for the training forward pass")
     ap.add_argument("--patience", type=int, default=8, help="early stopping: epochs without eval1 improvement")
-    ap.add_argument("--lr-patience", type=int, default=2, help="ReduceLROnPlateau patience")
+    ap.add_argument("--lr-patience", type=int, default=2,
+                    help="ReduceLROnPlateau patience: the learning rate drops after lr-patience + 1 epochs without "
+                         "eval1 improvement (so below --patience - 1, or the lower rate is never trained with)")
     ap.add_argument("--lr-factor", type=float, default=0.5)
     ap.add_argument("--chunk", type=int, default=64, help="CNN-LSTM: target frames per episode chunk")
     ap.add_argument("--hidden", type=int, default=256, help="CNN-LSTM: LSTM hidden size per direction")
@@ -121,7 +123,20 @@ def parse_args(argv=None):
         ap.error(f"--head-modes: expected 1, or more for the CNN-LSTM only, got {a.head_modes} with --model {a.model}")
     if a.mirror > 0 and a.freeze_extractor:
         ap.error("--mirror with --freeze-extractor: the cached features are of the unmirrored scans")
+    if a.patience < 1 or a.lr_patience < 0:
+        ap.error(f"--patience {a.patience} / --lr-patience {a.lr_patience}: expected ≥ 1 / ≥ 0 epochs")
+    if not lr_drop_trained(a.patience, a.lr_patience):
+        print(f"train: warning: --lr-patience {a.lr_patience} with --patience {a.patience}: the learning rate would "
+              f"drop after {a.lr_patience + 1} epochs without eval1 improvement, but early stopping ends the run "
+              f"after {a.patience}, so the schedule never acts (pass --lr-patience ≤ {a.patience - 2})", flush=True)
     return a
+
+
+def lr_drop_trained(patience: int, lr_patience: int) -> bool:
+    """Whether a learning rate lowered on a plateau is ever trained with: ReduceLROnPlateau lowers it
+    once `lr_patience + 1` epochs in a row have not improved, early stopping ends the run once
+    `patience` have, and the drop is applied after that epoch's validation."""
+    return lr_patience + 1 < patience
 
 
 def _rng_state():
