@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import re
 import shutil
@@ -207,6 +208,8 @@ def main(argv=None):
     ap.add_argument("--startup-weight", type=float, default=1.0, help="train.py --startup-weight (an episode's first 8 frames' loss weight)")
     ap.add_argument("--close-weight", type=float, default=1.0, help="train.py --close-weight (loss weight of frames with a return closer than --close-range)")
     ap.add_argument("--close-range", type=float, default=0.2, help="train.py --close-range (metres)")
+    ap.add_argument("--v-expectile", type=float, default=0.5, help="train.py --v-expectile (v's expectile level near obstacles; 0.5 = squared error)")
+    ap.add_argument("--v-expectile-range", type=float, default=math.inf, help="train.py --v-expectile-range (metres; inf = every frame)")
     ap.add_argument("--mirror", type=float, default=0.0, help="train.py --mirror (left-right mirror augmentation probability)")
     ap.add_argument("--velocity-input", action="store_true",
                     help="CNN: train.py --velocity-input (the measured (v, ω) as a third input; every part of the "
@@ -335,7 +338,7 @@ def main(argv=None):
            "--init-from", prev, "--epochs", a.epochs, "--patience", a.patience, "--lr-patience", dagger_lr_patience(a.patience),
            "--lr", lr, "--batch", a.batch, "--balance", "omega", "--near-weight", a.near_weight,
            "--startup-weight", a.startup_weight, "--close-weight", a.close_weight, "--close-range", a.close_range,
-           "--mirror", a.mirror,
+           "--mirror", a.mirror, "--v-expectile", a.v_expectile, "--v-expectile-range", a.v_expectile_range,
            "--no-progress", "--resume"]
     import torch  # here, as in offline_metrics: the rollouts need no torch
     if a.bf16 == "on" or (a.bf16 == "auto" and (torch.cuda.is_available() or cpu_has_fast_bf16())):
@@ -382,7 +385,7 @@ def main(argv=None):
             shutil.copy(train_dir / f, report_dir / f)
     result = {"model": a.model, "iteration": k, "beta": beta, "previous_model": str(prev.relative_to(REPO) if prev.is_relative_to(REPO) else prev),
               "route": a.route, "rollout": rollout, "aggregate_train_frames": summary.get("train_frames"),
-              "training": {k2: summary.get(k2) for k2 in ("epochs", "best_epoch", "best_val_loss", "init_val", "wall_time_s", "lr", "loss_steps", "near_weight", "startup_weight", "close_weight", "close_range", "mirror", "bf16", "machine", "model_config")},
+              "training": {k2: summary.get(k2) for k2 in ("epochs", "best_epoch", "best_val_loss", "init_val", "wall_time_s", "lr", "loss_steps", "near_weight", "startup_weight", "close_weight", "close_range", "v_expectile", "v_expectile_range", "mirror", "bf16", "machine", "model_config")},
               "offline_eval1": offline, "offline_eval1_previous": prev_offline, "closed_loop_tune": cells, "timings_s": timings}
     (report_dir / "metrics.json").write_text(json.dumps(result, indent=1))
     print(json.dumps(result, indent=1), flush=True)

@@ -26,6 +26,7 @@ import numpy as np
 import torch
 
 from .common import git_revision, machine_description, pick_device, seed_all, set_threads
+from . import expectile
 from .augment import Mirror
 from .data import all_windows, chunk_batch, close_weights, closest_return, concat_splits, load_split, load_split_dir, make_chunks, near_obstacle_weights, omega_weights, prepare, split_stats, startup_weights
 from .onnx_import import import_model
@@ -63,6 +64,13 @@ def parse_args(argv=None):
                          "after --startup-weight, renormalised to mean 1; 1 = off")
     ap.add_argument("--close-range", type=float, default=0.2, metavar="M",
                     help="--close-weight's radius in metres (default 0.2)")
+    ap.add_argument("--v-expectile", type=float, default=0.5, metavar="TAU",
+                    help="v's squared error as an expectile loss at level TAU on the frames of --v-expectile-range: "
+                         "a command faster than the label costs 2(1-TAU), a slower one 2TAU (expectile.py: where the "
+                         "expert sometimes stops, the command leans slow); eval1's value of this objective then picks "
+                         "the best epoch. 0.5 = squared error (off)")
+    ap.add_argument("--v-expectile-range", type=float, default=math.inf, metavar="M",
+                    help="--v-expectile's frames: closest valid return under M metres (default inf: every frame)")
     ap.add_argument("--mirror", type=float, default=0.0, metavar="P",
                     help="left-right mirror augmentation: each training frame (CNN) or batch of windows (CNN-LSTM) "
                          "is reflected in the robot's x axis with probability P (augment.py); 0 = off")
@@ -117,6 +125,13 @@ def parse_args(argv=None):
         ap.error(f"--close-weight: expected a positive finite factor, got {a.close_weight}")
     if not (math.isfinite(a.close_range) and a.close_range > 0):
         ap.error(f"--close-range: expected a positive distance in metres, got {a.close_range}")
+    try:
+        expectile.check_tau(a.v_expectile)
+        expectile.check_range(a.v_expectile_range)
+    except ValueError as e:
+        ap.error(str(e))
+    if a.v_expectile != 0.5 and (a.freeze_extractor or a.head_modes > 1):
+        ap.error("--v-expectile: with --freeze-extractor or --head-modes > 1 not implemented (the head's own loss)")
     if not (0.0 <= a.mirror <= 1.0):
         ap.error(f"--mirror: expected a probability in [0, 1], got {a.mirror}")
     if a.head_modes < 1 or (a.head_modes > 1 and a.model != "cnn_lstm"):
@@ -221,6 +236,14 @@ class Trainer:
             print(f"--close-weight {a.close_weight}: {int((closest < a.close_range).sum())} frames closer than "
                   f"{a.close_range} m", flush=True)
         self.w = torch.from_numpy(w).to(self.dev)
+        self.vmask = self.val_vmask = None
+        if self._expectile():
+            r = a.v_expectile_range
+            tm = expectile.in_range(closest_return(self.train.lidar_raw, self.train.range_min, self.train.range_max), r)
+            self.val_vmask = expectile.in_range(closest_return(self.val.lidar_raw, self.val.range_min, self.val.range_max), r)
+            self.vmask = torch.from_numpy(tm).to(self.dev)
+            print(f"--v-expectile {a.v_expectile}: {int(tm.sum())} of {tm.size} training frames, "
+                  f"{int(self.val_vmask.sum())} of {self.val_vmask.size} eval1 frames within {r} m", flush=True)
         self.mirror = Mirror(self.stats, self.dev) if a.mirror > 0 else None
         self.config = default_config(a.model)
         self.vel = None
@@ -287,10 +310,16 @@ class Trainer:
     def _mixture(self) -> bool:
         return self.config.get("head_modes", 1) > 1
 
+    def _expectile(self) -> bool:
+        return self.a.v_expectile != 0.5
+
     def _select_key(self) -> str:
         """What picks the best epoch and drives the schedule: eval1's deployment MSE, or for a
-        mixture head its training objective (the NLL; its MSE is reported beside)."""
-        return "val_nll" if self._mixture() else "val_loss"
+        mixture head or an expectile loss its training objective (the NLL / the expectile
+        objective; the MSE is reported beside)."""
+        if self._mixture():
+            return "val_nll"
+        return "val_objective" if self._expectile() else "val_loss"
 
     # ------------------------------------------------------------------ frozen extractor
     def _trainable(self):
@@ -424,7 +453,7 @@ class Trainer:
             return
         ck = torch.load(p, map_location="cpu", weights_only=False)
         old = ck.get("args", {})
-        for k in ("model", "batch", "chunk", "seed", "max_frames", "balance", "near_weight", "startup_weight", "close_weight", "close_range", "mirror", "lr", "weight_decay", "hidden", "head_modes"):
+        for k in ("model", "batch", "chunk", "seed", "max_frames", "balance", "near_weight", "startup_weight", "close_weight", "close_range", "v_expectile", "v_expectile_range", "mirror", "lr", "weight_decay", "hidden", "head_modes"):
             if k in old and old[k] != getattr(self.a, k):
                 print(f"warning: --resume with {k}={getattr(self.a, k)!r}, the run used {old[k]!r}", flush=True)
         if bool(ck["config"].get("velocity_input")) != bool(self.a.velocity_input):
@@ -449,7 +478,10 @@ class Trainer:
                 "best_val_loss": self.state["best_val"] if h else None, "best_epoch": self.state["best_epoch"],
                 "wall_time_s": self.state["wall_time_s"], "machine": machine_description(),
                 "near_weight": self.a.near_weight, "startup_weight": self.a.startup_weight,
-                "close_weight": self.a.close_weight, "close_range": self.a.close_range, "mirror": self.a.mirror,
+                "close_weight": self.a.close_weight, "close_range": self.a.close_range,
+                "v_expectile": self.a.v_expectile,
+                "v_expectile_range": None if math.isinf(self.a.v_expectile_range) else self.a.v_expectile_range,  # None: every frame
+                "mirror": self.a.mirror,
                 "balance": self.a.balance if self.a.balance == "none" else
                 f"omega(bin={self.a.balance_bin},power={self.a.balance_power})",
                 "git_revision": git_revision(), "seed": self.a.seed, "batch": self.a.batch,
@@ -497,6 +529,8 @@ class Trainer:
             with self._autocast():
                 pred = self.model(lid, goal, vel) if vel is not None else self.model(lid, goal)
             se = (pred.float() - tgt) ** 2
+            if self.vmask is not None:
+                se = expectile.apply(se, pred, tgt, self.a.v_expectile, self.vmask[idx])
             loss = (se * self.w[idx, None]).mean()
         else:
             k = self.chunks_per_batch()
@@ -531,6 +565,8 @@ class Trainer:
                 f = self.model.extractor(lid, goal)
                 pred = self.model.head(f[torch.from_numpy(win).to(self.dev)])  # [T,8,2]
             se = (pred.float() - tgt) ** 2
+            if self.vmask is not None:
+                se = expectile.apply(se, pred, tgt, self.a.v_expectile, self.vmask[wf])
             if self.a.loss_steps == "last":  # the deployed output only
                 loss = (se[:, -1] * (self.w[wf[:, -1]] * m)[:, None]).sum() / (m.sum() * 2)
             else:
@@ -555,6 +591,8 @@ class Trainer:
         se = (pred - self.pval.target) ** 2
         if self._mixture():
             extra["val_nll"] = self._val_nll()
+        if self._expectile():
+            extra["val_objective"] = expectile.objective(pred, self.pval.target, self.a.v_expectile, self.val_vmask)
         return {"val_loss": float(se.mean()), "val_mse_v": float(se[:, 0].mean()),
                 "val_mse_w": float(se[:, 1].mean()), **extra}
 
@@ -629,6 +667,8 @@ class Trainer:
             last_ck = time.time()
             self.write_logs()
             nll_txt = f"nll {val['val_nll']:.4f} " if "val_nll" in val else ""
+            if "val_objective" in val:
+                nll_txt += f"expectile objective {val['val_objective']:.4f} "
             print(f"epoch {ep + 1}: train {rec['train_loss']:.4f} val {val['val_loss']:.4f} "
                   f"(v {val['val_mse_v']:.4f}, w {val['val_mse_w']:.4f}) lr {rec['lr']:.2e} "
                   f"{nll_txt}{rec['epoch_wall_s']:.1f}s ({rec['s_per_batch']:.3f} s/batch){' *best*' if improved else ''}",
