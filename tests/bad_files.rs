@@ -8,15 +8,11 @@ use std::path::{Path, PathBuf};
 
 use e2enav::core::policy::StartupStrategy;
 
-/// Copy the shipped CNN into a scratch dir, with `edit` applied to its metadata.
+/// The shipped CNN copied into a scratch dir, with `edit` applied to its metadata and, if given,
+/// other bytes for its ONNX file.
 fn scratch(tag: &str, edit: impl Fn(&mut serde_json::Value), onnx: Option<&[u8]>) -> PathBuf {
-    let d = temp_dir(&format!("badfiles_{tag}"));
-    let bytes = onnx.map(|b| b.to_vec()).unwrap_or_else(|| std::fs::read(repo().join("models/cnn.onnx")).unwrap());
-    std::fs::write(d.join("cnn.onnx"), &bytes).unwrap();
-    let mut meta = load_json("models/cnn.json");
-    edit(&mut meta);
-    std::fs::write(d.join("cnn.json"), serde_json::to_string(&meta).unwrap()).unwrap();
-    d.join("cnn.json")
+    let replace: Vec<(&str, &[u8])> = onnx.map(|b| ("cnn.onnx", b)).into_iter().collect();
+    model_copy(&format!("badfiles_{tag}"), "cnn.json", "cnn.json", &["cnn.onnx"], edit, &replace)
 }
 
 fn sha(bytes: &[u8]) -> String {
@@ -115,15 +111,11 @@ fn an_untrained_export_is_refused_unless_allowed() {
 #[test]
 fn split_head_without_its_graphs_is_refused_by_name() {
     // A CNN-LSTM export from before the split head (no head_project / head_recurrent).
-    let d = temp_dir("badfiles_nosplit");
-    for f in ["cnn_lstm_extractor.onnx", "cnn_lstm_head.onnx"] {
-        std::fs::copy(repo().join("models").join(f), d.join(f)).unwrap();
-    }
-    let mut meta = load_json("models/cnn_lstm.json");
-    let onnx = meta["onnx"].as_object_mut().unwrap();
-    assert!(onnx.remove("head_project").is_some() && onnx.remove("head_recurrent").is_some(), "the shipped export has the split head");
-    std::fs::write(d.join("cnn_lstm.json"), serde_json::to_string(&meta).unwrap()).unwrap();
-    let p = d.join("cnn_lstm.json");
+    let p = model_copy("badfiles_nosplit", "cnn_lstm.json", "cnn_lstm.json", &["cnn_lstm_extractor.onnx", "cnn_lstm_head.onnx"], |m| {
+        let onnx = m["onnx"].as_object_mut().unwrap();
+        assert!(onnx.remove("head_project").is_some() && onnx.remove("head_recurrent").is_some(), "the shipped export has the split head");
+    }, &[]);
+    let d = p.parent().unwrap().to_path_buf();
     let e = e2enav::ports::model::load_cnn_lstm_with(&p, StartupStrategy::RepeatFirst, None, e2enav::core::policy::HeadMode::Split, e2enav::ports::model::Backend::Tract).err().expect("refused").to_string();
     assert!(e.contains("onnx.head_project") && e.contains("--add-head-split") && e.contains("policy.head"), "{e}");
     // The Rust recurrence reads its weights from the same graph: refused the same way.

@@ -37,14 +37,10 @@ fn check_takes_another_cnn_lstm_file_and_refuses_int8_where_the_file_has_none() 
     let dagger4 = repo().join("models/cnn_lstm_dagger4.json").display().to_string();
     let (ok, stdout, stderr) = run(&workspace_bin("e2enav"), &["check", "--cnn-lstm-model", &dagger4]);
     assert!(ok && stdout.contains("models/cnn_lstm_dagger4.json") && !stdout.contains("models/cnn_lstm.json"), "{stdout}\n{stderr}");
-    let dir = temp_dir("check_no_int8");
-    let mut meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(repo().join("models/cnn_lstm.json")).unwrap()).unwrap();
-    assert!(meta.as_object_mut().unwrap().remove("variants").is_some(), "the shipped CNN-LSTM has an int8 variant");
-    let no_int8 = dir.join("cnn_lstm_f32_only.json");
-    std::fs::write(&no_int8, serde_json::to_string_pretty(&meta).unwrap()).unwrap();
-    for f in ["cnn_lstm_extractor.onnx", "cnn_lstm_head.onnx", "cnn_lstm_head_project.onnx", "cnn_lstm_head_recurrent.onnx"] {
-        std::fs::copy(repo().join("models").join(f), dir.join(f)).unwrap();
-    }
+    let graphs = ["cnn_lstm_extractor.onnx", "cnn_lstm_head.onnx", "cnn_lstm_head_project.onnx", "cnn_lstm_head_recurrent.onnx"];
+    let no_int8 = model_copy("check_no_int8", "cnn_lstm.json", "cnn_lstm_f32_only.json", &graphs, |m| {
+        assert!(m.as_object_mut().unwrap().remove("variants").is_some(), "the shipped CNN-LSTM has an int8 variant");
+    }, &[]);
     let no_int8 = no_int8.display().to_string();
     let (ok, stdout, stderr) = run(&workspace_bin("e2enav"), &["check", "--cnn-lstm-model", &no_int8]);
     assert!(ok, "the f32 copy loads: {stdout}\n{stderr}");

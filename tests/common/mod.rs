@@ -62,6 +62,26 @@ pub fn temp_dir(tag: &str) -> PathBuf {
     d
 }
 
+/// A shipped model copied into its own temp folder (`tag`): its metadata `models/<meta>` with
+/// `edit` applied, written as `name`, beside copies of the graphs `files` (names under models/),
+/// any of them replaced by the bytes in `replace`. The path of the written metadata. Tests that
+/// need a model file changed in one place start from this, so the copy always matches the
+/// shipped layout.
+pub fn model_copy(tag: &str, meta: &str, name: &str, files: &[&str], edit: impl FnOnce(&mut serde_json::Value), replace: &[(&str, &[u8])]) -> PathBuf {
+    let d = temp_dir(tag);
+    for f in files {
+        let bytes = match replace.iter().find(|(r, _)| r == f) {
+            Some((_, b)) => b.to_vec(),
+            None => std::fs::read(repo().join("models").join(f)).unwrap_or_else(|e| panic!("models/{f}: {e}")),
+        };
+        std::fs::write(d.join(f), bytes).unwrap();
+    }
+    let mut m = load_json(&format!("models/{meta}"));
+    edit(&mut m);
+    std::fs::write(d.join(name), serde_json::to_string_pretty(&m).unwrap()).unwrap();
+    d.join(name)
+}
+
 /// The records of a JSON-lines file; none if it does not exist (yet).
 pub fn read_lines(p: &Path) -> Vec<serde_json::Value> {
     if !p.exists() {
