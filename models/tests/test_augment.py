@@ -1,5 +1,3 @@
-import json
-
 import numpy as np
 import pytest
 import torch
@@ -82,13 +80,7 @@ def test_mirror_probability_is_validated(bad, synth_root, tmp_path):
 
 
 @pytest.mark.parametrize("model", ["cnn", "cnn_lstm"])
-def test_training_with_mirror_runs_changes_the_steps_and_is_recorded(model, synth_root, tmp_path):
-    base = ["--model", model, "--data", str(synth_root), "--epochs", "1", "--batch", "16", "--chunk", "8",
-            "--max-frames", "50", "--no-progress"]
-    train.main(base + ["--out", str(tmp_path / "plain")])
-    train.main(base + ["--out", str(tmp_path / "mirror"), "--mirror", "1.0"])
-    plain = json.loads((tmp_path / "plain" / "log.json").read_text())
-    mir = json.loads((tmp_path / "mirror" / "log.json").read_text())
+def test_training_with_mirror_runs_changes_the_steps_and_is_recorded(model, train_pair):
+    plain, mir, summary = train_pair(model, ["--mirror", "1.0"])
     assert np.isfinite(mir[0]["train_loss"]) and mir[0]["train_loss"] != plain[0]["train_loss"]
-    ck = torch.load(tmp_path / "mirror" / "best.pt", weights_only=False)
-    assert ck["summary"]["mirror"] == 1.0
+    assert summary["mirror"] == 1.0

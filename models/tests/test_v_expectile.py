@@ -72,20 +72,14 @@ def test_in_range_and_checks():
 
 
 @pytest.mark.parametrize("model", ["cnn", "cnn_lstm"])
-def test_train_with_the_expectile_records_it_and_picks_epochs_on_its_objective(tmp_path, synth_root, model):
-    base = ["--model", model, "--data", str(synth_root), "--epochs", "2", "--batch", "16", "--chunk", "8",
-            "--max-frames", "50", "--no-progress"]
-    train.main(base + ["--out", str(tmp_path / "a")])
-    train.main(base + ["--out", str(tmp_path / "b"), "--v-expectile", "0.2"])
-    la = json.loads((tmp_path / "a" / "log.json").read_text())
-    lb = json.loads((tmp_path / "b" / "log.json").read_text())
+def test_train_with_the_expectile_records_it_and_picks_epochs_on_its_objective(train_pair, model):
+    la, lb, s = train_pair(model, ["--v-expectile", "0.2"], epochs=2)
     assert "val_objective" not in la[0] and all("val_objective" in r for r in lb)
     assert lb[0]["train_loss"] != pytest.approx(la[0]["train_loss"], rel=1e-6)
-    s = torch.load(tmp_path / "b" / "best.pt", weights_only=False)["summary"]
     assert s["v_expectile"] == 0.2 and s["v_expectile_range"] is None and s["best_on"] == "val_objective"
     best = min(lb, key=lambda r: r["val_objective"])
     assert s["best_epoch"] == best["epoch"] and s["best_val_loss"] == pytest.approx(best["val_objective"])
-    json.loads((tmp_path / "b" / "log.json").read_text())  # plain JSON (no Infinity for the every-frame range)
+    json.dumps(s, allow_nan=False)  # the summary is plain JSON (no Infinity for the every-frame range)
 
 
 def test_train_refuses_bad_expectile_arguments(tmp_path, synth_root):
