@@ -59,11 +59,8 @@ def apply(se: torch.Tensor, pred: torch.Tensor, tgt: torch.Tensor, tau: float, m
 
 
 def objective(pred: np.ndarray, tgt: np.ndarray, tau: float, mask: np.ndarray) -> float:
-    """The training objective on a split (numpy, unweighted by the frame weights): the mean over
-    frames and both outputs of the reweighted squared errors."""
-    se = (np.asarray(pred, np.float64) - np.asarray(tgt, np.float64)) ** 2
-    over = pred[:, 0] > tgt[:, 0]
-    f = np.where(over, 2.0 * (1.0 - tau), 2.0 * tau)
-    f = np.where(mask, f, 1.0)
-    se[:, 0] *= f
-    return float(se.mean())
+    """The training objective on a split (unweighted by the frame weights): the mean over frames
+    and both outputs of the reweighted squared errors — `apply`'s rule, in float64."""
+    p = torch.from_numpy(np.asarray(pred, np.float64))
+    t = torch.from_numpy(np.asarray(tgt, np.float64))
+    return float(apply((p - t) ** 2, p, t, tau, torch.from_numpy(np.asarray(mask, bool))).mean())

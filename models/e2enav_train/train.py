@@ -230,8 +230,10 @@ class Trainer:
              else np.ones(self.train.n, np.float32))
         w = near_obstacle_weights(w, self.train.flags, a.near_weight)
         w = startup_weights(w, self.train.flags, a.startup_weight)
+        # the closest valid return per training frame: computed once for the close weights and the expectile
+        closest = (closest_return(self.train.lidar_raw, self.train.range_min, self.train.range_max)
+                   if a.close_weight != 1.0 or self._expectile() else None)
         if a.close_weight != 1.0:
-            closest = closest_return(self.train.lidar_raw, self.train.range_min, self.train.range_max)
             w = close_weights(w, closest, a.close_weight, a.close_range)
             print(f"--close-weight {a.close_weight}: {int((closest < a.close_range).sum())} frames closer than "
                   f"{a.close_range} m", flush=True)
@@ -239,7 +241,7 @@ class Trainer:
         self.vmask = self.val_vmask = None
         if self._expectile():
             r = a.v_expectile_range
-            tm = expectile.in_range(closest_return(self.train.lidar_raw, self.train.range_min, self.train.range_max), r)
+            tm = expectile.in_range(closest, r)
             self.val_vmask = expectile.in_range(closest_return(self.val.lidar_raw, self.val.range_min, self.val.range_max), r)
             self.vmask = torch.from_numpy(tm).to(self.dev)
             print(f"--v-expectile {a.v_expectile}: {int(tm.sum())} of {tm.size} training frames, "
