@@ -76,8 +76,9 @@ def binary(name: str) -> Path:
     return p
 
 
-def write_runtime_config(dst: Path, model: str, model_json: Path):
-    """config/runtime.toml with its model paths made absolute and `model`'s replaced."""
+def write_runtime_config(dst: Path, model: str, model_json: Path, startup: str | None = None):
+    """config/runtime.toml with its model paths made absolute and `model`'s replaced; `startup`
+    (None: the shipped one) replaces `policy.startup`."""
     text = (REPO / "config" / "runtime.toml").read_text()
     models_dir = (REPO / "models").resolve()
     text = text.replace('"../models/', f'"{models_dir}/')
@@ -85,6 +86,10 @@ def write_runtime_config(dst: Path, model: str, model_json: Path):
     text, n = re.subn(rf'(?m)^{key}\s*=\s*"[^"]*"', f'{key} = "{model_json.resolve()}"', text)
     if n != 1:
         raise SystemExit(f"config/runtime.toml: expected one `{key} = ...` line, found {n}")
+    if startup is not None:
+        text, n = re.subn(r'(?m)^startup\s*=\s*"[^"]*"', f'startup = "{startup}"', text)
+        if n != 1:
+            raise SystemExit(f"config/runtime.toml: expected one `startup = ...` line, found {n}")
     dst.parent.mkdir(parents=True, exist_ok=True)
     dst.write_text(text)
 
@@ -201,6 +206,10 @@ def main(argv=None):
                     help="more demonstrations (e.g. `sim_bridge collect --worlds …` on BARN-like train worlds), "
                          "aggregated from this iteration on")
     ap.add_argument("--history-dropout", type=float, default=0.0, help="CNN-LSTM: train.py --history-dropout")
+    ap.add_argument("--startup", choices=["cnn_fallback", "repeat_first"], default=None,
+                    help="CNN-LSTM: `policy.startup` of the rollouts and of the new model's evaluation (default: the "
+                         "shipped config's); repeat_first lets the CNN-LSTM drive its own first 7 ticks, so its "
+                         "rollouts hold the start-up states it makes (under cnn_fallback the CNN drives them)")
     ap.add_argument("--bf16", choices=["auto", "on", "off"], default="auto",
                     help="train.py --bf16: auto = where the CPU has AMX or AVX512-BF16 (elsewhere bf16 is emulated, "
                          "far slower than fp32), or on a CUDA device")
@@ -232,6 +241,8 @@ def main(argv=None):
                          "(e.g. the best earlier iteration on the tune worlds); recorded in metrics.json")
     a = ap.parse_args(argv)
     k = a.iteration
+    if a.startup is not None and a.model != "cnn_lstm":
+        ap.error("--startup: only the CNN-LSTM has a start-up strategy")
     if k < 1:
         ap.error("--iteration starts at 1 (iteration 0 is the demonstrations)")
     beta = beta_for(k) if a.beta is None else a.beta
@@ -255,7 +266,7 @@ def main(argv=None):
 
     # 1. roll out the previous model
     cfg_prev = it / "runtime_prev.toml"
-    write_runtime_config(cfg_prev, a.model, prev)
+    write_runtime_config(cfg_prev, a.model, prev, a.startup)
     rollouts = it / "rollouts"
     runs = rollout_runs(a.rollout_worlds, a.task_rollout_worlds, a.guarded_rollout_worlds, a.random_episodes)
     if a.fresh and rollouts.exists():
@@ -313,6 +324,7 @@ def main(argv=None):
                "guarded_worlds": [repo_relative_text(w) for w in a.guarded_rollout_worlds], "random_episodes": a.random_episodes,
                "distinct_world_episodes": a.distinct_world_episodes,
                "extra_demos": [repo_relative(d) for d in a.extra_demos], "history_dropout": a.history_dropout,
+               "startup": a.startup,
                "frames": sum(m["frames"] for m in roll_meta), "episodes": sum(m["episodes"] for m in roll_meta),
                "learner_steps": sum(m["dagger"]["learner_steps"] for m in roll_meta),
                "expert_steps": sum(m["dagger"]["expert_steps"] for m in roll_meta),
@@ -369,7 +381,7 @@ def main(argv=None):
     cells = []
     if not a.skip_eval:
         cfg_new = it / "runtime.toml"
-        write_runtime_config(cfg_new, a.model, new_json)
+        write_runtime_config(cfg_new, a.model, new_json, a.startup)
         out = it / "eval_tune"
         timings["eval_s"] = run([e2enav, "eval", "--config", cfg_new, "--worlds-dir", REPO / "config" / "worlds", "--policies", a.model, "--guards", "off,on",
                                  "--worlds", "tune", "--episodes", a.tune_episodes, "--seed", 1, "--parallel", 2,

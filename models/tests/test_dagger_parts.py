@@ -154,3 +154,27 @@ def test_the_eval_record_drops_only_the_family_rows_its_worlds_repeat(tmp_path):
     assert {k: v for k, v in got[2].items() if k != "rows_from"} == {k: v for k, v in fam.items() if k != "rows"}
     # the dropped rows are the concatenation of the worlds' rows, so nothing is lost
     assert [r for w in got[2]["worlds"] for r in next(c for c in got if c["world"] == w)["rows"]] == fam["rows"]
+
+
+def test_the_rollout_config_takes_the_startup_strategy_and_keeps_the_rest(tmp_path):
+    """`dagger.py --startup repeat_first`: the CNN-LSTM drives its own first 7 ticks in the
+    rollouts; the config keeps every other line of config/runtime.toml (startup_cnn_model too)."""
+    from e2enav_train.dagger import REPO, write_runtime_config
+    model = tmp_path / "m" / "cnn_lstm.json"
+    shipped = (REPO / "config" / "runtime.toml").read_text()
+    write_runtime_config(tmp_path / "a.toml", "cnn_lstm", model)
+    write_runtime_config(tmp_path / "b.toml", "cnn_lstm", model, "repeat_first")
+    a, b = ((tmp_path / f).read_text().splitlines() for f in ("a.toml", "b.toml"))
+    diff = [(x, y) for x, y in zip(a, b) if x != y]
+    assert len(a) == len(b) == len(shipped.splitlines())
+    assert len(diff) == 1 and diff[0][0].startswith('startup = "cnn_fallback"') and diff[0][1].startswith('startup = "repeat_first"'), diff
+    assert f'cnn_lstm_model = "{model.resolve()}"' in a
+    assert any(line.startswith("startup_cnn_model = ") for line in b)
+
+
+def test_startup_is_refused_for_the_cnn(tmp_path, capsys):
+    from e2enav_train import dagger
+    with pytest.raises(SystemExit):
+        dagger.main(["--model", "cnn", "--iteration", "1", "--startup", "repeat_first", "--work", str(tmp_path / "w")])
+    assert "only the CNN-LSTM" in capsys.readouterr().err
+    assert not (tmp_path / "w").exists()
