@@ -76,20 +76,24 @@ def binary(name: str) -> Path:
     return p
 
 
+def set_string_key(text: str, key: str, value: str) -> str:
+    """config/runtime.toml's one `key = "..."` line (a whole key: `startup` is not `startup_cnn_model`)
+    set to `value`, its comment kept."""
+    text, n = re.subn(rf'(?m)^{key}\s*=\s*"[^"]*"', f'{key} = "{value}"', text)
+    if n != 1:
+        raise SystemExit(f"config/runtime.toml: expected one `{key} = ...` line, found {n}")
+    return text
+
+
 def write_runtime_config(dst: Path, model: str, model_json: Path, startup: str | None = None):
     """config/runtime.toml with its model paths made absolute and `model`'s replaced; `startup`
     (None: the shipped one) replaces `policy.startup`."""
     text = (REPO / "config" / "runtime.toml").read_text()
     models_dir = (REPO / "models").resolve()
     text = text.replace('"../models/', f'"{models_dir}/')
-    key = "cnn_model" if model == "cnn" else "cnn_lstm_model"
-    text, n = re.subn(rf'(?m)^{key}\s*=\s*"[^"]*"', f'{key} = "{model_json.resolve()}"', text)
-    if n != 1:
-        raise SystemExit(f"config/runtime.toml: expected one `{key} = ...` line, found {n}")
+    text = set_string_key(text, "cnn_model" if model == "cnn" else "cnn_lstm_model", str(model_json.resolve()))
     if startup is not None:
-        text, n = re.subn(r'(?m)^startup\s*=\s*"[^"]*"', f'startup = "{startup}"', text)
-        if n != 1:
-            raise SystemExit(f"config/runtime.toml: expected one `startup = ...` line, found {n}")
+        text = set_string_key(text, "startup", startup)
     dst.parent.mkdir(parents=True, exist_ok=True)
     dst.write_text(text)
 
